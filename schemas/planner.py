@@ -1,0 +1,7 @@
+"""Messages and routes of the planner service. See schemas/keys.py for the key layout."""
+
+from __future__ import annotations
+
+from schemas.keys import Route
+
+ROUTES: tuple[Route, ...] = ()
