@@ -1,0 +1,135 @@
+"""The lab's fixed description: the FR5 arm, the tools, the labware registry and the layout.
+
+These are hardware facts, read by every service that needs them (the sim builds its scene from
+them, the planner its kinematics and geometry, perception its tag registry, the validator its
+capacities), so no two services can disagree about the lab.
+
+    from models import ARM_MJCF, load_layout, load_labware, load_tools
+"""
+
+from __future__ import annotations
+
+import functools
+import pathlib
+from typing import Literal
+
+import msgspec
+
+HERE = pathlib.Path(__file__).resolve().parent
+ARM_MJCF = HERE / "fr5.xml"
+ARM_JOINTS: tuple[str, ...] = ("j1", "j2", "j3", "j4", "j5", "j6")
+FLANGE_SITE = "flange"
+
+ToolName = Literal["two_finger", "three_finger", "suction"]
+TOOL_NAMES: tuple[ToolName, ...] = ("two_finger", "three_finger", "suction")
+CELLS: tuple[str, ...] = tuple(f"G{i}" for i in range(1, 13))
+
+
+class _Doc(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=False):
+    pass
+
+
+class Tool(_Doc, frozen=True, kw_only=True):
+    flange_to_tcp_m: float
+    max_grip_width_m: float
+    grasp: Literal["side", "top", "suction"]
+    mass_kg: float
+
+
+class Tools(_Doc, frozen=True, kw_only=True):
+    tools: dict[str, Tool]
+
+
+class LabwareKind(_Doc, frozen=True, kw_only=True):
+    primitive: Literal["cylinder", "box"]
+    capacity_ml: float
+    mass_empty_kg: float
+    tag_side_m: float
+    tag_z_m: float
+    graspable: tuple[str, ...]
+    radius_m: float = 0.0
+    height_m: float = 0.0
+    size_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    opening_radius_m: float = 0.0
+
+    @property
+    def full_height_m(self) -> float:
+        return self.height_m if self.primitive == "cylinder" else self.size_m[2]
+
+    @property
+    def footprint_width_m(self) -> float:
+        """The widest horizontal extent: what a gripper must span."""
+        return 2 * self.radius_m if self.primitive == "cylinder" else max(self.size_m[0], self.size_m[1])
+
+
+class Labware(_Doc, frozen=True, kw_only=True):
+    kinds: dict[str, LabwareKind]
+    instances: dict[str, int]
+
+    def kind_of(self, object_id: str) -> str:
+        """``beaker_A`` -> ``beaker``. Raises KeyError naming the id when it is not registered."""
+        if object_id not in self.instances:
+            raise KeyError(f"unknown object {object_id!r}")
+        return object_id.rsplit("_", 1)[0]
+
+
+class Grid(_Doc, frozen=True, kw_only=True):
+    rows_x_m: tuple[float, float, float]
+    cols_y_m: tuple[float, float, float, float]
+    cell_size_m: tuple[float, float]
+
+    def centre(self, cell: str) -> tuple[float, float]:
+        """Centre (x, y) in m of a cell ``G1``..``G12``. Raises ValueError naming the cell."""
+        if cell not in CELLS:
+            raise ValueError(f"unknown grid cell {cell!r}; cells are G1..G12")
+        i = CELLS.index(cell)
+        return self.rows_x_m[i // 4], self.cols_y_m[i % 4]
+
+    def cell_at(self, x: float, y: float) -> str | None:
+        """The cell whose rectangle holds (x, y), or None off the grid."""
+        hx, hy = self.cell_size_m[0] / 2, self.cell_size_m[1] / 2
+        for cell in CELLS:
+            cx, cy = self.centre(cell)
+            if abs(x - cx) <= hx and abs(y - cy) <= hy:
+                return cell
+        return None
+
+
+class Equipment(_Doc, frozen=True, kw_only=True):
+    cell: str
+    kind: str
+    size_m: tuple[float, float, float]
+    primitive: Literal["box", "cylinder"]
+
+
+class Layout(_Doc, frozen=True, kw_only=True):
+    table: dict[str, object]
+    arm_base_m: tuple[float, float, float]
+    grid: Grid
+    equipment: dict[str, Equipment]
+    tool_rack: dict[str, object]
+    storage: dict[str, object]
+    cameras: dict[str, object]
+
+    def rack_slot(self, tool: str) -> tuple[float, float, float]:
+        slots = self.tool_rack["slots"]
+        assert isinstance(slots, dict)
+        if tool not in slots:
+            raise ValueError(f"unknown tool {tool!r}; tools: {', '.join(sorted(slots))}")
+        x, y, z = slots[tool]
+        return float(x), float(y), float(z)
+
+
+@functools.cache
+def load_layout() -> Layout:
+    return msgspec.json.decode((HERE / "lab_layout.json").read_bytes(), type=Layout)
+
+
+@functools.cache
+def load_labware() -> Labware:
+    return msgspec.json.decode((HERE / "labware.json").read_bytes(), type=Labware)
+
+
+@functools.cache
+def load_tools() -> Tools:
+    return msgspec.json.decode((HERE / "tools.json").read_bytes(), type=Tools)
