@@ -39,12 +39,19 @@ class Route:
     type: type[Message]
     reply: type[Message] | None = None
     doc: str = ""
+    # lossy routes (camera frames, high-rate telemetry that is superseded at once) use Zenoh's
+    # DROP congestion control; everything else blocks rather than lose a message.
+    lossy: bool = False
+    # binary routes carry raw bytes as the payload and the typed message as the attachment.
+    binary: bool = False
 
     def __post_init__(self) -> None:
         if self.service not in SERVICES:
             raise ValueError(f"unknown service {self.service!r}; known: {', '.join(SERVICES)}")
         if (self.kind == "rpc") != (self.reply is not None):
             raise ValueError(f"route {self.rel}: rpc routes need a reply type, others must not have one")
+        if self.binary and self.kind == "rpc":
+            raise ValueError(f"route {self.rel}: rpc routes carry JSON, not binary payloads")
 
     @property
     def rel(self) -> str:
@@ -65,16 +72,24 @@ def health_route(service: str) -> Route:
     return Route(service, "state", "health", Health, doc="periodic self-report")
 
 
+def error_route(service: str) -> Route:
+    return Route(service, "event", "error", Error, doc="payloads this service could not take, and other failures")
+
+
 def ping_route(service: str) -> Route:
     return Route(service, "rpc", "ping", Ping, Pong, doc="built-in liveness round trip")
 
 
 HEARTBEAT = Route("heartbeat", "state", "beat", Heartbeat, doc="1 Hz counter (demo, tests)")
 HEARTBEAT_ECHO = Route("heartbeat", "rpc", "echo", EchoRequest, EchoReply, doc="typed echo (demo, tests)")
-HEARTBEAT_ERRORS = Route("heartbeat", "event", "error", Error, doc="errors of the heartbeat's commands")
+HEARTBEAT_CMD = Route("heartbeat", "cmd", "say", EchoRequest, doc="fire-and-forget: say the text (tests)")
+HEARTBEAT_SAID = Route("heartbeat", "event", "said", EchoReply, doc="what cmd/say was told, once per command")
 
-_COMMON: tuple[Route, ...] = tuple(health_route(s) for s in SERVICES if s != "router") + tuple(
-    ping_route(s) for s in SERVICES if s != "router"
+_SERVING = tuple(s for s in SERVICES if s != "router")
+_COMMON: tuple[Route, ...] = (
+    tuple(health_route(s) for s in _SERVING)
+    + tuple(error_route(s) for s in _SERVING)
+    + tuple(ping_route(s) for s in _SERVING)
 )
 
-BASE_ROUTES: tuple[Route, ...] = _COMMON + (HEARTBEAT, HEARTBEAT_ECHO, HEARTBEAT_ERRORS)
+BASE_ROUTES: tuple[Route, ...] = _COMMON + (HEARTBEAT, HEARTBEAT_ECHO, HEARTBEAT_CMD, HEARTBEAT_SAID)

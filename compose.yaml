@@ -1,0 +1,64 @@
+# autochem: the whole system. With Docker: `docker compose up --build`.
+# Without Docker: `python -m services up` starts the same services from this file as local
+# processes (endpoints rewritten to 127.0.0.1, volumes to local folders). This file is the only
+# list of services; tests parse it and run its commands.
+name: autochem
+
+x-autochem: &autochem
+  image: autochem:latest
+  build: .
+  restart: unless-stopped
+  depends_on:
+    router:
+      condition: service_healthy
+
+x-env: &env
+  AUTOCHEM_ZENOH_ENDPOINT: tcp/router:7447
+  AUTOCHEM_BUS_ROOT: lab
+  AUTOCHEM_LOG_LEVEL: INFO
+  AUTOCHEM_CONNECT_TIMEOUT_S: "60"
+  # services share a few cores: one torch/OpenMP thread each (see DEPENDENCIES.md, torch)
+  OMP_NUM_THREADS: "1"
+  MUJOCO_GL: egl
+
+x-health: &health
+  interval: 5s
+  timeout: 4s
+  retries: 12
+  start_period: 5s
+
+services:
+  router:
+    image: autochem:latest
+    build: .
+    command: ["python", "-m", "services.router"]
+    environment:
+      AUTOCHEM_ROUTER_LISTEN: tcp/0.0.0.0:7447
+      AUTOCHEM_ZENOH_ENDPOINT: tcp/127.0.0.1:7447  # what its healthcheck probes
+    ports:
+      - "7447:7447"
+    healthcheck:
+      <<: *health
+      test: ["CMD", "python", "-m", "services.probe", "router"]
+    restart: unless-stopped
+
+  recorder:
+    <<: *autochem
+    command: ["python", "-m", "recorder", "record", "--out", "/data/autochem.mcap", "--force"]
+    environment:
+      <<: *env
+    volumes:
+      - ./recordings:/data
+    healthcheck:
+      <<: *health
+      test: ["CMD", "python", "-m", "services.probe", "recorder"]
+
+  heartbeat:
+    <<: *autochem
+    command: ["python", "-m", "services.heartbeat"]
+    environment:
+      <<: *env
+      AUTOCHEM_HEARTBEAT_HZ: "1"
+    healthcheck:
+      <<: *health
+      test: ["CMD", "python", "-m", "services.probe", "heartbeat"]

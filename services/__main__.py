@@ -1,0 +1,93 @@
+"""``python -m services`` (alias ``autochem``): run the system locally from compose.yaml.
+
+    python -m services up                      # every service; Ctrl-C stops them all
+    python -m services up --only heartbeat     # one service and what it depends on
+    python -m services up --port 17447         # the router on another port
+    python -m services demo                    # start, exercise, stop, and show the recording
+    python -m services ps                      # which services are alive on the bus
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import pathlib
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+from services.launcher import COMPOSE, ROUTER_PORT, ComposeError, Launcher
+
+
+def _up(args: argparse.Namespace) -> int:
+    try:
+        launcher = Launcher(args.file, port=args.port, only=args.only or ())
+    except ComposeError as exc:
+        print(f"autochem: {exc}", file=sys.stderr)
+        return 2
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, _interrupt)
+    try:
+        launcher.start()
+        launcher.wait_all_healthy()
+    except (RuntimeError, KeyboardInterrupt) as exc:
+        print(f"autochem: {exc or 'interrupted'}; stopping", file=sys.stderr)
+        launcher.stop()
+        return 1
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    print(f"autochem: {len(launcher.order)} services healthy ({', '.join(launcher.order)}); Ctrl-C stops them",
+          flush=True)
+    launcher.watch(stop)
+    codes = launcher.stop()
+    print("autochem: stopped " + ", ".join(f"{n}={c}" for n, c in codes.items()), flush=True)
+    return 0
+
+
+def _interrupt(*_: object) -> None:
+    raise KeyboardInterrupt
+
+
+def _ps(args: argparse.Namespace) -> int:
+    from services.runtime.bus import Bus, BusUnavailable
+    from services.runtime.config import BusConfig
+
+    env = dict(os.environ)
+    env.setdefault("AUTOCHEM_ZENOH_ENDPOINT", f"tcp/127.0.0.1:{args.port}")
+    env.setdefault("AUTOCHEM_CONNECT_TIMEOUT_S", "3")
+    try:
+        bus = Bus.open(BusConfig.from_env("ps", env))
+    except BusUnavailable as exc:
+        print(f"autochem: {exc}", file=sys.stderr)
+        return 1
+    with bus:
+        alive = bus.alive_services()
+    print("\n".join(alive) if alive else "no service is alive")
+    return 0
+
+
+def _demo(args: argparse.Namespace) -> int:
+    from services.demo import run_demo
+
+    return run_demo(args.file, port=args.port, seconds=args.seconds, data_dir=args.data_dir)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m services", description="run autochem locally from compose.yaml")
+    ap.add_argument("--file", type=pathlib.Path, default=COMPOSE, help="compose file (default: the project's)")
+    ap.add_argument("--port", type=int, default=ROUTER_PORT, help=f"local router port (default {ROUTER_PORT})")
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    up = sub.add_parser("up", help="start the services; Ctrl-C stops them")
+    up.add_argument("--only", type=lambda s: [x for x in s.split(",") if x], help="comma-separated services")
+    sub.add_parser("ps", help="list the services alive on the bus")
+    demo = sub.add_parser("demo", help="start the system, exercise it, stop it and show the recording")
+    demo.add_argument("--seconds", type=float, default=5.0, help="how long to run (default 5)")
+    demo.add_argument("--data-dir", type=pathlib.Path, default=None, help="where recordings go (default ./recordings)")
+    args = ap.parse_args(argv)
+    return {"up": _up, "ps": _ps, "demo": _demo}[args.cmd](args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,68 @@
+"""The main job on its embedded defaults: start the system, exercise it over the bus, stop, report.
+
+Until the lab services land, the system is the router, the recorder and the heartbeat: the demo
+checks that each is healthy, makes typed rpc calls and a command, lets the heartbeat run, stops
+everything cleanly and prints what the recorder wrote (``python -m recorder info``).
+"""
+
+from __future__ import annotations
+
+import os
+import pathlib
+import subprocess
+import sys
+import threading
+import time
+
+from schemas.base import EchoRequest, Ping
+from schemas.keys import HEARTBEAT, HEARTBEAT_CMD, HEARTBEAT_ECHO, HEARTBEAT_SAID, ping_route
+from services.launcher import Launcher
+from services.runtime.bus import Bus, RpcError
+from services.runtime.config import BusConfig
+
+
+def run_demo(compose: pathlib.Path, *, port: int, seconds: float, data_dir: pathlib.Path | None) -> int:
+    launcher = Launcher(compose, port=port, data_dir=data_dir)
+    with launcher:
+        launcher.wait_all_healthy()
+        print(f"demo: healthy: {', '.join(launcher.order)}", flush=True)
+        cfg = BusConfig(service="executive", endpoint=f"tcp/127.0.0.1:{port}")
+        beats: list[int] = []
+        said = threading.Event()
+        with Bus.open(cfg) as bus:
+            bus.subscribe(HEARTBEAT, lambda m: beats.append(m.seq))
+            bus.subscribe(HEARTBEAT_SAID, lambda m: said.set())
+            for svc in launcher.order:
+                if svc == "router":
+                    continue
+                t0 = time.perf_counter()
+                pong = bus.call(ping_route(svc), Ping(payload="demo"), timeout_s=5)
+                print(f"demo: ping {svc}: up {pong.uptime_s:.1f} s, round trip "
+                      f"{(time.perf_counter() - t0) * 1e3:.1f} ms", flush=True)
+            reply = bus.call(HEARTBEAT_ECHO, EchoRequest(text="ok ", repeat=3))
+            print(f"demo: echo -> {reply.text!r} (seq {reply.seq})", flush=True)
+            try:
+                bus.call(HEARTBEAT_ECHO, EchoRequest(text="x", repeat=0))
+            except RpcError as exc:
+                print(f"demo: a bad request is refused with a typed error: {exc}", flush=True)
+            bus.publish(HEARTBEAT_CMD, EchoRequest(text="hello from the demo"))
+            said.wait(5)
+            time.sleep(seconds)
+        print(f"demo: received {len(beats)} heartbeats in {seconds:g} s; cmd/say answered: {said.is_set()}",
+              flush=True)
+        rec_dir = _recording_dir(launcher)
+    if rec_dir is None:
+        return 0
+    recordings = sorted(rec_dir.glob("*.mcap"), key=lambda p: p.stat().st_mtime)
+    if not recordings:
+        print(f"demo: no recording found in {rec_dir}", file=sys.stderr)
+        return 1
+    print(f"demo: recording {recordings[-1]}:", flush=True)
+    return subprocess.call([sys.executable, "-m", "recorder", "info", str(recordings[-1])], env=dict(os.environ))
+
+
+def _recording_dir(launcher: Launcher) -> pathlib.Path | None:
+    if "recorder" not in launcher.specs:
+        return None
+    rw = launcher.rewrite_for(launcher.specs["recorder"])
+    return pathlib.Path(rw.volume_map[0][1]) if rw.volume_map else None

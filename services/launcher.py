@@ -1,0 +1,377 @@
+"""Start the services of ``compose.yaml`` as local processes: the same system, without Docker.
+
+For each compose service, in ``depends_on`` order, the launcher runs its ``command`` with its
+``environment``, after three rewrites that turn a container network into one machine:
+- endpoints: ``tcp/<service>:<port>`` and ``tcp/0.0.0.0:<port>`` become ``tcp/127.0.0.1:<port>``,
+  and the router's port can be moved (``port=``) so that a test never collides with a live system;
+- volumes: a bind mount ``./recordings:/data`` maps ``/data`` in arguments and environment values
+  to the local folder (created if missing);
+- ``python`` becomes this interpreter.
+A dependent starts once its dependencies are healthy (their compose healthcheck, run locally)
+or started, as their ``condition`` says. Output lines are prefixed with the service name.
+Stopping sends SIGTERM in reverse start order, then SIGKILL after a grace period.
+"""
+
+from __future__ import annotations
+
+import os
+import pathlib
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import IO, Any
+
+import yaml
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+COMPOSE = ROOT / "compose.yaml"
+ROUTER_PORT = 7447
+
+
+class ComposeError(ValueError):
+    """compose.yaml is malformed or names something that does not exist; the message says what."""
+
+
+@dataclass(frozen=True)
+class HealthCheck:
+    test: tuple[str, ...]
+    interval_s: float
+    timeout_s: float
+    retries: int
+    start_period_s: float
+
+
+@dataclass(frozen=True)
+class ServiceSpec:
+    """One compose service, as the launcher runs it."""
+
+    name: str
+    command: tuple[str, ...]
+    environment: dict[str, str]
+    depends_on: dict[str, str]  # name -> condition (service_started | service_healthy)
+    volumes: tuple[tuple[str, str], ...]  # (host path, container path)
+    healthcheck: HealthCheck | None
+    restart: str = "no"
+
+
+def _duration(v: Any, what: str) -> float:
+    if isinstance(v, int | float):
+        return float(v)
+    m = re.fullmatch(r"\s*(\d+(?:\.\d+)?)(ms|s|m)?\s*", str(v))
+    if not m:
+        raise ComposeError(f"{what}: {v!r} is not a duration like 5s")
+    n, unit = float(m.group(1)), m.group(2) or "s"
+    return n / 1000 if unit == "ms" else n * 60 if unit == "m" else n
+
+
+def _command(v: Any, what: str) -> tuple[str, ...]:
+    if isinstance(v, str):
+        return tuple(v.split())
+    if isinstance(v, list) and v and all(isinstance(x, str) for x in v):
+        return tuple(v)
+    raise ComposeError(f"{what}: expected a command list of strings, got {v!r}")
+
+
+def _environment(v: Any, what: str) -> dict[str, str]:
+    if v is None:
+        return {}
+    if isinstance(v, dict):
+        return {str(k): "" if x is None else str(x) for k, x in v.items()}
+    if isinstance(v, list):
+        out = {}
+        for item in v:
+            k, sep, x = str(item).partition("=")
+            if not sep:
+                raise ComposeError(f"{what}: environment entry {item!r} is not KEY=VALUE")
+            out[k] = x
+        return out
+    raise ComposeError(f"{what}: environment must be a mapping or a list")
+
+
+def _healthcheck(v: Any, what: str) -> HealthCheck | None:
+    if not v:
+        return None
+    test = v.get("test")
+    if isinstance(test, list) and test and test[0] in ("CMD", "CMD-SHELL"):
+        test = test[1:] if test[0] == "CMD" else ["sh", "-c", " ".join(test[1:])]
+    return HealthCheck(
+        test=_command(test, f"{what}.healthcheck.test"),
+        interval_s=_duration(v.get("interval", "5s"), f"{what}.healthcheck.interval"),
+        timeout_s=_duration(v.get("timeout", "5s"), f"{what}.healthcheck.timeout"),
+        retries=int(v.get("retries", 3)),
+        start_period_s=_duration(v.get("start_period", "0s"), f"{what}.healthcheck.start_period"),
+    )
+
+
+def load_compose(path: pathlib.Path = COMPOSE) -> dict[str, ServiceSpec]:
+    """Parse the services of a compose file (YAML anchors and merge keys resolved). Raises ComposeError."""
+    try:
+        doc = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError) as exc:
+        raise ComposeError(f"cannot read {path}: {exc}") from None
+    services = (doc or {}).get("services")
+    if not isinstance(services, dict) or not services:
+        raise ComposeError(f"{path}: no services")
+    specs: dict[str, ServiceSpec] = {}
+    for name, s in services.items():
+        what = f"{path.name}: services.{name}"
+        if "command" not in s:
+            raise ComposeError(f"{what}: no command")
+        deps = s.get("depends_on") or {}
+        if isinstance(deps, list):
+            deps = {d: {"condition": "service_started"} for d in deps}
+        vols = []
+        for vol in s.get("volumes") or []:
+            host, sep, cont = str(vol).partition(":")
+            if not sep:
+                raise ComposeError(f"{what}: volume {vol!r} is not HOST:CONTAINER")
+            vols.append((host, cont.split(":")[0]))
+        specs[name] = ServiceSpec(
+            name=name,
+            command=_command(s["command"], f"{what}.command"),
+            environment=_environment(s.get("environment"), what),
+            depends_on={d: (c or {}).get("condition", "service_started") for d, c in deps.items()},
+            volumes=tuple(vols),
+            healthcheck=_healthcheck(s.get("healthcheck"), what),
+            restart=str(s.get("restart", "no")),
+        )
+    for spec in specs.values():
+        for d in spec.depends_on:
+            if d not in specs:
+                raise ComposeError(f"{path.name}: {spec.name} depends on unknown service {d!r}")
+    return specs
+
+
+def start_order(specs: Mapping[str, ServiceSpec]) -> list[str]:
+    """Services ordered so that each comes after its dependencies. Raises ComposeError on a cycle."""
+    order: list[str] = []
+    state: dict[str, int] = {}
+
+    def visit(n: str, path: tuple[str, ...]) -> None:
+        if state.get(n) == 2:
+            return
+        if state.get(n) == 1:
+            raise ComposeError(f"dependency cycle: {' -> '.join(path + (n,))}")
+        state[n] = 1
+        for d in specs[n].depends_on:
+            visit(d, path + (n,))
+        state[n] = 2
+        order.append(n)
+
+    for n in specs:
+        visit(n, ())
+    return order
+
+
+@dataclass(frozen=True)
+class LocalRewrite:
+    """How a container setting becomes a local one (see the module docstring)."""
+
+    service_names: frozenset[str]
+    port_map: Mapping[int, int]
+    volume_map: tuple[tuple[str, str], ...]  # (container path, local absolute path)
+
+    def value(self, v: str) -> str:
+        def endpoint(m: re.Match[str]) -> str:
+            host, port = m.group(2), int(m.group(3))
+            if host in self.service_names or host in ("0.0.0.0", "[::]", "localhost", "127.0.0.1"):
+                host = "127.0.0.1"
+            return f"{m.group(1)}/{host}:{self.port_map.get(port, port)}"
+
+        v = re.sub(r"\b(tcp|udp|tls|quic)/([\w.\-\[\]:]+?):(\d+)\b", endpoint, v)
+        for cont, local in self.volume_map:
+            if v == cont or v.startswith(cont + "/"):
+                v = local + v[len(cont):]
+        return v
+
+    def command(self, cmd: Sequence[str]) -> list[str]:
+        out = [self.value(c) for c in cmd]
+        if out and out[0] in ("python", "python3"):
+            out[0] = sys.executable
+        return out
+
+
+@dataclass
+class _Proc:
+    spec: ServiceSpec
+    popen: subprocess.Popen[bytes]
+    started: float
+    restarts: int = 0
+    lines: list[str] = field(default_factory=list)
+
+
+class Launcher:
+    """Runs a compose file's services locally. Use as a context manager, or call start()/stop().
+
+    port: the local router port (default 7447); only: start just these services (and what they
+    depend on); env: extra environment for every service (overrides compose); echo: print service
+    output prefixed by name; log_dir: also write each service's output to ``<log_dir>/<svc>.log``.
+    """
+
+    def __init__(self, compose: pathlib.Path = COMPOSE, *, port: int = ROUTER_PORT, only: Sequence[str] = (),
+                 env: Mapping[str, str] | None = None, echo: bool = True, data_dir: pathlib.Path | None = None,
+                 health_timeout_s: float = 60.0, out: IO[str] | None = None) -> None:
+        self.specs = load_compose(compose)
+        unknown = [s for s in only if s not in self.specs]
+        if unknown:
+            raise ComposeError(f"unknown service(s) {', '.join(unknown)}; compose has: {', '.join(self.specs)}")
+        wanted = set(only) if only else set(self.specs)
+        for n in list(wanted):
+            wanted |= self._deps(n)
+        self.order = [n for n in start_order(self.specs) if n in wanted]
+        self.base_dir = compose.resolve().parent
+        self.data_dir = data_dir
+        self.port = port
+        self.extra_env = dict(env or {})
+        self.echo = echo
+        self.health_timeout_s = health_timeout_s
+        self.out = out or sys.stdout
+        self.procs: dict[str, _Proc] = {}
+        self._lock = threading.Lock()
+        self._stopping = False
+
+    def _deps(self, n: str) -> set[str]:
+        out: set[str] = set()
+        for d in self.specs[n].depends_on:
+            out |= {d} | self._deps(d)
+        return out
+
+    def rewrite_for(self, spec: ServiceSpec) -> LocalRewrite:
+        vols = []
+        for host, cont in spec.volumes:
+            if self.data_dir is not None:
+                local = self.data_dir / pathlib.Path(host).name
+            else:
+                local = (self.base_dir / host).resolve()
+            local.mkdir(parents=True, exist_ok=True)
+            vols.append((cont, str(local)))
+        return LocalRewrite(frozenset(self.specs), {ROUTER_PORT: self.port}, tuple(vols))
+
+    def environment(self, spec: ServiceSpec) -> dict[str, str]:
+        rw = self.rewrite_for(spec)
+        env = dict(os.environ)
+        env.update({k: rw.value(v) for k, v in spec.environment.items()})
+        env.update(self.extra_env)
+        env["PYTHONUNBUFFERED"] = "1"
+        return env
+
+    def _say(self, name: str, line: str) -> None:
+        if self.echo:
+            with self._lock:
+                self.out.write(f"{name:<11}| {line}\n")
+                self.out.flush()
+
+    def _spawn(self, spec: ServiceSpec) -> _Proc:
+        cmd = self.rewrite_for(spec).command(spec.command)
+        p = subprocess.Popen(cmd, env=self.environment(spec), cwd=self.base_dir, stdin=subprocess.DEVNULL,
+                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True)
+        proc = _Proc(spec, p, time.monotonic())
+        threading.Thread(target=self._pump, args=(proc,), daemon=True).start()
+        return proc
+
+    def _pump(self, proc: _Proc) -> None:
+        assert proc.popen.stdout is not None
+        for raw in proc.popen.stdout:
+            line = raw.decode("utf-8", "replace").rstrip("\n")
+            proc.lines.append(line)
+            del proc.lines[:-200]
+            self._say(proc.spec.name, line)
+        rc = proc.popen.wait()
+        if not self._stopping:
+            self._say(proc.spec.name, f"exited with code {rc}")
+
+    def healthy(self, name: str) -> bool:
+        """Run the service's healthcheck once, locally. A service without one is healthy while it runs."""
+        spec = self.specs[name]
+        proc = self.procs.get(name)
+        if proc is None or proc.popen.poll() is not None:
+            return False
+        if spec.healthcheck is None:
+            return True
+        rw = self.rewrite_for(spec)
+        try:
+            r = subprocess.run(rw.command(spec.healthcheck.test), env=self.environment(spec), cwd=self.base_dir,
+                               capture_output=True, timeout=spec.healthcheck.timeout_s + 5)
+        except subprocess.TimeoutExpired:
+            return False
+        return r.returncode == 0
+
+    def wait_healthy(self, name: str, timeout_s: float | None = None) -> None:
+        """Block until ``name`` passes its healthcheck. Raises RuntimeError with its last output lines."""
+        deadline = time.monotonic() + (timeout_s or self.health_timeout_s)
+        while time.monotonic() < deadline:
+            proc = self.procs[name]
+            if proc.popen.poll() is not None:
+                tail = "\n".join(proc.lines[-15:])
+                raise RuntimeError(f"{name} exited with code {proc.popen.returncode} before it was healthy:\n{tail}")
+            if self.healthy(name):
+                return
+            time.sleep(0.2)
+        raise RuntimeError(f"{name} was not healthy within {timeout_s or self.health_timeout_s:g} s")
+
+    def start(self) -> None:
+        """Start every service in dependency order, waiting on the conditions compose states."""
+        for name in self.order:
+            spec = self.specs[name]
+            for dep, cond in spec.depends_on.items():
+                if cond == "service_healthy":
+                    self.wait_healthy(dep)
+            self._say("launcher", f"starting {name}: {' '.join(spec.command)}")
+            self.procs[name] = self._spawn(spec)
+
+    def wait_all_healthy(self) -> None:
+        for name in self.order:
+            self.wait_healthy(name)
+
+    def stop(self, grace_s: float = 10.0) -> dict[str, int]:
+        """SIGTERM in reverse order, SIGKILL what is left after ``grace_s``. Returns exit codes."""
+        self._stopping = True
+        for name in reversed(list(self.procs)):
+            p = self.procs[name].popen
+            if p.poll() is None:
+                try:
+                    os.killpg(p.pid, signal.SIGTERM)
+                except ProcessLookupError:
+                    pass
+            try:
+                p.wait(timeout=grace_s)
+            except subprocess.TimeoutExpired:
+                self._say("launcher", f"{name} ignored SIGTERM for {grace_s:g} s; killing it")
+                os.killpg(p.pid, signal.SIGKILL)
+                p.wait()
+        return {n: pr.popen.returncode for n, pr in self.procs.items()}
+
+    def watch(self, stop: threading.Event) -> None:
+        """Until ``stop`` is set: restart services that died, per their compose ``restart`` policy."""
+        while not stop.wait(0.5):
+            for name, proc in list(self.procs.items()):
+                rc = proc.popen.poll()
+                if rc is None or proc.spec.restart in ("no", "") or self._stopping:
+                    continue
+                if proc.spec.restart == "on-failure" and rc == 0:
+                    continue
+                if proc.restarts >= 5:
+                    continue
+                delay = min(2 ** proc.restarts, 10)
+                if time.monotonic() - proc.started < delay:
+                    continue
+                self._say("launcher", f"restarting {name} (exit {rc}, restart {proc.restarts + 1} of 5)")
+                new = self._spawn(proc.spec)
+                new.restarts = proc.restarts + 1
+                self.procs[name] = new
+
+    def __enter__(self) -> Launcher:
+        try:
+            self.start()
+        except BaseException:
+            self.stop()
+            raise
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()

@@ -1,0 +1,56 @@
+"""Health probe used by compose healthchecks and the local launcher.
+
+    python -m services.probe router      # exit 0 when a client session to the router opens
+    python -m services.probe heartbeat   # exit 0 when lab/heartbeat/rpc/ping answers
+
+The endpoint and root come from the same environment variables as the services. Exit codes:
+0 healthy, 1 not answering, 2 bad arguments or configuration.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+from schemas.base import Ping
+from schemas.keys import SERVICES, ping_route
+from services.runtime.bus import Bus, BusUnavailable, RpcError
+from services.runtime.config import BusConfig, ConfigError
+
+
+def probe(service: str, cfg: BusConfig, timeout_s: float) -> tuple[bool, str]:
+    """(healthy, one-line reason)."""
+    try:
+        bus = Bus.open(cfg)
+    except BusUnavailable as exc:
+        return False, str(exc)
+    with bus:
+        if service == "router":
+            return True, f"router answers at {cfg.endpoint}"
+        try:
+            pong = bus.call(ping_route(service), Ping(payload="probe"), timeout_s=timeout_s)
+        except RpcError as exc:
+            return False, exc.error.message
+        return True, f"{service} answers (up {pong.uptime_s:.1f} s)"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m services.probe", description="health probe")
+    ap.add_argument("service", choices=SERVICES)
+    ap.add_argument("--timeout", type=float, default=2.0, help="seconds to wait (default 2)")
+    args = ap.parse_args(argv)
+    env = dict(os.environ)
+    env.setdefault("AUTOCHEM_CONNECT_TIMEOUT_S", str(args.timeout))
+    try:
+        cfg = BusConfig.from_env("probe", env)
+    except ConfigError as exc:
+        print(f"probe: {exc}", file=sys.stderr)
+        return 2
+    ok, why = probe(args.service, cfg, args.timeout)
+    print(f"probe: {why}", file=sys.stderr if not ok else sys.stdout)
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

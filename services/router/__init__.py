@@ -1,0 +1,1 @@
+"""A Zenoh router as a Python process (no ``zenohd`` binary needed)."""

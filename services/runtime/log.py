@@ -1,0 +1,58 @@
+"""Structured logging: one line per record, ``key=value`` fields, with the service and request id.
+
+The request id comes from a context variable that the bus sets while it runs a handler, so any
+log call made while serving a request carries that request's id without passing it around.
+"""
+
+from __future__ import annotations
+
+import contextvars
+import logging
+import sys
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+_request_id: contextvars.ContextVar[str] = contextvars.ContextVar("request_id", default="-")
+
+
+def current_request_id() -> str:
+    return _request_id.get()
+
+
+@contextmanager
+def request_context(request_id: str) -> Iterator[None]:
+    """Log records emitted inside this block carry ``request_id``."""
+    token = _request_id.set(request_id or "-")
+    try:
+        yield
+    finally:
+        _request_id.reset(token)
+
+
+class _Formatter(logging.Formatter):
+    def __init__(self, service: str) -> None:
+        super().__init__()
+        self.service = service
+
+    def format(self, record: logging.LogRecord) -> str:
+        t = time.strftime("%H:%M:%S", time.localtime(record.created)) + f".{int(record.msecs):03d}"
+        msg = record.getMessage()
+        line = f"{t} {record.levelname:<7} svc={self.service} req={_request_id.get()} {msg}"
+        if record.exc_info:
+            line += "\n" + self.formatException(record.exc_info)
+        return line
+
+
+def setup_logging(service: str, level: str = "INFO") -> logging.Logger:
+    """Route the root logger to stderr with the structured format. Returns the service's logger."""
+    if level not in ("DEBUG", "INFO", "WARNING", "ERROR"):
+        raise ValueError(f"log level {level!r} is not DEBUG, INFO, WARNING or ERROR")
+    root = logging.getLogger()
+    for h in list(root.handlers):
+        root.removeHandler(h)
+    h = logging.StreamHandler(sys.stderr)
+    h.setFormatter(_Formatter(service))
+    root.addHandler(h)
+    root.setLevel(level)
+    return logging.getLogger(f"autochem.{service}")

@@ -1,0 +1,98 @@
+"""The shell every service runs in: config, logging, bus, liveliness, health, ping, clean shutdown.
+
+A service's ``main()`` is then only its own wiring:
+
+    def main(argv=None) -> int:
+        return run_service("heartbeat", setup, argv)
+
+where ``setup(ctx)`` declares the service's publishers, subscriptions and rpcs on ``ctx.bus`` and
+returns an optional ``tick(ctx)`` callable that the loop calls every ``ctx.period_s``.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import signal
+import threading
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+
+from schemas.base import Health, Ping, Pong
+from schemas.keys import health_route, ping_route
+from services.runtime.bus import Bus, BusUnavailable
+from services.runtime.config import BusConfig, ConfigError
+from services.runtime.log import setup_logging
+
+
+@dataclass
+class ServiceContext:
+    """What a service's setup gets: its bus, its environment, a stop event and a logger."""
+
+    bus: Bus
+    env: Mapping[str, str]
+    stop: threading.Event
+    log: logging.Logger
+    started: float = field(default_factory=time.monotonic)
+    period_s: float = 1.0
+    status: str = "ok"
+
+    @property
+    def uptime_s(self) -> float:
+        return time.monotonic() - self.started
+
+
+Tick = Callable[[ServiceContext], None]
+Setup = Callable[[ServiceContext], Tick | None]
+
+HEALTH_PERIOD_S = 1.0
+
+
+def run_service(name: str, setup: Setup, env: Mapping[str, str] | None = None) -> int:
+    """Run service ``name`` until SIGINT/SIGTERM. Returns the process exit code.
+
+    Exit codes: 0 clean stop, 2 bad configuration, 3 router unreachable.
+    """
+    env = dict(os.environ if env is None else env)
+    try:
+        cfg = BusConfig.from_env(name, env)
+    except ConfigError as exc:
+        setup_logging(name).error("bad configuration: %s", exc)
+        return 2
+    log = setup_logging(name, cfg.log_level)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    try:
+        bus = Bus.open(cfg)
+    except BusUnavailable as exc:
+        log.error("%s", exc)
+        return 3
+    with bus:
+        ctx = ServiceContext(bus=bus, env=env, stop=stop, log=log)
+        bus.serve(ping_route(name), lambda req: _pong(ctx, req))
+        try:
+            tick = setup(ctx)
+        except ConfigError as exc:
+            log.error("bad configuration: %s", exc)
+            return 2
+        health = bus.publisher(health_route(name))
+        bus.declare_alive()
+        log.info("up: endpoint=%s root=%s pid=%d", cfg.endpoint, cfg.root, os.getpid())
+        next_health = 0.0
+        while not stop.is_set():
+            now = time.monotonic()
+            if now >= next_health:
+                health.put(Health(service=name, status=ctx.status, pid=os.getpid(),  # type: ignore[arg-type]
+                                  uptime_s=round(ctx.uptime_s, 3)))
+                next_health = now + HEALTH_PERIOD_S
+            if tick is not None:
+                tick(ctx)
+            stop.wait(min(ctx.period_s, max(next_health - time.monotonic(), 0.0)))
+        log.info("stopping")
+    return 0
+
+
+def _pong(ctx: ServiceContext, req: Ping) -> Pong:
+    return Pong(service=ctx.bus.service, payload=req.payload, uptime_s=round(ctx.uptime_s, 3))
