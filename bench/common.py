@@ -1,0 +1,52 @@
+"""Conventions every benchmark follows: ``--seeds A-B`` (inclusive), JSON with a top-level
+``summary``, and a Markdown table on stdout."""
+
+from __future__ import annotations
+
+import json
+import math
+import pathlib
+import time
+from collections.abc import Sequence
+from typing import Any
+
+
+def parse_seeds(spec: str) -> list[int]:
+    """``"3-7"`` -> [3, 4, 5, 6, 7]; ``"5"`` -> [5]. Raises ValueError naming the bad spec."""
+    a, sep, b = spec.partition("-")
+    try:
+        lo, hi = int(a), int(b) if sep else int(a)
+    except ValueError:
+        raise ValueError(f"--seeds {spec!r} is not a range like 1-30") from None
+    if hi < lo:
+        raise ValueError(f"--seeds {spec!r}: the end is before the start")
+    return list(range(lo, hi + 1))
+
+
+def percentile(xs: Sequence[float], q: float) -> float:
+    """The q-th percentile (0..100) by linear interpolation; NaN for an empty sequence."""
+    if not xs:
+        return math.nan
+    s = sorted(xs)
+    k = (len(s) - 1) * q / 100
+    f = math.floor(k)
+    c = min(f + 1, len(s) - 1)
+    return s[f] + (s[c] - s[f]) * (k - f)
+
+
+def markdown_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def write_report(out: pathlib.Path, *, summary: dict[str, Any], header: Sequence[str], rows: Sequence[Sequence[Any]],
+                 title: str, **extra: Any) -> str:
+    """Write ``{"summary": ..., **extra}`` to ``out`` and print (and return) the Markdown table."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    doc = {"summary": summary, "written_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"), **extra}
+    out.write_text(json.dumps(doc, indent=2, default=float) + "\n")
+    table = f"### {title}\n\n" + markdown_table(header, rows)
+    print(table)
+    print(f"\n(wrote {out})")
+    return table
