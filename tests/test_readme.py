@@ -1,0 +1,63 @@
+"""Every command the README shows is run here, against a system started from compose.yaml."""
+
+from __future__ import annotations
+
+import json
+import pathlib
+import re
+import shlex
+import subprocess
+import sys
+import time
+
+import pytest
+
+from services.launcher import COMPOSE, Launcher
+from tests.conftest import free_port
+
+README = pathlib.Path(__file__).resolve().parent.parent / "README.md"
+
+
+def readme_lines(prefix: str) -> list[str]:
+    """Lines inside ```bash blocks that start with ``prefix``."""
+    blocks = re.findall(r"```bash\n(.*?)```", README.read_text(), flags=re.S)
+    return [ln.strip() for b in blocks for ln in b.splitlines() if ln.strip().startswith(prefix)]
+
+
+def test_readme_names_the_two_commands() -> None:
+    lines = readme_lines("make ")
+    assert [ln.split()[1] for ln in lines] == ["demo", "test"]
+    assert (README.parent / ".ci" / "run").read_text().strip().endswith("make test")
+
+
+@pytest.mark.skipif(not readme_lines("zenoh "), reason="README shows no zenoh lines")
+def test_readme_zenoh_cli_lines_work(tmp_path: pathlib.Path) -> None:
+    port = free_port()
+    lines = [ln.replace("7447", str(port)) for ln in readme_lines("zenoh ")]
+    assert len(lines) == 5
+    with Launcher(COMPOSE, port=port, only=["heartbeat"], echo=False, data_dir=tmp_path) as up:
+        up.wait_all_healthy()
+        out: list[str] = []
+        for ln in lines:
+            argv = shlex.split(ln)
+            if "subscribe" in argv:
+                p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                time.sleep(3.0)  # the heartbeat beats at 1 Hz
+                p.terminate()
+                stdout, _ = p.communicate(timeout=10)
+                out.append(stdout)
+                continue
+            r = subprocess.run(argv, capture_output=True, text=True, timeout=30)
+            assert r.returncode == 0, f"{ln}\n{r.stderr}"
+            out.append(r.stdout)
+        echo, ping, _put, alive, sub = out
+        assert json.loads(echo.strip())["text"] == "hi hi hi "
+        assert [json.loads(x)["service"] for x in ping.strip().splitlines()] == ["heartbeat"]
+        assert "lab/heartbeat/alive" in alive
+        assert '"seq"' in sub
+        ps = subprocess.run([sys.executable, "-m", "services", "--port", str(port), "ps"], capture_output=True,
+                            text=True, timeout=30)
+        assert ps.stdout.split() == ["heartbeat"]
+        bad = subprocess.run(lines[0].replace('{"text": "hi ", "repeat": 3}', '{"text": 5}').split(" -v ")[0].split()
+                             + ["-v", '{"text": 5}', "--decoder", "json"], capture_output=True, text=True, timeout=30)
+        assert '"code":"validation"' in bad.stderr and '"field":"text"' in bad.stderr
