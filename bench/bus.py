@@ -21,6 +21,7 @@ import statistics
 import subprocess
 import sys
 import time
+from typing import Any
 
 import zenoh
 
@@ -119,7 +120,7 @@ def main(argv: list[str] | None = None) -> int:
         args.rpc_calls, counts = 50, [200, 5]
     if len(counts) != len(sizes):
         ap.error("--messages needs one count per --sizes entry")
-    runs = []
+    runs: list[dict[str, Any]] = []
     for seed in parse_seeds(args.seeds):
         router = start_router(free_port())
         server = spawn_service("services.heartbeat", router, env={"AUTOCHEM_HEARTBEAT_HZ": "1"})
@@ -139,7 +140,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"seed {seed}: rpc p50 {rpc['p50_ms']:.3f} ms, " +
               ", ".join(f"{p['size_b']} B {p['msg_per_s']:.0f} msg/s" for p in pubs), file=sys.stderr)
 
-    summary: dict[str, object] = {
+    summary: dict[str, float] = {
         "rpc_p50_ms": statistics.median(r["rpc"]["p50_ms"] for r in runs),
         "rpc_p99_ms": max(r["rpc"]["p99_ms"] for r in runs),
         "rpc_failures": sum(r["rpc"]["failures"] for r in runs),
@@ -153,7 +154,7 @@ def main(argv: list[str] | None = None) -> int:
         summary[f"publish_{label.replace(' ', '')}_lost"] = sum(r["publish"][i]["lost"] for r in runs)
     rows = [["rpc round trip (client → router → service → back)", f"p50 {summary['rpc_p50_ms']:.3f} ms",
              f"p99 {summary['rpc_p99_ms']:.3f} ms", f"{summary['rpc_failures']} failed"]]
-    for i, sz in enumerate(sizes):
+    for sz in sizes:
         lab = f"{sz // 1024}KB" if sz < 1 << 20 else f"{sz // (1 << 20)}MB"
         rows.append([f"publish {lab}, BLOCK, counted in a 2nd process",
                      f"{summary[f'publish_{lab}_msg_per_s']:.0f} msg/s",

@@ -1,7 +1,108 @@
-"""Messages and routes of the executive service. See schemas/keys.py for the key layout."""
+"""Messages and routes of the executive: one instruction in, progress events, a final report out.
+
+``executive/rpc/run`` follows the action pattern: it replies ``RunAccepted`` at once with a run id;
+``RunProgress`` events follow on ``executive/event/progress`` and one ``RunReport`` on
+``executive/event/report`` (also fetchable with ``executive/rpc/report``). Step numbers count
+from 1, as in the validator's messages; 0 means the run as a whole (generate, validate).
+"""
 
 from __future__ import annotations
 
-from schemas.keys import Route
+from typing import Literal
 
-ROUTES: tuple[Route, ...] = ()
+import msgspec
+
+from schemas.base import Error, Header, Message
+from schemas.keys import Route
+from schemas.llm import Rearrangement, ReasonReply
+
+Phase = Literal[
+    "generate", "validate", "reason", "tool_change", "rearrange", "ground", "plan", "execute", "finish"
+]
+RunStatus = Literal["running", "succeeded", "failed", "cancelled"]
+
+
+class RunRequest(Message, frozen=True, kw_only=True):
+    """Request of ``executive/rpc/run``: the instruction, as the chemist typed it."""
+
+    text: str
+
+
+class RunAccepted(Message, frozen=True, kw_only=True):
+    """Reply of ``executive/rpc/run``: the run has started; watch ``event/progress`` for ``run_id``."""
+
+    run_id: str
+
+
+class RunProgress(Message, frozen=True, kw_only=True):
+    """One phase of one step has started (or, for ``finish``, the run has ended)."""
+
+    header: Header = Header()
+    run_id: str
+    step: int
+    operator: str = ""
+    phase: Phase
+    elapsed_s: float
+    detail: str = ""
+
+
+class PourOutcome(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """What the pouring skill reported: target, poured mass and spill in g."""
+
+    target_g: float
+    poured_g: float
+    error_g: float
+    spill_g: float
+
+
+class StepReport(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """What happened in one procedure. ``planning_time_s`` sums every planning call of the step
+    (rearrangements included); ``plan_attempts`` counts them."""
+
+    index: int
+    operator: str
+    status: Literal["succeeded", "failed", "cancelled", "not_started"]
+    decision: ReasonReply | None = None
+    tool_changes: tuple[str, ...] = ()
+    rearrangements: tuple[Rearrangement, ...] = ()
+    planning_time_s: float = 0.0
+    plan_attempts: int = 0
+    pour: PourOutcome | None = None
+    error: Error | None = None
+
+
+class RunReport(Message, frozen=True, kw_only=True):
+    """The whole run: the XDL, every decision, tool change, rearrangement, planning time and pour,
+    and, where it failed, which step failed and why (``error.step``, ``failed_step``)."""
+
+    header: Header = Header()
+    run_id: str
+    text: str
+    status: RunStatus
+    xdl: str = ""
+    steps: tuple[StepReport, ...] = ()
+    failed_step: int | None = None
+    error: Error | None = None
+    elapsed_s: float = 0.0
+    moved: bool = False
+
+
+class RunRef(Message, frozen=True, kw_only=True):
+    """Names a run, for ``cancel`` and ``report``."""
+
+    run_id: str
+
+
+class CancelReply(Message, frozen=True, kw_only=True):
+    run_id: str
+    cancelled: bool
+    detail: str = ""
+
+
+RUN = Route("executive", "rpc", "run", RunRequest, RunAccepted, doc="start a workflow from one sentence")
+CANCEL = Route("executive", "rpc", "cancel", RunRef, CancelReply, doc="cancel a run; the arm stops")
+REPORT = Route("executive", "rpc", "report", RunRef, RunReport, doc="the report of a run (so far)")
+PROGRESS = Route("executive", "event", "progress", RunProgress, doc="phase started, per step")
+FINAL = Route("executive", "event", "report", RunReport, doc="one per run, when it ends")
+
+ROUTES: tuple[Route, ...] = (RUN, CANCEL, REPORT, PROGRESS, FINAL)

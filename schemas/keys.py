@@ -9,6 +9,7 @@ write a key string of their own.
 
 from __future__ import annotations
 
+import builtins
 from dataclasses import dataclass
 from typing import Literal
 
@@ -36,8 +37,8 @@ class Route:
     service: str
     kind: RouteKind
     name: str
-    type: type[Message]
-    reply: type[Message] | None = None
+    type: builtins.type[Message]
+    reply: builtins.type[Message] | None = None
     doc: str = ""
     # lossy routes (camera frames, high-rate telemetry that is superseded at once) use Zenoh's
     # DROP congestion control; everything else blocks rather than lose a message.

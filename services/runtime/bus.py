@@ -265,7 +265,8 @@ class Bus:
                 self._start_rpc()
 
     def _start_rpc(self) -> None:
-        self._rpc_queue = q = queue.SimpleQueue()
+        q: queue.SimpleQueue[Any] = queue.SimpleQueue()
+        self._rpc_queue = q
         for i in range(self._n_rpc_workers):  # all rpc workers drain one queue
             self._workers.append(_Worker(f"{self.service}:rpc{i}", self._answer, q))
         self._decls.append(
@@ -342,7 +343,7 @@ class Bus:
                     return codec.decode(r.ok.payload.to_bytes(), str(r.ok.encoding))
                 except DecodeFailure as f:
                     raise RpcError(f.error) from None
-            err = decode_error(r.err.payload.to_bytes(), key)
+            err = decode_error(r.err.payload.to_bytes() if r.err is not None else b"", key)
             if err.code == "timeout":
                 err = Error(code="timeout", request_id=rid, message=f"{key}: {route.service} did not answer "
                             f"within {timeout_s:g} s")

@@ -104,5 +104,7 @@ def decode_error(payload: bytes, key: str) -> Error:
         return _error_decoder.decode(payload)
     except msgspec.DecodeError:
         text = payload.decode("utf-8", "replace").strip()
-        code = "timeout" if text.lower() == "timeout" else "internal"
-        return Error(code=code, message=f"{key}: {text or 'error reply without a payload'}")
+        message = f"{key}: {text or 'error reply without a payload'}"
+        if text.lower() == "timeout":
+            return Error(code="timeout", message=message)
+        return Error(code="internal", message=message)

@@ -1,0 +1,279 @@
+"""The paper's Algorithm 1: generate, validate, then for every procedure reason, rearrange, change
+tool, ground, plan and execute — halting with a diagnostic, before anything moves, on a bad
+instruction, and after the failed step on an unrecoverable failure.
+
+Per procedure P_i with successor P_{i+1}:
+  1. ground the World State (the reasoner needs the obstacle layout);
+  2. (T_m, b_r, T_a, G*) = reason(P_i, P_{i+1}, layout);
+  3. if b_r: change to T_a; for each obstacle: ground, plan Pick-MoveHolding-Place to G*, execute;
+  4. change to T_m; ground again; plan P_i (up to PLAN_ATTEMPTS tries); execute through skills;
+  5. the device part of P_i (pour on the scale is inside execute; stir, heat, add, clean after).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from models import load_layout
+from schemas.base import Error
+from schemas.executive import PourOutcome, RunProgress, RunReport, StepReport
+from schemas.llm import (
+    Add,
+    CleanVessel,
+    HeatChill,
+    Move,
+    PlacedObject,
+    Rearrangement,
+    ReasonReply,
+    ReasonRequest,
+    Step,
+    Stir,
+    Transfer,
+)
+from schemas.perception import WorldState
+from schemas.planner import Goal, MoveGoal, PlanReply, StirGoal, TransferGoal
+from services.executive.ports import Lab, Language, Perception, Planner, PortError, Skills
+
+PLAN_ATTEMPTS = 3
+STIR_BAR = "stir_bar"
+
+
+class Cancelled(Exception):
+    pass
+
+
+def step_objects(step: Step) -> tuple[str, ...]:
+    """The objects a procedure manipulates (its targets: grounded without inflation)."""
+    match step:
+        case Transfer(from_vessel=a, to_vessel=b):
+            return (a, b)
+        case Move(object=o):
+            return (o,)
+        case Add(vessel=v) | Stir(vessel=v) | HeatChill(vessel=v) | CleanVessel(vessel=v):
+            return (v,)
+    raise TypeError(f"not a step: {step!r}")
+
+
+def station_cell(place: str) -> str:
+    """A Move's place as a grid cell: G1..G12 as is, a station as the cell it stands in."""
+    equipment = load_layout().equipment
+    return equipment[place].cell if place in equipment else place
+
+
+def goal_for(step: Step, world: WorldState) -> Goal | None:
+    """The planner goal of a procedure, or None when it needs no arm motion."""
+    match step:
+        case Transfer(from_vessel=a, to_vessel=b):
+            return TransferGoal(from_vessel=a, to_vessel=b)
+        case Move(object=o, place=p):
+            return MoveGoal(object_id=o, cell=station_cell(p))
+        case Stir(vessel=v, time_s=t, stir_speed_rpm=rpm):
+            return StirGoal(vessel=v, stir_bar=STIR_BAR, rpm=rpm, duration_s=t)
+        case HeatChill(vessel=v):
+            return _onto(v, "stirrer", world)
+        case Add(vessel=v):
+            return _onto(v, "scale", world)  # dispensing is closed-loop on the scale
+    return None
+
+
+def _onto(vessel: str, station: str, world: WorldState) -> Goal | None:
+    """Carry ``vessel`` onto ``station`` unless it already stands there."""
+    cell = station_cell(station)
+    on = {o.id: o.cell for o in world.objects}.get(vessel)
+    return None if on == cell else MoveGoal(object_id=vessel, cell=cell)
+
+
+def layout_of(world: WorldState) -> tuple[PlacedObject, ...]:
+    """The obstacle layout the reasoner reads: every object that stands in a grid cell."""
+    return tuple(
+        PlacedObject(id=o.id, kind=o.kind, cell=o.cell, position_m=(o.pose.position_m[0], o.pose.position_m[1]))
+        for o in world.objects if o.cell is not None
+    )
+
+
+@dataclass
+class _StepLog:
+    index: int
+    operator: str
+    decision: ReasonReply | None = None
+    tool_changes: list[str] = field(default_factory=list)
+    rearrangements: list[Rearrangement] = field(default_factory=list)
+    planning_time_s: float = 0.0
+    plan_attempts: int = 0
+    pour: PourOutcome | None = None
+
+    def report(self, status: str, error: Error | None = None) -> StepReport:
+        return StepReport(index=self.index, operator=self.operator, status=status,  # type: ignore[arg-type]
+                          decision=self.decision, tool_changes=tuple(self.tool_changes),
+                          rearrangements=tuple(self.rearrangements), planning_time_s=round(self.planning_time_s, 4),
+                          plan_attempts=self.plan_attempts, pour=self.pour, error=error)
+
+
+class Workflow:
+    """One run. ``progress`` receives every phase as it starts; ``cancel`` stops the run between
+    phases (and the service shell also calls ``skills.stop()`` to stop a motion in flight)."""
+
+    def __init__(self, run_id: str, *, language: Language, perception: Perception, planner: Planner,
+                 skills: Skills, lab: Lab, progress: Callable[[RunProgress], None],
+                 cancel: threading.Event | None = None, clock: Callable[[], float] = time.monotonic) -> None:
+        self.run_id = run_id
+        self.language, self.perception, self.planner, self.skills, self.lab = language, perception, planner, skills, lab
+        self._progress = progress
+        self.cancel = cancel or threading.Event()
+        self._clock = clock
+        self._t0 = clock()
+        self.moved = False
+        self.seed = 0
+
+    def _phase(self, step: int, operator: str, phase: str, detail: str = "") -> None:
+        if self.cancel.is_set():
+            raise Cancelled
+        self._progress(RunProgress(run_id=self.run_id, step=step, operator=operator, phase=phase,  # type: ignore[arg-type]
+                                   elapsed_s=round(self._clock() - self._t0, 4), detail=detail))
+
+    def run(self, text: str) -> RunReport:
+        """Run the instruction to the end. Never raises for a service failure: the report says it."""
+        xdl = ""
+        logs: list[_StepLog] = []
+        steps: tuple[Step, ...] = ()
+        try:
+            self._phase(0, "", "generate", text)
+            inventory = self.lab.inventory()
+            gen = self.language.generate(text, inventory)
+            if gen.protocol is None:
+                err = gen.error or Error(code="invalid_request", message="the generator produced no protocol")
+                return self._end("failed", text, xdl, logs, steps, err)
+            xdl, steps = gen.protocol.xdl, gen.protocol.steps
+            self._phase(0, "", "validate", f"{len(steps)} steps")
+            check = self.language.validate(xdl, inventory)
+            if not check.ok:
+                first = check.issues[0]
+                err = Error(code="infeasible" if first.layer == "feasibility" else
+                            "unknown_object" if first.layer == "existence" else "invalid_request",
+                            message=first.message, step=first.step, object_id=first.object_id,
+                            field=first.attribute, service="llm")
+                return self._end("failed", text, xdl, logs, steps, err)
+            for i, step in enumerate(steps, start=1):
+                log = _StepLog(i, type(step).__name__)
+                logs.append(log)
+                try:
+                    self._procedure(i, step, steps[i] if i < len(steps) else None, log)
+                except PortError as exc:
+                    e = exc.error
+                    err = Error(code=e.code, message=f"step {i} ({log.operator}): {e.message}", field=e.field,
+                                object_id=e.object_id, step=i, service=e.service, request_id=e.request_id)
+                    return self._end("failed", text, xdl, logs, steps, err)
+        except Cancelled:
+            self.skills.stop()
+            return self._end("cancelled", text, xdl, logs, steps,
+                             Error(code="cancelled", message="the run was cancelled; the arm is stopped"))
+        except PortError as exc:  # generate / validate / inventory failed
+            return self._end("failed", text, xdl, logs, steps, exc.error)
+        return self._end("succeeded", text, xdl, logs, steps, None)
+
+    def _procedure(self, i: int, step: Step, nxt: Step | None, log: _StepLog) -> None:
+        op = log.operator
+        targets = step_objects(step)
+        self._phase(i, op, "ground", "before reasoning")
+        world = self._ground(targets)
+        self._phase(i, op, "reason")
+        decision = self.language.reason(ReasonRequest(current=step, next=nxt, objects=layout_of(world)))
+        log.decision = decision
+        if decision.rearrange and decision.rearrangements:
+            for r in decision.rearrangements:
+                self._tool(i, op, r.tool, log)
+                self._phase(i, op, "ground", f"before moving {r.object_id}")
+                world = self._ground((r.object_id,))
+                self._phase(i, op, "rearrange", f"{r.object_id} -> {r.target_cell} ({r.category})")
+                plan = self._plan(i, op, world, MoveGoal(object_id=r.object_id, cell=r.target_cell), r.tool, log)
+                self._execute(i, op, plan, None, None)
+                log.rearrangements.append(r)
+        if decision.main_tool is not None:
+            self._tool(i, op, decision.main_tool, log)
+        self._phase(i, op, "ground", "before planning")
+        world = self._ground(targets)
+        goal = goal_for(step, world)
+        if goal is not None:
+            if decision.main_tool is None:
+                raise PortError(Error(code="internal", message=f"{op} needs motion but the reasoner chose no tool"))
+            plan = self._plan(i, op, world, goal, decision.main_tool, log)
+            pour_g = pour_into = None
+            if isinstance(step, Transfer):
+                reagent = {it.id: it.reagent for it in self.lab.inventory()}.get(step.from_vessel)
+                pour_g = step.volume_ml * self.lab.density_g_per_ml(reagent)
+                pour_into = step.to_vessel
+            log.pour = self._execute(i, op, plan, pour_g, pour_into)
+        match step:
+            case Add(vessel=v, reagent=reagent, volume_ml=ml):
+                self._phase(i, op, "execute", f"dispense {ml:g} mL of {reagent} into {v}")
+                self.skills.add(v, reagent, ml)
+            case Stir(vessel=v, time_s=t, stir_speed_rpm=rpm):
+                self._phase(i, op, "execute", f"stir {v} at {rpm:g} rpm for {t:g} s")
+                self.skills.stir(v, rpm, t)
+            case HeatChill(vessel=v, temp_c=c, time_s=t):
+                self._phase(i, op, "execute", f"hold {v} at {c:g} °C for {t:g} s")
+                self.skills.heat(v, c, t)
+            case CleanVessel(vessel=v):
+                self._phase(i, op, "execute", f"clean {v}")
+                self.skills.clean(v)
+
+    def _ground(self, targets: tuple[str, ...]) -> WorldState:
+        world = self.perception.ground(targets, targets, self.skills.mounted_tool())
+        if world.errors:
+            raise PortError(world.errors[0])
+        return world
+
+    def _tool(self, i: int, op: str, tool: str, log: _StepLog) -> None:
+        if self.skills.mounted_tool() == tool:
+            return
+        self._phase(i, op, "tool_change", tool)
+        self.moved = True
+        self.skills.change_tool(tool)
+        log.tool_changes.append(tool)
+
+    def _plan(self, i: int, op: str, world: WorldState, goal: Goal, tool: str, log: _StepLog) -> PlanReply:
+        last: PortError | None = None
+        for attempt in range(1, PLAN_ATTEMPTS + 1):
+            self._phase(i, op, "plan", f"{type(goal).__name__} with {tool}, attempt {attempt}")
+            self.seed += 1
+            t0 = self._clock()
+            try:
+                plan = self.planner.plan(world, goal, tool, self.skills.joints(), self.seed)
+            except PortError as exc:
+                last = exc
+                continue
+            finally:
+                log.planning_time_s += self._clock() - t0
+                log.plan_attempts += 1
+            return plan
+        assert last is not None
+        raise PortError(Error(code="planning_failed", message=f"no plan after {PLAN_ATTEMPTS} attempts: "
+                              f"{last.error.message}", service=last.error.service or "planner"))
+
+    def _execute(self, i: int, op: str, plan: PlanReply, pour_g: float | None, into: str | None
+                 ) -> PourOutcome | None:
+        labels = "-".join(s.operator for s in plan.segments)
+        self._phase(i, op, "execute", labels)
+        self.moved = True
+        return self.skills.execute(plan, pour_target_g=pour_g, pour_into=into)
+
+    def _end(self, status: str, text: str, xdl: str, logs: list[_StepLog], steps: tuple[Step, ...],
+             error: Error | None) -> RunReport:
+        reports = []
+        failed_step = error.step if error is not None and error.step else None
+        for log in logs:
+            st = "succeeded"
+            if log is logs[-1] and status != "succeeded":
+                st = "cancelled" if status == "cancelled" else "failed"
+            reports.append(log.report(st, error if st == "failed" else None))
+        for j in range(len(logs) + 1, len(steps) + 1):
+            reports.append(StepReport(index=j, operator=type(steps[j - 1]).__name__, status="not_started"))
+        report = RunReport(run_id=self.run_id, text=text, status=status, xdl=xdl, steps=tuple(reports),  # type: ignore[arg-type]
+                           failed_step=failed_step, error=error, elapsed_s=round(self._clock() - self._t0, 4),
+                           moved=self.moved)
+        self._progress(RunProgress(run_id=self.run_id, step=failed_step or 0, phase="finish",
+                                   elapsed_s=report.elapsed_s, detail=status))
+        return report

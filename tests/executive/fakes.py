@@ -1,0 +1,148 @@
+"""In-memory stand-ins for the executive's ports: they record every call and fail on request."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from schemas.base import Error, Pose
+from schemas.executive import PourOutcome
+from schemas.llm import (
+    GenerateReply,
+    InventoryItem,
+    Rearrangement,
+    ReasonReply,
+    ReasonRequest,
+    Step,
+    ValidateReply,
+    ValidationIssue,
+    XdlProtocol,
+)
+from schemas.perception import ObjectState, Primitive, WorldState
+from schemas.planner import Goal, PlanReply, PlanStats, Segment, TrajectoryPoint
+from services.executive.ports import Joints, PortError
+
+Q0: Joints = (0.0, -1.0, 1.0, 0.0, 1.5, 0.0)
+
+
+@dataclass
+class FakeLanguage:
+    steps: tuple[Step, ...]
+    issues: tuple[ValidationIssue, ...] = ()
+    decisions: dict[str, ReasonReply] = field(default_factory=dict)
+    calls: list[str] = field(default_factory=list)
+
+    def generate(self, text: str, inventory: tuple[InventoryItem, ...]) -> GenerateReply:
+        self.calls.append("generate")
+        return GenerateReply(protocol=XdlProtocol(xdl="<XDL/>", steps=self.steps), backend="fake", rounds=1)
+
+    def validate(self, xdl: str, inventory: tuple[InventoryItem, ...]) -> ValidateReply:
+        self.calls.append("validate")
+        return ValidateReply(ok=not self.issues, issues=self.issues)
+
+    def reason(self, request: ReasonRequest) -> ReasonReply:
+        op = type(request.current).__name__
+        self.calls.append(f"reason {op}")
+        default = {"Transfer": "two_finger", "Move": "three_finger", "Stir": "three_finger",
+                   "HeatChill": "three_finger"}.get(op)
+        return self.decisions.get(op, ReasonReply(main_tool=default, rearrange=False))  # type: ignore[arg-type]
+
+
+@dataclass
+class FakePerception:
+    cells: dict[str, str]
+    unseen: set[str] = field(default_factory=set)
+    calls: list[tuple[str, ...]] = field(default_factory=list)
+
+    def ground(self, targets: tuple[str, ...], required: tuple[str, ...], mounted_tool: str | None) -> WorldState:
+        self.calls.append(targets)
+        objects = tuple(
+            ObjectState(id=o, kind=o.rsplit("_", 1)[0], pose=Pose(position_m=(0.4, 0.0, 0.05)),
+                        primitive=Primitive(kind="cylinder", radius_m=0.03, height_m=0.1), inflate_m=0.0,
+                        is_target=o in targets, cell=c, source="fused", cameras=("cam1", "cam2"), seen_ns=0)
+            for o, c in self.cells.items() if o not in self.unseen)
+        errors = tuple(Error(code="unavailable", object_id=o, message=f"{o} is not seen by either camera")
+                       for o in required if o in self.unseen)
+        return WorldState(objects=objects, equipment=(), mounted_tool=mounted_tool,
+                          grid={c: o for o, c in self.cells.items()}, errors=errors)
+
+
+@dataclass
+class FakePlanner:
+    fail_first: int = 0
+    goals: list[tuple[str, str]] = field(default_factory=list)
+
+    def plan(self, world: WorldState, goal: Goal, tool: str, q_start: Joints, seed: int) -> PlanReply:
+        self.goals.append((type(goal).__name__, tool))
+        if self.fail_first > 0:
+            self.fail_first -= 1
+            raise PortError(Error(code="planning_failed", service="planner",
+                                  message="no particle satisfied upright (J_up) at the carry waypoints"))
+        ops = ["MoveFree", "SidePick", "MoveHolding", "Pour", "MoveHolding", "Place"] if type(
+            goal).__name__ == "TransferGoal" else ["MoveFree", "Pick", "MoveHolding", "Place"]
+        pts = tuple(TrajectoryPoint(t_s=0.1 * k, q_rad=q_start) for k in range(len(ops) + 1))
+        segs = tuple(Segment(operator=o, start=k, end=k + 1) for k, o in enumerate(ops))  # type: ignore[arg-type]
+        return PlanReply(points=pts, segments=segs, stats=PlanStats(attempts=1, planning_time_s=0.01, particles=8,
+                                                                    steps=10, satisfied_particles=8, max_tilt_deg=1.0))
+
+
+@dataclass
+class FakeSkills:
+    tool: str | None = None
+    calls: list[str] = field(default_factory=list)
+    fail_on: str = ""
+    on_execute: object = None
+
+    def mounted_tool(self) -> str | None:
+        return self.tool
+
+    def joints(self) -> Joints:
+        return Q0
+
+    def _do(self, what: str) -> None:
+        self.calls.append(what)
+        if self.fail_on and what.startswith(self.fail_on):
+            raise PortError(Error(code="execution_failed", service="skills", message=f"{what}: tracking error"))
+
+    def change_tool(self, tool: str) -> None:
+        self._do(f"tool {tool}")
+        self.tool = tool
+
+    def execute(self, plan: PlanReply, *, pour_target_g: float | None, pour_into: str | None) -> PourOutcome | None:
+        self._do("execute " + "-".join(s.operator for s in plan.segments))
+        if callable(self.on_execute):
+            self.on_execute()
+        if pour_target_g is None:
+            return None
+        return PourOutcome(target_g=pour_target_g, poured_g=pour_target_g - 0.05, error_g=-0.05, spill_g=0.0)
+
+    def add(self, vessel: str, reagent: str, volume_ml: float) -> None:
+        self._do(f"add {vessel}")
+
+    def stir(self, vessel: str, rpm: float, time_s: float) -> None:
+        self._do(f"stir {vessel} {rpm:g} {time_s:g}")
+
+    def heat(self, vessel: str, temp_c: float, time_s: float) -> None:
+        self._do(f"heat {vessel} {temp_c:g}")
+
+    def clean(self, vessel: str) -> None:
+        self._do(f"clean {vessel}")
+
+    def stop(self) -> None:
+        self.calls.append("stop")
+
+
+@dataclass
+class FakeLab:
+    items: tuple[InventoryItem, ...]
+    densities: dict[str, float] = field(default_factory=lambda: {"water": 1.0, "ethanol": 0.789})
+
+    def inventory(self) -> tuple[InventoryItem, ...]:
+        return self.items
+
+    def density_g_per_ml(self, reagent: str | None) -> float:
+        return self.densities.get(reagent or "water", 1.0)
+
+
+def rearrange(obj: str, tool: str, cell: str) -> Rearrangement:
+    return Rearrangement(object_id=obj, tool=tool, target_cell=cell, category="edge",  # type: ignore[arg-type]
+                         reason=f"{obj} blocks the approach")

@@ -1,0 +1,124 @@
+"""Algorithm 1, driven through fakes: order of phases, tools, rearrangement, retries, halts, cancel."""
+
+from __future__ import annotations
+
+import threading
+
+import pytest
+
+from schemas.executive import RunProgress
+from schemas.llm import InventoryItem, Move, ReasonReply, Stir, Transfer, ValidationIssue
+from services.executive.workflow import PLAN_ATTEMPTS, Workflow, goal_for, station_cell
+from tests.executive.fakes import FakeLab, FakeLanguage, FakePerception, FakePlanner, FakeSkills, rearrange
+
+CELLS = {"bottle_A": "G2", "beaker_A": "G6", "flask_B": "G7", "box_A": "G3"}
+INVENTORY = (InventoryItem(id="beaker_A", kind="beaker", volume_ml=50.0, reagent="ethanol"),
+             InventoryItem(id="flask_B", kind="flask"), InventoryItem(id="bottle_A", kind="bottle"))
+SENTENCE = (Move(object="bottle_A", place="G4"), Transfer(from_vessel="beaker_A", to_vessel="flask_B", volume_ml=10.0),
+            Stir(vessel="flask_B", time_s=10.0))
+
+
+def make(steps, **kw):  # type: ignore[no-untyped-def]
+    events: list[RunProgress] = []
+    parts = dict(language=FakeLanguage(steps, **kw.pop("language", {})), perception=FakePerception(dict(CELLS)),
+                 planner=FakePlanner(), skills=FakeSkills(), lab=FakeLab(INVENTORY))
+    parts.update(kw)
+    wf = Workflow("run1", progress=events.append, **parts)  # type: ignore[arg-type]
+    return wf, parts, events
+
+
+def test_three_step_sentence_follows_algorithm_1() -> None:
+    wf, p, events = make(SENTENCE)
+    report = wf.run("move the bottle to G4, then transfer 10 mL from beaker_A to flask_B, then stir it for 10 s")
+    assert report.status == "succeeded" and report.failed_step is None and report.moved
+    assert p["skills"].calls == [
+        "tool three_finger", "execute MoveFree-Pick-MoveHolding-Place",
+        "tool two_finger", "execute MoveFree-SidePick-MoveHolding-Pour-MoveHolding-Place",
+        "tool three_finger", "execute MoveFree-Pick-MoveHolding-Place", "stir flask_B 250 10"]
+    assert p["planner"].goals == [("MoveGoal", "three_finger"), ("TransferGoal", "two_finger"),
+                                  ("StirGoal", "three_finger")]
+    assert p["language"].calls == ["generate", "validate", "reason Move", "reason Transfer", "reason Stir"]
+    # ground before reasoning and again before planning, for every step
+    assert p["perception"].calls == [("bottle_A",)] * 2 + [("beaker_A", "flask_B")] * 2 + [("flask_B",)] * 2
+    phases = [(e.step, e.phase) for e in events]
+    assert phases[:2] == [(0, "generate"), (0, "validate")] and phases[-1] == (0, "finish")
+    assert phases[2:8] == [(1, "ground"), (1, "reason"), (1, "tool_change"), (1, "ground"), (1, "plan"),
+                           (1, "execute")]
+    transfer = report.steps[1]
+    assert transfer.pour is not None and transfer.pour.target_g == pytest.approx(10.0 * 0.789)
+    assert transfer.tool_changes == ("two_finger",) and transfer.plan_attempts == 1
+    assert [s.status for s in report.steps] == ["succeeded"] * 3
+    assert all(b.elapsed_s >= a.elapsed_s for a, b in zip(events, events[1:], strict=False))
+
+
+def test_rearrangement_uses_the_auxiliary_tool_first() -> None:
+    decision = ReasonReply(main_tool="two_finger", rearrange=True, aux_tool="suction", target_cell="G12",
+                           rearrangements=(rearrange("box_A", "suction", "G12"),))
+    wf, p, _ = make(SENTENCE[1:2], language={"decisions": {"Transfer": decision}})
+    report = wf.run("transfer 10 mL from beaker_A to flask_B")
+    assert report.status == "succeeded"
+    assert p["skills"].calls[:3] == ["tool suction", "execute MoveFree-Pick-MoveHolding-Place", "tool two_finger"]
+    assert p["planner"].goals == [("MoveGoal", "suction"), ("TransferGoal", "two_finger")]
+    assert report.steps[0].rearrangements[0].target_cell == "G12"
+    assert report.steps[0].tool_changes == ("suction", "two_finger")
+    assert ("box_A",) in p["perception"].calls  # grounded before the rearrangement
+
+
+def test_an_invalid_protocol_stops_before_anything_moves() -> None:
+    issue = ValidationIssue(layer="feasibility", code="empty_vessel", step=2, operator="Stir", object_id="beaker_C",
+                            message="step 2 (Stir): cannot stir empty vessel beaker_C")
+    wf, p, _ = make(SENTENCE, language={"issues": (issue,)})
+    report = wf.run("...")
+    assert report.status == "failed" and not report.moved and p["skills"].calls == []
+    assert report.failed_step == 2 and report.error is not None
+    assert report.error.message == "step 2 (Stir): cannot stir empty vessel beaker_C"
+    assert report.error.object_id == "beaker_C" and report.error.code == "infeasible"
+    assert [s.status for s in report.steps] == ["not_started"] * 3
+
+
+def test_planning_is_retried_then_fails_with_the_planners_diagnostic() -> None:
+    wf, p, _ = make(SENTENCE[1:2], planner=FakePlanner(fail_first=PLAN_ATTEMPTS - 1))
+    assert wf.run("x").steps[0].plan_attempts == PLAN_ATTEMPTS
+    wf, p, _ = make(SENTENCE, planner=FakePlanner(fail_first=99))
+    report = wf.run("x")
+    assert report.status == "failed" and report.failed_step == 1
+    assert report.error is not None and report.error.code == "planning_failed"
+    assert report.error.message.startswith("step 1 (Move): no plan after 3 attempts: no particle satisfied upright")
+    assert [s.status for s in report.steps] == ["failed", "not_started", "not_started"]
+    assert report.steps[0].plan_attempts == 3
+
+
+def test_an_object_neither_camera_sees_halts_the_step_and_names_it() -> None:
+    wf, p, _ = make(SENTENCE, perception=FakePerception(dict(CELLS), unseen={"flask_B"}))
+    report = wf.run("x")
+    assert report.failed_step == 2 and report.error is not None and report.error.object_id == "flask_B"
+    assert "flask_B is not seen" in report.error.message
+    assert not any("two_finger" in c for c in p["skills"].calls)
+
+
+def test_cancel_stops_the_arm_and_reports_cancelled() -> None:
+    cancel = threading.Event()
+    skills = FakeSkills(on_execute=cancel.set)
+    wf, p, _ = make(SENTENCE, skills=skills, cancel=cancel)
+    report = wf.run("x")
+    assert report.status == "cancelled" and skills.calls[-1] == "stop"
+    # the move in flight finished (the fake cannot stop it); the next phase saw the cancel
+    assert [s.status for s in report.steps] == ["succeeded", "cancelled", "not_started"]
+
+
+def test_a_failed_skill_names_the_step() -> None:
+    wf, p, _ = make(SENTENCE, skills=FakeSkills(fail_on="stir"))
+    report = wf.run("x")
+    assert report.failed_step == 3 and report.error is not None and report.error.service == "skills"
+    assert report.error.message.startswith("step 3 (Stir): stir flask_B")
+
+
+def test_goals_and_stations() -> None:
+    assert station_cell("stirrer") == "G8" and station_cell("scale") == "G5" and station_cell("G4") == "G4"
+    _, p, _ = make(())
+    world = p["perception"].ground((), (), None)
+    from schemas.llm import CleanVessel, HeatChill
+
+    assert goal_for(CleanVessel(vessel="flask_B"), world) is None
+    heat = goal_for(HeatChill(vessel="flask_B", temp_c=60, time_s=30), world)
+    assert heat is not None and getattr(heat, "cell", None) == "G8"
