@@ -1,0 +1,66 @@
+"""The llm service's command line. Batch mode, no bus, for evaluation:
+
+    echo '{"text": "stir beaker_A for 20 s", "inventory": [{"id": "beaker_A", "kind": "beaker", "volume_ml": 5}]}' \
+        | python -m services.llm generate --batch
+
+Each input line is ``{"text": ..., "inventory": [{"id": ..., "kind": ..., "volume_ml"?: ..., "reagent"?: ...}]}``;
+each output line is ``{"xdl": ...}`` or ``{"error": ..., "code": ...}``, in input order. A line that does not
+decode gets an ``{"error": ...}`` line naming the problem; the run goes on.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+import msgspec
+
+from schemas.llm import InventoryItem
+from services.llm.generator import BACKENDS, Generator, GeneratorConfig
+
+
+class BatchLine(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """One stdin line of ``generate --batch`` (a command-line format, not a bus message)."""
+
+    text: str
+    inventory: tuple[InventoryItem, ...]
+
+
+def _batch(gen: Generator, lines: Sequence[str] | None = None) -> int:
+    decoder = msgspec.json.Decoder(BatchLine)
+    enc = msgspec.json.Encoder()
+    out = sys.stdout
+    source = lines if lines is not None else sys.stdin
+    for n, line in enumerate(source, start=1):
+        if not line.strip():
+            continue
+        try:
+            req = decoder.decode(line)
+        except msgspec.DecodeError as e:
+            out.write(enc.encode({"error": f"line {n}: {e}", "code": "validation"}).decode() + "\n")
+            continue
+        reply = gen.generate(req.text, req.inventory)
+        if reply.protocol is not None:
+            out.write(enc.encode({"xdl": reply.protocol.xdl}).decode() + "\n")
+        else:
+            assert reply.error is not None
+            out.write(enc.encode({"error": reply.error.message, "code": reply.error.code}).decode() + "\n")
+        out.flush()
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m services.llm")
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    g = sub.add_parser("generate", help="instruction -> validated XDL")
+    g.add_argument("--batch", action="store_true", required=True, help="NDJSON on stdin, NDJSON on stdout")
+    g.add_argument("--backend", default="parser", choices=sorted(BACKENDS))
+    g.add_argument("--max-rounds", type=int, default=3)
+    args = ap.parse_args(argv)
+    gen = Generator(GeneratorConfig(backend=args.backend, max_rounds=args.max_rounds))
+    return _batch(gen)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,78 @@
+"""Text normalisation for the structured parser: number words to digits, quantity spellings to one form.
+
+    normalise("stir it for half a minute at three hundred rpm")
+    # -> "stir it for 30 s at 300 rpm"
+"""
+
+from __future__ import annotations
+
+import re
+
+_SMALL = {
+    "zero": 0, "one": 1, "two": 2, "three": 3, "four": 4, "five": 5, "six": 6, "seven": 7, "eight": 8,
+    "nine": 9, "ten": 10, "eleven": 11, "twelve": 12, "thirteen": 13, "fourteen": 14, "fifteen": 15,
+    "sixteen": 16, "seventeen": 17, "eighteen": 18, "nineteen": 19,
+}
+_TENS = {"twenty": 20, "thirty": 30, "forty": 40, "fifty": 50, "sixty": 60, "seventy": 70, "eighty": 80, "ninety": 90}
+_NUMBER_RUN = re.compile(
+    rf"\b(?:{'|'.join(_TENS)}|{'|'.join(_SMALL)})(?:[\s-]+(?:{'|'.join(_TENS)}|{'|'.join(_SMALL)}|hundred|and))*\b"
+)
+
+_TIME_UNIT = r"(?:seconds?|secs?|minutes?|mins?|hours?|hrs?)"
+_VOL_UNIT = r"(?:milliliters?|millilitres?|mls?|ml|cc|liters?|litres?)"
+
+
+def _words_to_number(run: str) -> str:
+    """"three hundred and twenty five" -> "325"; leaves a trailing "and" in place."""
+    total, current = 0, 0
+    tokens = re.split(r"[\s-]+", run.strip())
+    trailing_and = tokens and tokens[-1] == "and"
+    for tok in tokens:
+        if tok in _SMALL:
+            current += _SMALL[tok]
+        elif tok in _TENS:
+            current += _TENS[tok]
+        elif tok == "hundred":
+            current = max(current, 1) * 100
+    total += current
+    return str(total) + (" and" if trailing_and else "")
+
+
+ID_KINDS: dict[str, str] = {
+    "erlenmeyer flask": "flask", "erlenmeyer": "flask", "test tube": "tube", "beaker": "beaker", "flask": "flask",
+    "tube": "tube", "vial": "vial", "bottle": "bottle", "box": "box",
+}
+"""Words that name a labware kind, longest first when matched (ids are ``<kind>_<A-D>``)."""
+_KINDS_RE = "|".join(sorted(ID_KINDS, key=len, reverse=True))
+# "beaker A", "Beaker-a", "flask #B", "test tube C" -> "beaker_A" ...; a lower-case letter after a space
+# counts only where an article "a" cannot stand (before punctuation, a connective or a preposition).
+_ID = re.compile(
+    rf"\b(?P<k>{_KINDS_RE})(?:[ _-]?#?(?P<up>[A-D])\b|[_-](?P<lo>[a-dA-D])\b|\s(?P<lo2>[a-d])"
+    r"(?=\s*(?:$|[,.;:!?)]|\b(?:and|then|to|into|in|onto|on|for|at|with|from|before|after|until)\b)))",
+    re.IGNORECASE,
+)
+
+
+def _id_sub(m: re.Match[str]) -> str:
+    letter = (m.group("up") or m.group("lo") or m.group("lo2")).upper()
+    return f"{ID_KINDS[m.group('k').lower()]}_{letter}"
+
+
+def normalise(text: str) -> str:
+    """Lower-case, ids in canonical form (``beaker_A``), digits for number words, fractions of units
+    resolved, unit spellings tightened. Ids keep their upper-case letter, everything else is lower."""
+    t = _ID.sub(_id_sub, text.strip())
+    t = re.sub(r"(?<![A-Za-z_])([A-Za-z]+)", lambda m: m.group(1).lower(), t)
+    t = t.replace("°", " °").replace("º", " °")
+    t = re.sub(r"(\d),(\d{3})\b", r"\1\2", t)
+    t = _NUMBER_RUN.sub(lambda m: _words_to_number(m.group(0)), t)
+    t = re.sub(r"\bhalf (?:a|an) (" + _TIME_UNIT + r"|" + _VOL_UNIT + r")\b", r"0.5 \1", t)
+    t = re.sub(r"\b(?:a )?quarter of (?:a|an) (" + _TIME_UNIT + r")\b", r"0.25 \1", t)
+    t = re.sub(r"\b(?:a|an|one) (" + _TIME_UNIT + r"|" + _VOL_UNIT + r") and a half\b", r"1.5 \1", t)
+    t = re.sub(r"\b(\d+) and a half (" + _TIME_UNIT + r"|" + _VOL_UNIT + r")\b", r"\1.5 \2", t)
+    t = re.sub(r"\b(\d+) (" + _TIME_UNIT + r"|" + _VOL_UNIT + r") and a half\b", r"\1.5 \2", t)
+    t = re.sub(r"\ba couple of\b", "2", t)
+    t = re.sub(r"\ba dozen\b", "12", t)
+    t = re.sub(r"\b(?:a|an|one) (second|minute|hour|milliliter|millilitre|liter|litre)\b", r"1 \1", t)
+    t = re.sub(r"(\d)-(" + _TIME_UNIT + r"|" + _VOL_UNIT + r")\b", r"\1 \2", t)
+    return re.sub(r"[ \t]+", " ", t)

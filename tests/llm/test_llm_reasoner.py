@@ -1,0 +1,82 @@
+"""Action Reasoner: tool choice, blocking geometry against hand-computed distances, target cells."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+
+from models import load_labware
+from schemas.llm import Move, PlacedObject, ReasonRequest, Stir, Transfer
+from services.llm.datasets import reasoner_cases
+from services.llm.reasoner import Reasoner, ReasonError, _Need
+
+R = Reasoner()
+LW = load_labware()
+
+
+@pytest.mark.parametrize(("op", "kind", "tool"), [
+    ("Transfer", "beaker", "two_finger"), ("Transfer", "tube", "two_finger"), ("Transfer", "vial", "two_finger"),
+    ("Move", "beaker", "three_finger"), ("Move", "flask", "three_finger"), ("Move", "vial", "three_finger"),
+    ("Move", "bottle", "suction"), ("Move", "box", "suction"), ("Stir", "flask", "three_finger"),
+    ("Stir", "bottle", "three_finger"), ("CleanVessel", "beaker", None),
+])
+def test_tool_choice_from_geometry(op: str, kind: str, tool: str | None) -> None:
+    assert R.tool_for(op, LW.kinds[kind]) == tool
+
+
+def test_no_tool_for_a_box_pour() -> None:
+    with pytest.raises(ReasonError, match="no side grasp for a 0.120 m wide object"):
+        R.tool_for("Transfer", LW.kinds["box"])
+
+
+def test_blocking_distances_hand_computed() -> None:
+    # clearance disc of radius 0.1 at (0.5, 0): an obstacle of radius 0.03 blocks iff its centre is within 0.13
+    n = _Need((0.5, 0.0), 0.1)
+    assert R.blocks(n, (0.5, 0.129), 0.03) and not R.blocks(n, (0.5, 0.131), 0.03)
+    # corridor half-width 0.0575 from the base to (0.6, 0): blocks at perpendicular 0.08 < 0.0575 + 0.03 only
+    c = _Need((0.6, 0.0), 0.0, corridor_half_m=0.0575)
+    assert R.blocks(c, (0.3, 0.08), 0.03) and not R.blocks(c, (0.3, 0.09), 0.03)
+    assert not R.blocks(c, (-0.1, 0.0), 0.03)  # behind the base: not on the approach
+    # pour circle: rim radius 0.035 + source height 0.085 + obstacle 0.032 = 0.152 > 0.15 cell pitch
+    p = _Need((0.45, 0.09), 0.035, pour_m=0.085)
+    assert R.blocks(p, (0.30, 0.09), 0.032) and not R.blocks(p, (0.45, -0.09), 0.032)
+
+
+def test_paper_example_flask_blocks_and_goes_beside_the_stirrer() -> None:
+    objs = (PlacedObject(id="beaker_A", kind="beaker", cell="G10"), PlacedObject(id="flask_B", kind="flask", cell="G6"),
+            PlacedObject(id="tube_A", kind="tube", cell="G2"))
+    r = R.reason(ReasonRequest(current=Transfer(from_vessel="beaker_A", to_vessel="tube_A", volume_ml=5.0),
+                               next=Stir(vessel="flask_B", time_s=5.0), objects=objs))
+    # flask_B at (0.45, 0.09) lies 0.0 m off the base->G10 ray (0.6, 0.09): inside the approach corridor
+    assert (r.main_tool, r.rearrange, r.aux_tool) == ("two_finger", True, "three_finger")
+    # zone: the stirrer is in G8; G4 and G12 are both 0.15 m from it, G4 comes first
+    assert (r.target_cell, r.rearrangements[0].category) == ("G4", "zone")
+    # same layout, next procedure does not need the flask: an edge cell far from the work
+    r2 = R.reason(ReasonRequest(current=Transfer(from_vessel="beaker_A", to_vessel="tube_A", volume_ml=5.0),
+                                objects=objs))
+    assert r2.rearrangements[0].category == "edge" and r2.target_cell == "G4"
+
+
+def test_move_onto_an_occupied_cell_clears_it() -> None:
+    objs = (PlacedObject(id="box_A", kind="box", cell="G1"), PlacedObject(id="beaker_A", kind="beaker", cell="G11"))
+    r = R.reason(ReasonRequest(current=Move(object="box_A", place="G11"), objects=objs))
+    assert r.main_tool == "suction" and r.rearrange and r.rearrangements[0].object_id == "beaker_A"
+    assert r.target_cell not in ("G5", "G8", "G1", "G11")
+
+
+def test_agrees_with_sampled_labels_and_is_fast() -> None:
+    cases = reasoner_cases(3, 200)
+    t0 = time.perf_counter()
+    agree = 0
+    for c in cases:
+        try:
+            r = R.reason(c.request)
+        except ReasonError:
+            continue
+        cat = r.rearrangements[0].category if r.rearrangements else None
+        agree += (r.main_tool, r.rearrange, r.aux_tool, cat, r.target_cell) == (
+            c.main_tool, c.rearrange, c.aux_tool, c.category, c.target_cell)
+    ms = (time.perf_counter() - t0) / len(cases) * 1e3
+    assert agree >= 0.98 * len(cases)
+    assert ms < 5.0
