@@ -13,10 +13,8 @@ import argparse
 import os
 import pathlib
 import signal
-import subprocess
 import sys
 import threading
-import time
 
 from services.launcher import COMPOSE, ROUTER_PORT, ComposeError, Launcher
 
