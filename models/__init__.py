@@ -4,7 +4,7 @@ These are hardware facts, read by every service that needs them (the sim builds 
 them, the planner its kinematics and geometry, perception its tag registry, the validator its
 capacities), so no two services can disagree about the lab.
 
-    from models import ARM_MJCF, load_layout, load_labware, load_tools
+    from models import ARM_MJCF, load_labware, load_layout, load_reagents, load_tools
 """
 
 from __future__ import annotations
@@ -118,6 +118,26 @@ class Layout(_Doc, frozen=True, kw_only=True):
             raise ValueError(f"unknown tool {tool!r}; tools: {', '.join(sorted(slots))}")
         x, y, z = slots[tool]
         return float(x), float(y), float(z)
+
+
+class Reagent(_Doc, frozen=True, kw_only=True):
+    density_g_ml: float
+    viscosity_cp: float
+
+
+class Reagents(_Doc, frozen=True, kw_only=True):
+    reagents: dict[str, Reagent]
+
+    def get(self, name: str) -> Reagent:
+        """The reagent ``name``. Raises KeyError listing the known ones."""
+        if name not in self.reagents:
+            raise KeyError(f"unknown reagent {name!r}; reagents: {', '.join(self.reagents)}")
+        return self.reagents[name]
+
+
+@functools.cache
+def load_reagents() -> Reagents:
+    return msgspec.json.decode((HERE / "reagents.json").read_bytes(), type=Reagents)
 
 
 @functools.cache

@@ -10,7 +10,7 @@ from typing import Protocol
 
 from schemas.base import Error
 from schemas.executive import PourOutcome
-from schemas.llm import GenerateReply, InventoryItem, ReasonReply, ReasonRequest, ValidateReply
+from schemas.llm import GenerateReply, InventoryItem, ReasonReply, ReasonRequest, Step, ValidateReply
 from schemas.perception import WorldState
 from schemas.planner import Goal, PlanReply
 
@@ -73,3 +73,7 @@ class Lab(Protocol):
     def inventory(self) -> tuple[InventoryItem, ...]: ...
 
     def density_g_per_ml(self, reagent: str | None) -> float: ...
+
+    def apply(self, step: Step, pour: PourOutcome | None) -> None:
+        """Record a finished procedure (what moved where)."""
+        ...

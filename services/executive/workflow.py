@@ -161,6 +161,7 @@ class Workflow:
                 logs.append(log)
                 try:
                     self._procedure(i, step, steps[i] if i < len(steps) else None, log)
+                    self.lab.apply(step, log.pour)
                 except PortError as exc:
                     e = exc.error
                     err = Error(code=e.code, message=f"step {i} ({log.operator}): {e.message}", field=e.field,
@@ -203,7 +204,11 @@ class Workflow:
             pour_g = pour_into = None
             if isinstance(step, Transfer):
                 reagent = {it.id: it.reagent for it in self.lab.inventory()}.get(step.from_vessel)
-                pour_g = step.volume_ml * self.lab.density_g_per_ml(reagent)
+                try:
+                    pour_g = step.volume_ml * self.lab.density_g_per_ml(reagent)
+                except KeyError as exc:
+                    raise PortError(Error(code="invalid_request", object_id=step.from_vessel,
+                                          message=str(exc).strip("'\""))) from None
                 pour_into = step.to_vessel
             log.pour = self._execute(i, op, plan, pour_g, pour_into)
         match step:

@@ -139,8 +139,13 @@ class FakeLab:
     def inventory(self) -> tuple[InventoryItem, ...]:
         return self.items
 
+    applied: list[str] = field(default_factory=list)
+
     def density_g_per_ml(self, reagent: str | None) -> float:
         return self.densities.get(reagent or "water", 1.0)
+
+    def apply(self, step: Step, pour: PourOutcome | None) -> None:
+        self.applied.append(type(step).__name__)
 
 
 def rearrange(obj: str, tool: str, cell: str) -> Rearrangement:

@@ -48,6 +48,7 @@ def test_three_step_sentence_follows_algorithm_1() -> None:
     assert transfer.pour is not None and transfer.pour.target_g == pytest.approx(10.0 * 0.789)
     assert transfer.tool_changes == ("two_finger",) and transfer.plan_attempts == 1
     assert [s.status for s in report.steps] == ["succeeded"] * 3
+    assert p["lab"].applied == ["Move", "Transfer", "Stir"]
     assert all(b.elapsed_s >= a.elapsed_s for a, b in zip(events, events[1:], strict=False))
 
 
