@@ -44,14 +44,14 @@ services:
 
   recorder:
     <<: *autochem
-    command: ["python", "-m", "recorder", "record", "--out", "/data/autochem.mcap", "--force"]
+    command: ["python", "-m", "recorder", "record", "--out", "/data/run-%Y%m%d-%H%M%S.mcap"]
     environment:
       <<: *env
     volumes:
       - ./recordings:/data
     healthcheck:
       <<: *health
-      test: ["CMD", "python", "-m", "services.probe", "recorder"]
+      test: ["CMD", "python", "-m", "services.probe", "recorder", "--liveliness"]
 
   heartbeat:
     <<: *autochem

@@ -32,11 +32,18 @@ def run_demo(compose: pathlib.Path, *, port: int, seconds: float, data_dir: path
         with Bus.open(cfg) as bus:
             bus.subscribe(HEARTBEAT, lambda m: beats.append(m.seq))
             bus.subscribe(HEARTBEAT_SAID, lambda m: said.set())
+            alive = bus.alive_services()
             for svc in launcher.order:
-                if svc == "router":
+                check = launcher.specs[svc].healthcheck
+                if svc == "router" or (check is not None and "--liveliness" in check.test):
+                    print(f"demo: {svc}: {'alive' if svc in alive or svc == 'router' else 'NOT alive'}", flush=True)
                     continue
                 t0 = time.perf_counter()
-                pong = bus.call(ping_route(svc), Ping(payload="demo"), timeout_s=5)
+                try:
+                    pong = bus.call(ping_route(svc), Ping(payload="demo"), timeout_s=5)
+                except RpcError as exc:
+                    print(f"demo: {svc} does not answer: {exc}", file=sys.stderr, flush=True)
+                    return 1
                 print(f"demo: ping {svc}: up {pong.uptime_s:.1f} s, round trip "
                       f"{(time.perf_counter() - t0) * 1e3:.1f} ms", flush=True)
             reply = bus.call(HEARTBEAT_ECHO, EchoRequest(text="ok ", repeat=3))

@@ -19,8 +19,9 @@ from services.runtime.bus import Bus, BusUnavailable, RpcError
 from services.runtime.config import BusConfig, ConfigError
 
 
-def probe(service: str, cfg: BusConfig, timeout_s: float) -> tuple[bool, str]:
-    """(healthy, one-line reason)."""
+def probe(service: str, cfg: BusConfig, timeout_s: float, liveliness: bool = False) -> tuple[bool, str]:
+    """(healthy, one-line reason). ``liveliness``: the token is enough (for the recorder, which
+    serves no rpc so that it never records its own health traffic)."""
     try:
         bus = Bus.open(cfg)
     except BusUnavailable as exc:
@@ -28,6 +29,9 @@ def probe(service: str, cfg: BusConfig, timeout_s: float) -> tuple[bool, str]:
     with bus:
         if service == "router":
             return True, f"router answers at {cfg.endpoint}"
+        if liveliness:
+            alive = service in bus.alive_services(timeout_s)
+            return alive, f"{service} is {'alive' if alive else 'not alive (no liveliness token)'}"
         try:
             pong = bus.call(ping_route(service), Ping(payload="probe"), timeout_s=timeout_s)
         except RpcError as exc:
@@ -39,6 +43,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m services.probe", description="health probe")
     ap.add_argument("service", choices=SERVICES)
     ap.add_argument("--timeout", type=float, default=2.0, help="seconds to wait (default 2)")
+    ap.add_argument("--liveliness", action="store_true", help="healthy when its liveliness token is present")
     args = ap.parse_args(argv)
     env = dict(os.environ)
     env.setdefault("AUTOCHEM_CONNECT_TIMEOUT_S", str(args.timeout))
@@ -47,7 +52,7 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"probe: {exc}", file=sys.stderr)
         return 2
-    ok, why = probe(args.service, cfg, args.timeout)
+    ok, why = probe(args.service, cfg, args.timeout, args.liveliness)
     print(f"probe: {why}", file=sys.stderr if not ok else sys.stdout)
     return 0 if ok else 1
 

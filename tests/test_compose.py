@@ -30,6 +30,7 @@ def test_compose_parses_and_every_command_exists() -> None:
         assert spec.healthcheck is not None, f"{name} has no healthcheck"
         probe = spec.healthcheck.test
         assert probe[:3] == ("python", "-m", "services.probe") and probe[3] == name
+        assert spec.restart == "unless-stopped"
         if name != "router":
             assert spec.environment["AUTOCHEM_ZENOH_ENDPOINT"] == "tcp/router:7447"
             assert spec.depends_on == {"router": "service_healthy"}

@@ -1,0 +1,152 @@
+"""play over a real loopback router: original timing (rate 1 and 2), verbatim bytes, offset, filters,
+prefix/remap, the live-root guard and loop."""
+
+from __future__ import annotations
+
+import json
+import random
+import signal
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import zenoh
+
+from recorder.mcapio import McapSink
+from tests.recorder.conftest import Proc, bus_env, cli, client
+
+T0_NS = 1_800_000_000_000_000_000
+KEYS = ("lab/heartbeat/state/beat", "lab/test/raw")
+
+
+def _make_recording(path: Path, n: int = 80, seed: int = 3) -> list[tuple[int, str, bytes]]:
+    """n samples with seeded irregular gaps of 5-40 ms, alternating keys; returns (log_ns, key, payload)."""
+    rng = random.Random(seed)
+    sink = McapSink(str(path), root="lab")
+    t = T0_NS
+    out = []
+    for i in range(n):
+        key = KEYS[i % 2]
+        if key.endswith("raw"):
+            payload = bytes([i]) * 2000
+            sink.write(key, "image/raw;rgb8", payload, json.dumps({"i": i}).encode(), t)
+        else:
+            payload = json.dumps({"seq": i, "wall_time_ns": t}).encode()
+            sink.write(key, "application/json;Heartbeat@1", payload, None, t)
+        out.append((t, key, payload))
+        t += int(rng.uniform(5e-3, 40e-3) * 1e9)
+    sink.close()
+    return out
+
+
+class Receiver:
+    """Collects (monotonic receipt ns, key, payload, encoding, attachment) on ``pattern``."""
+
+    def __init__(self, session: zenoh.Session, pattern: str) -> None:
+        self.got: list[tuple[int, str, bytes, str, bytes | None]] = []
+        self.lock = threading.Lock()
+        self.sub = session.declare_subscriber(pattern, self._cb)
+
+    def _cb(self, s: zenoh.Sample) -> None:
+        t = time.monotonic_ns()
+        att = s.attachment.to_bytes() if s.attachment is not None else None
+        with self.lock:
+            self.got.append((t, str(s.key_expr), s.payload.to_bytes(), str(s.encoding), att))
+
+    def wait_count(self, n: int, timeout_s: float) -> None:
+        deadline = time.monotonic() + timeout_s
+        while len(self.got) < n and time.monotonic() < deadline:
+            time.sleep(0.01)
+
+
+def _play(endpoint: str, path: Path, *args: str, timeout_s: float = 30.0) -> Proc:
+    proc = Proc(["-m", "recorder", "play", str(path), *args], bus_env(endpoint))
+    assert proc.wait(timeout_s) == 0, proc.stderr()
+    return proc
+
+
+@pytest.mark.parametrize("rate", [1.0, 2.0])
+def test_play_reproduces_inter_message_timing(router: str, tmp_path: Path, rate: float) -> None:
+    rec = _make_recording(tmp_path / "t.mcap")
+    with client(router) as s:
+        rx = Receiver(s, "replay/**")
+        proc = _play(router, tmp_path / "t.mcap", "--prefix", "replay", "--rate", str(rate))
+        rx.wait_count(len(rec), 5.0)
+        got = list(rx.got)
+    assert len(got) == len(rec)
+    recorded_gaps = np.diff([t for t, _, _ in rec]) / rate
+    received_gaps = np.diff([t for t, *_ in got])
+    err_ms = np.abs(received_gaps - recorded_gaps) / 1e6
+    # drift: where messages land relative to the first, early in the run against late in the run
+    offset_ms = ((np.array([t for t, *_ in got]) - got[0][0]) - (np.array([t for t, _, _ in rec]) - rec[0][0]) / rate) / 1e6
+    drift_ms = abs(np.median(offset_ms[-10:]) - np.median(offset_ms[:10]))
+    print(f"rate {rate}: gap error median {np.median(err_ms):.3f} ms, p95 {np.percentile(err_ms, 95):.3f} ms, "
+          f"max {err_ms.max():.3f} ms, drift {drift_ms:.3f} ms; {proc.stderr().strip().splitlines()[-1]}")
+    print("worst gaps (index, ms):", [(int(i), round(float(err_ms[i]), 2)) for i in np.argsort(err_ms)[-6:]])
+    assert np.median(err_ms) <= 1.0
+    assert np.percentile(err_ms, 95) <= 5.0
+    # no drift: each message is scheduled from the start; sleeping from the last message instead would
+    # add each sleep's overshoot (about 0.1 ms here) and drift by about 8 ms over these 79 gaps
+    assert drift_ms <= 2.0
+    # verbatim: same payloads, encodings and attachments, in order, under the prefix
+    assert [g[1] for g in got] == [f"replay/{k}" for _, k, _ in rec]
+    assert [g[2] for g in got] == [p for _, _, p in rec]
+    raw = [g for g in got if g[1].endswith("raw")]
+    assert {g[3] for g in raw} == {"image/raw;rgb8"}
+    assert [json.loads(g[4] or b"") for g in raw] == [{"i": i} for i in range(1, len(rec), 2)]
+    assert all(g[4] is None for g in got if g[1].endswith("beat"))
+
+
+def test_play_start_offset_filters_and_remap(router: str, tmp_path: Path) -> None:
+    rec = _make_recording(tmp_path / "t.mcap", n=40)
+    offset_s = 0.3
+    expected = [(t, k, p) for t, k, p in rec
+                if t - rec[0][0] >= offset_s * 1e9 and k == "lab/heartbeat/state/beat"]
+    with client(router) as s:
+        rx = Receiver(s, "sim2/**")
+        _play(router, tmp_path / "t.mcap", "--remap", "lab=sim2", "--start-offset", str(offset_s),
+              "--exclude", "lab/test/**", "--rate", "4")
+        rx.wait_count(len(expected), 3.0)
+        time.sleep(0.2)
+        got = list(rx.got)
+    assert 0 < len(expected) < 20
+    assert [g[1] for g in got] == ["sim2/heartbeat/state/beat"] * len(expected)
+    assert [g[2] for g in got] == [p for _, _, p in expected]
+
+
+def test_play_refuses_the_live_root_without_allow_live(router: str, tmp_path: Path) -> None:
+    _make_recording(tmp_path / "t.mcap", n=10)
+    with client(router) as s:
+        rx = Receiver(s, "**")
+        r = cli("play", str(tmp_path / "t.mcap"), endpoint=router)
+        assert r.returncode == 2
+        assert "refusing to replay" in r.stderr and "--prefix" in r.stderr and "Traceback" not in r.stderr
+        r = cli("play", str(tmp_path / "t.mcap"), "--remap", "lab/test=lab/other", endpoint=router)
+        assert r.returncode == 2 and "live root" in r.stderr  # a remap that stays under lab/ is refused too
+        time.sleep(0.2)
+        assert rx.got == []  # nothing was published before refusing
+        r = cli("play", str(tmp_path / "t.mcap"), "--allow-live", "--rate", "10", endpoint=router)
+        assert r.returncode == 0, r.stderr
+        rx.wait_count(10, 3.0)
+        assert sorted({g[1] for g in rx.got}) == sorted(KEYS)
+
+
+def test_play_loop_repeats_until_stopped(router: str, tmp_path: Path) -> None:
+    rec = _make_recording(tmp_path / "t.mcap", n=10)
+    with client(router) as s:
+        rx = Receiver(s, "replay/**")
+        proc = Proc(["-m", "recorder", "play", str(tmp_path / "t.mcap"), "--prefix", "replay", "--loop",
+                     "--rate", "20"], bus_env(router))
+        try:
+            rx.wait_count(25, 10.0)
+            proc.p.send_signal(signal.SIGINT)
+            assert proc.wait(10) == 0, proc.stderr()
+        finally:
+            proc.stop()
+        got = list(rx.got)
+    payloads = [p for _, _, p in rec]
+    assert len(got) >= 25
+    assert [g[2] for g in got] == (payloads * (len(got) // 10 + 1))[: len(got)]
+    assert "passes" in proc.stderr()
