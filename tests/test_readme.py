@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import pathlib
 import re
 import shlex
@@ -61,3 +62,23 @@ def test_readme_zenoh_cli_lines_work(tmp_path: pathlib.Path) -> None:
         bad = subprocess.run(lines[0].replace('{"text": "hi ", "repeat": 3}', '{"text": 5}').split(" -v ")[0].split()
                              + ["-v", '{"text": 5}', "--decoder", "json"], capture_output=True, text=True, timeout=30)
         assert '"code":"validation"' in bad.stderr and '"field":"text"' in bad.stderr
+
+
+def test_readme_recorder_lines_work(tmp_path: pathlib.Path) -> None:
+    port = free_port()
+    lines = readme_lines("python -m recorder ")
+    assert [ln.split()[3] for ln in lines] == ["record", "info", "cat", "play", "recover"]
+    env = dict(os.environ, AUTOCHEM_ZENOH_ENDPOINT=f"tcp/127.0.0.1:{port}")
+    with Launcher(COMPOSE, port=port, only=["heartbeat"], echo=False, data_dir=tmp_path) as up:
+        up.wait_all_healthy()
+        outs = []
+        for ln in lines:
+            argv = [sys.executable if a == "python" else a for a in shlex.split(ln)]
+            r = subprocess.run(argv, capture_output=True, text=True, timeout=60, cwd=tmp_path, env=env)
+            assert r.returncode == 0, f"{ln}\n{r.stdout}\n{r.stderr}"
+            outs.append(r.stdout)
+    _, info, cat, _, _ = outs
+    assert "lab/heartbeat/state/beat" in info and "Heartbeat@1" in info
+    cat_lines = [json.loads(x) for x in cat.strip().splitlines()]
+    assert len(cat_lines) == 3 and all(c["key"].startswith("lab/heartbeat/") for c in cat_lines)
+    assert (tmp_path / "fixed.mcap").stat().st_size > 0
