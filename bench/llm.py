@@ -2,9 +2,14 @@
 
     python bench/llm.py --seeds 0-0 --out /tmp/llm.json
 
-Per seed: 100 iid + 100 heldout + 100 novel-verb NL->XDL samples (exact match after unit
-normalisation), 100 valid + 400 injected-error protocols for the validator, 600 reasoner scenarios.
-Failures and errors are counted as misses, never skipped. One CPU thread.
+Per seed: 100 iid + 100 heldout + 100 novel-verb + 100 fair (services/llm/fair.py: verbs and templates
+written apart from the parser) NL->XDL samples (exact match after unit normalisation), 100 valid + 400
+injected-error protocols for the validator, 600 reasoner scenarios. Failures and errors are counted as misses,
+never skipped. One CPU thread.
+
+Every generator backend that can be built here is benchmarked (``backends`` in the summary); one that cannot
+(a missing package, no adapter, no endpoint configured: AUTOCHEM_LLM_* as for the service) is listed under
+``backends_unavailable`` with the reason. ``--backends parser,minilm`` limits the set.
 """
 
 from __future__ import annotations
@@ -14,13 +19,16 @@ import collections
 import json
 import random
 import time
+from typing import Literal
 
 import torch
 
 from schemas.llm import Move, ReasonReply, Stir, Transfer
 from services.llm.datasets import reasoner_cases, xdl_pairs
-from services.llm.generator import BACKENDS, Generator, GeneratorConfig
+from services.llm.fair import fair_pairs
+from services.llm.generator import BACKENDS, BackendUnavailable, Generator, GeneratorConfig
 from services.llm.reasoner import Reasoner, ReasonError
+from services.llm.service import DEFAULT_BACKEND, LlmConfig
 from services.llm.validator import Validator
 from services.llm.xdl import render
 
@@ -43,14 +51,30 @@ def _injections(pair, rng: random.Random) -> list[tuple[str, str]]:
     return out
 
 
-def run_seed(seed: int) -> dict:
+SPLITS: tuple[Literal["iid", "heldout", "novel", "fair"], ...] = ("iid", "heldout", "novel", "fair")
+
+
+def build(names: list[str]) -> tuple[dict[str, Generator], dict[str, str]]:
+    import os
+
+    settings = LlmConfig.from_env(os.environ).settings
+    gens: dict[str, Generator] = {}
+    missing: dict[str, str] = {}
+    for name in names:
+        try:
+            gens[name] = Generator(GeneratorConfig(backend=name, settings=settings))
+        except BackendUnavailable as exc:
+            missing[name] = str(exc)
+    return gens, missing
+
+
+def run_seed(seed: int, gens: dict[str, Generator]) -> dict:
     val = Validator()
     res: dict = {}
-    for name in BACKENDS:
-        gen = Generator(GeneratorConfig(backend=name))
+    for name, gen in gens.items():
         row = {}
-        for split in ("iid", "heldout", "novel"):
-            pairs = xdl_pairs(seed, 100, split)
+        for split in SPLITS:
+            pairs = fair_pairs(seed, 100) if split == "fair" else xdl_pairs(seed, 100, split)
             hits, t = 0, 0.0
             for p in pairs:
                 t0 = time.perf_counter()
@@ -119,9 +143,11 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seeds", default="0-0")
     ap.add_argument("--out", required=True)
+    ap.add_argument("--backends", default=",".join(BACKENDS), help="comma-separated subset of the registry")
     a = ap.parse_args()
     lo, hi = (int(x) for x in a.seeds.split("-"))
-    runs = [run_seed(s) for s in range(lo, hi + 1)]
+    gens, missing = build([b for b in a.backends.split(",") if b])
+    runs = [run_seed(s, gens) for s in range(lo, hi + 1)]
 
     def frac(name: str, split: str) -> float:
         return sum(r["backends"][name][split][0] for r in runs) / sum(r["backends"][name][split][1] for r in runs)
@@ -131,19 +157,23 @@ def main() -> None:
         v.update(r["validator"])
     n_valid = v["valid_pass"] + v["valid_fail"]
     n_bad = v["invalid_pass"] + v["invalid_fail_right_layer"] + v["invalid_fail_wrong_layer"]
-    default = "parser"
+    default = DEFAULT_BACKEND if DEFAULT_BACKEND in gens else "parser"
     summary = {
         "xdl_exact_iid": frac(default, "iid"),
         "xdl_exact_heldout": frac(default, "heldout"),
         "xdl_exact_novel_verbs": frac(default, "novel"),
+        "xdl_exact_fair": frac(default, "fair"),
         "validator_accuracy": (v["valid_pass"] + v["invalid_fail_right_layer"]) / (n_valid + n_bad),
         "validator_confusion": dict(v),
         "reasoner": {m: sum(r["reasoner"][m] for r in runs) / len(runs) for m in runs[0]["reasoner"]},
         "reasoner_ms": sum(r["reasoner_ms"] for r in runs) / len(runs),
         "tool_selection": {k: sum(r["tool_pairs"].get(k, 0) for r in runs) / len(runs) for k in runs[0]["tool_pairs"]},
-        "ms_per_command": sum(r["backends"][default][s][2] for r in runs for s in ("iid", "heldout")) / (2 * len(runs)),
+        "ms_per_command": sum(r["backends"][default][s][2] for r in runs for s in SPLITS) / (len(SPLITS) * len(runs)),
         "backends": {n: {"xdl_exact_iid": frac(n, "iid"), "xdl_exact_heldout": frac(n, "heldout"),
-                         "xdl_exact_novel_verbs": frac(n, "novel")} for n in BACKENDS},
+                         "xdl_exact_novel_verbs": frac(n, "novel"), "xdl_exact_fair": frac(n, "fair"),
+                         "ms_per_command": sum(r["backends"][n][s][2] for r in runs for s in SPLITS)
+                         / (len(SPLITS) * len(runs))} for n in gens},
+        "backends_unavailable": missing,
         "default_backend": default,
         "seeds": a.seeds,
         "paper": PAPER,
@@ -155,6 +185,7 @@ def main() -> None:
     print(f"| XDL exact, iid | {s['xdl_exact_iid']:.1%} | {PAPER['xdl_valid']} |")
     print(f"| XDL exact, held-out phrasing | {s['xdl_exact_heldout']:.1%} | - |")
     print(f"| XDL exact, verbs outside the parser lexicon | {s['xdl_exact_novel_verbs']:.1%} | - |")
+    print(f"| XDL exact, fair held-out (verbs/templates written apart from the parser) | {s['xdl_exact_fair']:.1%} | - |")
     print(f"| ms per command ({default}) | {s['ms_per_command']:.2f} | 1570 |")
     print(f"| validator accuracy ({n_valid} valid + {n_bad} injected) | {s['validator_accuracy']:.1%} | "
           f"{PAPER['validator']} |")
@@ -163,6 +194,12 @@ def main() -> None:
     print(f"| reasoner ms per call | {s['reasoner_ms']:.3f} | 66.5 |")
     for k, x in s["tool_selection"].items():
         print(f"| tool selection {k} | {x:.1%} | {PAPER['tool']} |")
+    print("\n| backend | iid | heldout | novel verbs | fair | ms/command |\n|---|---|---|---|---|---|")
+    for n, b in s["backends"].items():
+        print(f"| {n} | {b['xdl_exact_iid']:.1%} | {b['xdl_exact_heldout']:.1%} | {b['xdl_exact_novel_verbs']:.1%} | "
+              f"{b['xdl_exact_fair']:.1%} | {b['ms_per_command']:.1f} |")
+    for n, why in missing.items():
+        print(f"| {n} | unavailable: {why} | | | | |")
 
 
 if __name__ == "__main__":

@@ -1,4 +1,8 @@
-"""The llm service's command line. Batch mode, no bus, for evaluation:
+"""The llm service's command line.
+
+    python -m services.llm                 # the bus service (also: python -m services.llm serve)
+
+Batch mode, no bus, for evaluation:
 
     echo '{"text": "stir beaker_A for 20 s", "inventory": [{"id": "beaker_A", "kind": "beaker", "volume_ml": 5}]}' \
         | python -m services.llm generate --batch
@@ -17,7 +21,9 @@ from collections.abc import Sequence
 import msgspec
 
 from schemas.llm import InventoryItem
-from services.llm.generator import BACKENDS, Generator, GeneratorConfig
+from services.llm.generator import BACKENDS, BackendUnavailable, Generator, GeneratorConfig
+from services.llm.service import LlmConfig, setup
+from services.runtime import ConfigError, run_service
 
 
 class BatchLine(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
@@ -51,14 +57,26 @@ def _batch(gen: Generator, lines: Sequence[str] | None = None) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    import os
+
     ap = argparse.ArgumentParser(prog="python -m services.llm")
-    sub = ap.add_subparsers(dest="cmd", required=True)
+    sub = ap.add_subparsers(dest="cmd")
+    sub.add_parser("serve", help="run the bus service (the default)")
     g = sub.add_parser("generate", help="instruction -> validated XDL")
     g.add_argument("--batch", action="store_true", required=True, help="NDJSON on stdin, NDJSON on stdout")
-    g.add_argument("--backend", default="parser", choices=sorted(BACKENDS))
+    g.add_argument("--backend", default=None, choices=sorted(BACKENDS),
+                   help="default: AUTOCHEM_LLM_BACKEND, else the service default")
     g.add_argument("--max-rounds", type=int, default=3)
     args = ap.parse_args(argv)
-    gen = Generator(GeneratorConfig(backend=args.backend, max_rounds=args.max_rounds))
+    if args.cmd in (None, "serve"):
+        return run_service("llm", setup)
+    try:
+        cfg = LlmConfig.from_env(os.environ)
+        gen = Generator(GeneratorConfig(backend=args.backend or cfg.backend, max_rounds=args.max_rounds,
+                                        settings=cfg.settings))
+    except (ConfigError, BackendUnavailable, ValueError) as exc:
+        print(f"python -m services.llm: {exc}", file=sys.stderr)
+        return 2
     return _batch(gen)
 
 

@@ -23,6 +23,7 @@ from __future__ import annotations
 import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Protocol
 
 from schemas.base import ErrorCode
 from schemas.llm import (
@@ -64,16 +65,17 @@ def _forms(*bases: str) -> list[str]:
     return sorted(out, key=len, reverse=True)
 
 
-# Verb lexicon. AMBIGUOUS verbs name more than one operator; the slots decide.
-VERBS: dict[Operator, list[str]] = {
-    "Add": _forms("add", "dispense", "introduce", "charge", "dose", "fill", "top up", "supplement", "inject",
-                  "deliver"),
-    "Transfer": _forms("pour", "decant"),
-    "Stir": _forms("stir", "mix", "agitate", "shake", "swirl", "blend", "homogenize", "homogenise"),
-    "HeatChill": _forms("heat", "warm", "cool", "chill", "incubate", "keep", "hold", "maintain"),
-    "CleanVessel": _forms("clean", "wash", "rinse", "scrub", "flush", "cleanse", "empty"),
-    "Move": _forms("relocate", "carry", "shift", "transport", "position", "park"),
+# Verb lexicon (base forms; VERBS adds the inflections). AMBIGUOUS verbs name more than one operator;
+# the slots decide.
+BASE_VERBS: dict[Operator, tuple[str, ...]] = {
+    "Add": ("add", "dispense", "introduce", "charge", "dose", "fill", "top up", "supplement", "inject", "deliver"),
+    "Transfer": ("pour", "decant"),
+    "Stir": ("stir", "mix", "agitate", "shake", "swirl", "blend", "homogenize", "homogenise"),
+    "HeatChill": ("heat", "warm", "cool", "chill", "incubate", "keep", "hold", "maintain"),
+    "CleanVessel": ("clean", "wash", "rinse", "scrub", "flush", "cleanse", "empty"),
+    "Move": ("relocate", "carry", "shift", "transport", "position", "park"),
 }
+VERBS: dict[Operator, list[str]] = {op: _forms(*bases) for op, bases in BASE_VERBS.items()}
 AMBIGUOUS: list[str] = _forms("move", "place", "bring", "transfer", "pipette") + [
     "take", "took", "taken", "brought", "put", "set",
 ]
@@ -112,7 +114,8 @@ _SPLIT = re.compile(
     r"\s*(?:;|\.(?:\s+|$)|!|,?\s+and then\s+|,?\s+then\s+|,?\s*after that,?\s*|,?\s+afterwards,?\s+|"
     r",?\s+finally,?\s+|,?\s+next,?\s+|,?\s+and\s+|,\s*|\s+(?=(?:before|after|once)\s+[a-z]+ing\b))"
 )
-_LEADING = re.compile(r"^(?:(?:first|firstly|then|next|finally|lastly|please|now|also|and|afterwards|so)\b,?\s*)+")
+_LEADING = re.compile(r"^(?:(?:first|firstly|then|next|finally|lastly|please|now|also|and|afterwards|so"
+                      r"|(?:could|can|would) you|i (?:need|want) you to)\b,?\s*)+")
 
 
 @dataclass
@@ -152,10 +155,26 @@ def _verb_at(text: str) -> tuple[Operator | None, bool]:
     return best[1], best[2]
 
 
+class OperatorChooser(Protocol):
+    """Picks the operator of a clause whose verb the lexicon does not know (services/llm/embed.py)."""
+
+    def choose(self, clause: str, allowed: Sequence[Operator]) -> Operator | None:
+        """The best of ``allowed`` for ``clause`` (normalised text), or None when none is close enough."""
+        ...
+
+
 class StructuredParser:
-    """Backend ``parser``: deterministic slot extraction. See the module docstring."""
+    """Backend ``parser``: deterministic slot extraction. See the module docstring.
+
+    ``chooser``: consulted where the lexicon does not know a clause's verb, among the operators whose
+    required slots the clause has; without one (or when it declines) the slots alone decide.
+    """
 
     name = "parser"
+
+    def __init__(self, chooser: OperatorChooser | None = None, name: str = "parser") -> None:
+        self.chooser = chooser
+        self.name = name
 
     def generate(self, text: str, inventory: Sequence[InventoryItem],
                  feedback: Sequence[ValidationIssue] = ()) -> list[Step]:
@@ -286,6 +305,8 @@ class StructuredParser:
         src = [m.obj for m in c.mentions if m.role == "src"]
         dst = [m.obj for m in c.mentions if m.role == "dst"]
         op = c.op
+        if op is None and not c.ambiguous and self.chooser is not None:
+            op = self.chooser.choose(_generic(c), _allowed(c, focus))
         if op == "Add" and "volume" in q and (src or len(set(objs)) >= 2):
             op = "Transfer"  # "add 5 mL from beaker_A to flask_B" names a source: it is a pour
         if op is None:
@@ -343,6 +364,36 @@ class StructuredParser:
         if c.place is None:
             raise GenerationError("invalid_request", f"{where}: Move needs a place (G1..G12, stirrer or scale)")
         return Move(object=one(), place=c.place)
+
+
+def _generic(c: _Clause) -> str:
+    """The clause with each object mention (an id, "it", "the same flask") replaced by "the <kind>"."""
+    t = c.text
+    for m in sorted(c.mentions, key=lambda x: -x.start):
+        t = t[: m.start] + f"the {m.obj.rsplit('_', 1)[0]}" + t[m.end:]
+    return t
+
+
+def _allowed(c: _Clause, focus: str | None) -> list[Operator]:
+    """The operators whose required slots ``c`` has (the same tests the slot rules of ``_step`` use)."""
+    q = c.quantities
+    objs = {m.obj for m in c.mentions}
+    has_src = any(m.role == "src" for m in c.mentions)
+    has_dst = any(m.role == "dst" for m in c.mentions)
+    out: list[Operator] = []
+    if "volume" in q and c.reagent is not None and "temp" not in q:
+        out.append("Add")
+    if "volume" in q and (has_src or len(objs) >= 2 or (focus and has_dst and not c.reagent)) and "temp" not in q:
+        out.append("Transfer")
+    if "time" in q and "temp" not in q and "volume" not in q:
+        out.append("Stir")
+    if "temp" in q:
+        out.append("HeatChill")
+    if not q and c.place is None:
+        out.append("CleanVessel")
+    if c.place is not None and not q:
+        out.append("Move")
+    return out
 
 
 def _place(m: re.Match[str]) -> str:

@@ -30,6 +30,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 from models import CELLS, Labware, LabwareKind, Layout, Tools, load_labware, load_layout, load_tools
+from schemas.base import ErrorCode
 from schemas.llm import (
     Add,
     CleanVessel,
@@ -60,7 +61,16 @@ Site = tuple[float, float]
 
 
 class ReasonError(ValueError):
-    """The procedure cannot be reasoned about as given (unknown object, no tool fits, no free cell)."""
+    """The procedure cannot be reasoned about as given (unknown object, no tool fits, no free cell).
+
+    ``code``: ``unknown_object`` (an id or kind that is not there, named in ``object_id``), or
+    ``infeasible`` (no tool fits, no free cell).
+    """
+
+    def __init__(self, message: str, code: ErrorCode = "infeasible", object_id: str | None = None) -> None:
+        super().__init__(message)
+        self.code: ErrorCode = code
+        self.object_id = object_id
 
 
 @dataclass(frozen=True)
@@ -88,7 +98,8 @@ class Reasoner:
     def kind(self, name: str) -> LabwareKind:
         k = self.labware.kinds.get(name)
         if k is None:
-            raise ReasonError(f"unknown labware kind {name!r}; known: {', '.join(sorted(self.labware.kinds))}")
+            raise ReasonError(f"unknown labware kind {name!r}; known: {', '.join(sorted(self.labware.kinds))}",
+                              code="unknown_object")
         return k
 
     @staticmethod
@@ -127,7 +138,7 @@ class Reasoner:
         """The clear discs a step needs, and the ids it manipulates."""
         def get(oid: str) -> PlacedObject:
             if oid not in objs:
-                raise ReasonError(f"{oid} is not in the obstacle layout")
+                raise ReasonError(f"{oid} is not in the obstacle layout", code="unknown_object", object_id=oid)
             return objs[oid]
 
         def reach(tool: ToolChoice | None) -> float:

@@ -1,0 +1,164 @@
+"""The llm service in its own process over a real loopback router: generate, validate, reason, bad
+payloads, a backend that cannot run here, and that it keeps serving after each."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import time
+from collections.abc import Iterator
+
+import pytest
+
+from schemas.llm import (
+    GENERATE,
+    REASON,
+    VALIDATE,
+    Add,
+    GenerateRequest,
+    InventoryItem,
+    PlacedObject,
+    ReasonRequest,
+    Stir,
+    Transfer,
+    ValidateRequest,
+)
+from services.llm.service import LlmConfig
+from services.runtime import ConfigError
+from services.runtime.bus import Bus, RpcError
+from services.runtime.config import BusConfig
+from tests.conftest import Router, spawn, stop
+
+INV = (InventoryItem(id="beaker_A", kind="beaker", volume_ml=50.0), InventoryItem(id="flask_B", kind="flask"))
+
+
+@pytest.fixture(scope="module")
+def client() -> Iterator[Bus]:
+    from services.runtime.local import start_router
+
+    router: Router = start_router()
+    # the parser backend keeps the start-up fast; the minilm default is covered in test_llm_backends.py
+    svc = spawn("services.llm", router, AUTOCHEM_LLM_BACKEND="parser")
+    try:
+        with Bus.open(BusConfig(service="executive", endpoint=router.endpoint)) as bus:
+            deadline = time.monotonic() + 30
+            while "llm" not in bus.alive_services(timeout_s=0.5):
+                assert svc.poll() is None, svc.stdout.read().decode() if svc.stdout else "llm exited"
+                assert time.monotonic() < deadline, "llm never declared its liveliness token"
+                time.sleep(0.1)
+            yield bus
+    finally:
+        assert stop(svc) == 0, "llm did not exit cleanly on SIGTERM"
+        stop(router.proc)
+
+
+def test_generate_a_good_instruction(client: Bus) -> None:
+    rep = client.call(GENERATE, GenerateRequest(
+        text="pour 12 mL from beaker_A into flask_B, then stir it at 300 rpm for 20 s", inventory=INV), timeout_s=20)
+    assert rep.error is None and rep.backend == "parser" and rep.rounds == 1
+    assert rep.protocol.steps == (Transfer(from_vessel="beaker_A", to_vessel="flask_B", volume_ml=12.0),
+                                  Stir(vessel="flask_B", time_s=20.0, stir_speed_rpm=300.0))
+    assert '<Stir vessel="flask_B" time="20 s" stir_speed="300 RPM"/>' in rep.protocol.xdl
+
+
+def test_generate_an_impossible_instruction_names_step_and_object(client: Bus) -> None:
+    rep = client.call(GENERATE, GenerateRequest(text="stir flask_B for 20 s", inventory=INV), timeout_s=20)
+    assert rep.protocol is None
+    assert (rep.error.code, rep.error.step, rep.error.object_id, rep.error.message) == (
+        "infeasible", 1, "flask_B", "step 1 (Stir): cannot stir empty vessel flask_B")
+    assert [(i.layer, i.code, i.step) for i in rep.issues] == [("feasibility", "empty_vessel", 1)]
+    absent = client.call(GENERATE, GenerateRequest(text="stir tube_C for 20 s", inventory=INV), timeout_s=20)
+    assert (absent.error.code, absent.error.object_id) == ("unknown_object", "tube_C")
+
+
+def raw_get(bus: Bus, key: str, payload: bytes) -> tuple[str, dict]:
+    replies = list(bus.session.get(key, payload=payload, timeout=10))
+    assert len(replies) == 1
+    r = replies[0]
+    if r.ok is not None:
+        return "ok", json.loads(r.ok.payload.to_bytes())
+    assert r.err is not None
+    return "err", json.loads(r.err.payload.to_bytes())
+
+
+@pytest.mark.parametrize(("payload", "code", "field"), [
+    (b'{"text": "stir beaker_A for 2 s"}', "validation", "inventory"),
+    (b'{"text": 5, "inventory": []}', "validation", "text"),
+    (b'{"text": "x", "inventory": [{"id": "beaker_A"}]}', "validation", "inventory[0]"),
+    (b'{"text": "x", "inventory": [], "colour": 1}', "validation", "colour"),
+    (b'{"text": "x", "inventory": [], "max_rounds": 0}', "invalid_request", "max_rounds"),
+    (b'{"text": "x", "inventory": [], "backend": "gpt"}', "invalid_request", "backend"),
+    (b"{not json", "decode", None),
+])
+def test_malformed_payload_gets_a_typed_error_naming_the_field(client: Bus, payload: bytes, code: str,
+                                                              field: str | None) -> None:
+    kind, body = raw_get(client, client.key(GENERATE), payload)
+    assert kind == "err" and body["code"] == code and body["field"] == field and body["service"] == "llm"
+
+
+def test_untyped_json_from_a_foreign_client_is_served(client: Bus) -> None:
+    kind, body = raw_get(client, client.key(GENERATE), json.dumps(
+        {"text": "add 5 mL of water to flask_B", "inventory": [{"id": "flask_B", "kind": "flask"}]}).encode())
+    assert kind == "ok" and body["protocol"]["steps"] == [
+        {"op": "Add", "vessel": "flask_B", "reagent": "water", "volume_ml": 5.0}]
+
+
+def test_unavailable_backend_is_a_typed_error_and_the_service_keeps_serving(client: Bus) -> None:
+    with pytest.raises(RpcError) as e:  # hf-lora with no model configured
+        client.call(GENERATE, GenerateRequest(text="stir beaker_A for 2 s", inventory=INV, backend="hf-lora"),
+                    timeout_s=30)
+    assert e.value.error.code == "unavailable" and "AUTOCHEM_LLM_HF_MODEL" in e.value.error.message
+    with pytest.raises(RpcError) as e2:  # openai with no URL configured
+        client.call(GENERATE, GenerateRequest(text="stir beaker_A for 2 s", inventory=INV, backend="openai"),
+                    timeout_s=30)
+    assert e2.value.error.code == "unavailable" and "AUTOCHEM_LLM_OPENAI_URL" in e2.value.error.message
+    rep = client.call(GENERATE, GenerateRequest(text="stir beaker_A for 2 s", inventory=INV), timeout_s=20)
+    assert rep.protocol.steps == (Stir(vessel="beaker_A", time_s=2.0),)
+
+
+def test_validate(client: Bus) -> None:
+    good = ('<XDL><Synthesis><Hardware><Component id="beaker_A" type="beaker"/></Hardware><Reagents/><Procedure>'
+            '<Add vessel="beaker_A" reagent="water" volume="5 mL"/></Procedure></Synthesis></XDL>')
+    rep = client.call(VALIDATE, ValidateRequest(xdl=good, inventory=INV))
+    assert rep.ok and rep.protocol.steps == (Add(vessel="beaker_A", reagent="water", volume_ml=5.0),)
+    bad = client.call(VALIDATE, ValidateRequest(xdl=good.replace("<Add", "<Shake").replace("5 mL", "x"), inventory=INV))
+    assert not bad.ok and bad.protocol is None and bad.issues[0].code == "unknown_tag" and bad.issues[0].step == 1
+    empty = client.call(VALIDATE, ValidateRequest(
+        xdl=good.replace('<Add vessel="beaker_A" reagent="water" volume="5 mL"/>',
+                         '<Stir vessel="flask_B" time="5 s"/>'), inventory=INV))
+    assert not empty.ok and empty.protocol is not None
+    assert empty.issues[0].message == "step 1 (Stir): cannot stir empty vessel flask_B"
+
+
+def test_reason(client: Bus) -> None:
+    objs = (PlacedObject(id="beaker_A", kind="beaker", cell="G2"), PlacedObject(id="flask_B", kind="flask", cell="G6"))
+    rep = client.call(REASON, ReasonRequest(current=Transfer(from_vessel="beaker_A", to_vessel="flask_B",
+                                                             volume_ml=5.0), objects=objs))
+    assert rep.main_tool == "two_finger"
+    with pytest.raises(RpcError) as e:
+        client.call(REASON, ReasonRequest(current=Stir(vessel="tube_C", time_s=5.0), objects=objs))
+    assert (e.value.error.code, e.value.error.object_id) == ("unknown_object", "tube_C")
+    assert e.value.error.message == "tube_C is not in the obstacle layout"
+
+
+def test_config_from_env() -> None:
+    assert LlmConfig.from_env({}).backend == "minilm"
+    cfg = LlmConfig.from_env({"AUTOCHEM_LLM_BACKEND": "openai", "AUTOCHEM_LLM_OPENAI_URL": "http://127.0.0.1:1/v1",
+                              "AUTOCHEM_LLM_MAX_ROUNDS": "5"})
+    assert (cfg.backend, cfg.max_rounds, cfg.settings.openai_url) == ("openai", 5, "http://127.0.0.1:1/v1")
+    with pytest.raises(ConfigError, match="AUTOCHEM_LLM_BACKEND='gpt' is not a backend; choices: hf-lora, minilm, "
+                                          "openai, parser, smollm2-lora"):
+        LlmConfig.from_env({"AUTOCHEM_LLM_BACKEND": "gpt"})
+    with pytest.raises(ConfigError, match="AUTOCHEM_LLM_MAX_ROUNDS='x' is not an integer"):
+        LlmConfig.from_env({"AUTOCHEM_LLM_MAX_ROUNDS": "x"})
+
+
+def test_bad_config_exits_2(router: Router) -> None:
+    p = spawn("services.llm", router, AUTOCHEM_LLM_BACKEND="gpt")
+    try:
+        rc = p.wait(30)
+    except subprocess.TimeoutExpired:
+        stop(p)
+        raise
+    out = p.stdout.read().decode() if p.stdout else ""
+    assert rc == 2 and "AUTOCHEM_LLM_BACKEND='gpt' is not a backend" in out
