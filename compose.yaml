@@ -62,3 +62,14 @@ services:
     healthcheck:
       <<: *health
       test: ["CMD", "python", "-m", "services.probe", "heartbeat"]
+
+  llm:
+    <<: *autochem
+    command: ["python", "-m", "services.llm"]
+    environment:
+      <<: *env
+      AUTOCHEM_LLM_BACKEND: minilm
+      HF_HUB_OFFLINE: "1"
+    healthcheck:
+      <<: *health
+      test: ["CMD", "python", "-m", "services.probe", "llm"]

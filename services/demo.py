@@ -16,6 +16,7 @@ import time
 
 from schemas.base import EchoRequest, Ping
 from schemas.keys import HEARTBEAT, HEARTBEAT_CMD, HEARTBEAT_ECHO, HEARTBEAT_SAID, ping_route
+from schemas.llm import GENERATE, GenerateRequest, InventoryItem
 from services.launcher import Launcher
 from services.runtime.bus import Bus, RpcError
 from services.runtime.config import BusConfig
@@ -52,6 +53,8 @@ def run_demo(compose: pathlib.Path, *, port: int, seconds: float, data_dir: path
                 bus.call(HEARTBEAT_ECHO, EchoRequest(text="x", repeat=0))
             except RpcError as exc:
                 print(f"demo: a bad request is refused with a typed error: {exc}", flush=True)
+            if "llm" in launcher.order:
+                _language(bus)
             bus.publish(HEARTBEAT_CMD, EchoRequest(text="hello from the demo"))
             said.wait(5)
             time.sleep(seconds)
@@ -66,6 +69,34 @@ def run_demo(compose: pathlib.Path, *, port: int, seconds: float, data_dir: path
         return 1
     print(f"demo: recording {recordings[-1]}:", flush=True)
     return subprocess.call([sys.executable, "-m", "recorder", "info", str(recordings[-1])], env=dict(os.environ))
+
+
+DEMO_INVENTORY = (
+    InventoryItem(id="beaker_A", kind="beaker", volume_ml=50.0, reagent="water"),
+    InventoryItem(id="beaker_C", kind="beaker"),
+    InventoryItem(id="flask_B", kind="flask"),
+    InventoryItem(id="bottle_A", kind="bottle", volume_ml=100.0, reagent="ethanol"),
+)
+DEMO_SENTENCES = (
+    "move the bottle to G4, then transfer 10 mL from beaker_A to flask_B, then stir flask_B for 10 s",
+    "stir the empty beaker_C for 20 s",
+    "transfer 5 mL from tube_Z to flask_B",
+)
+
+
+def _language(bus: Bus) -> None:
+    """One good sentence and two bad ones through the language module: XDL, or the named refusal."""
+    for text in DEMO_SENTENCES:
+        t0 = time.perf_counter()
+        reply = bus.call(GENERATE, GenerateRequest(text=text, inventory=DEMO_INVENTORY), timeout_s=60)
+        ms = (time.perf_counter() - t0) * 1e3
+        print(f"demo: llm: {text!r} ({ms:.0f} ms, backend {reply.backend})", flush=True)
+        if reply.protocol is not None:
+            for line in reply.protocol.xdl.splitlines():
+                print(f"demo:     {line}", flush=True)
+        else:
+            why = reply.issues[0].message if reply.issues else (reply.error.message if reply.error else "?")
+            print(f"demo:     refused before anything moves: {why}", flush=True)
 
 
 def _recording_dir(launcher: Launcher) -> pathlib.Path | None:

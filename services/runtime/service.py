@@ -71,12 +71,13 @@ def run_service(name: str, setup: Setup, env: Mapping[str, str] | None = None) -
         return 3
     with bus:
         ctx = ServiceContext(bus=bus, env=env, stop=stop, log=log)
-        bus.serve(ping_route(name), lambda req: _pong(ctx, req))
         try:
             tick = setup(ctx)
         except ConfigError as exc:
             log.error("bad configuration: %s", exc)
             return 2
+        # ping answers only once setup is done, so a healthcheck never passes a half-started service
+        bus.serve(ping_route(name), lambda req: _pong(ctx, req))
         health = bus.publisher(health_route(name))
         bus.declare_alive()
         log.info("up: endpoint=%s root=%s pid=%d", cfg.endpoint, cfg.root, os.getpid())
