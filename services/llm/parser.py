@@ -93,7 +93,7 @@ _ROW_WORDS = {"front": "front", "near": "front", "back": "back", "far": "back", 
 
 _KW = "|".join(sorted(_KIND_WORDS, key=len, reverse=True))
 _MENTION = re.compile(
-    rf"\b(?:(?P<kind>{'|'.join(KINDS)})_(?P<up>[A-D])\b"
+    rf"\b(?:(?P<kind>{'|'.join(KINDS)})_(?P<up>[A-Za-z0-9]+)\b"
     rf"|(?P<det>the same|that|this|the|same)\s+(?P<dkind>{_KW}|{'|'.join(_GENERIC)})\b"
     rf"|(?P<pron>it|there)\b)"
 )

@@ -111,3 +111,12 @@ def test_batch_cli_round_trip() -> None:
     assert '<Add vessel="beaker_A" reagent="water" volume="5 mL"/>' in rows[0]["xdl"]
     assert rows[1] == {"error": "step 1 (Stir): cannot stir empty vessel beaker_A", "code": "infeasible"}
     assert rows[2]["code"] == "validation" and rows[2]["error"].startswith("line 3: JSON is malformed")
+
+
+@pytest.mark.parametrize("oid", ["tube_Z", "beaker_E", "flask_1"])
+def test_an_id_outside_the_inventory_is_named(oid: str) -> None:
+    inv = (InventoryItem(id="flask_B", kind="flask"), InventoryItem(id="tube_A", kind="tube", volume_ml=10.0,
+                                                                    reagent="water"))
+    with pytest.raises(GenerationError) as exc:
+        StructuredParser().generate(f"transfer 5 mL from {oid} to flask_B", inv)
+    assert exc.value.code == "unknown_object" and oid in str(exc.value)
