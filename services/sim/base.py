@@ -1,0 +1,125 @@
+"""Shared pieces of the ``Lab``: its config, its error type, and the state its parts share.
+
+``Lab`` (``lab.py``) is assembled from ``EffectorsMixin`` (tools, grippers, welds; ``effectors.py``)
+and ``ReadersMixin`` (typed state readers; ``readers.py``) over ``LabBase``, which declares the
+attributes they share and holds the helpers they all use.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+
+from models import LabwareKind, ToolName  # noqa: E402
+from schemas.base import Header, Pose  # noqa: E402
+from services.sim import cameras  # noqa: E402
+from services.sim.hotplate import HotplateConfig, HotplateModel  # noqa: E402
+from services.sim.liquid import LiquidState  # noqa: E402
+from services.sim.scale import ScaleConfig, ScaleModel  # noqa: E402
+from services.sim.scene import SceneModel  # noqa: E402
+
+
+class SimError(Exception):
+    """A command the lab cannot take: ``code`` is a ``schemas.base.ErrorCode``."""
+
+    def __init__(self, code: str, message: str, object_id: str | None = None) -> None:
+        super().__init__(message)
+        self.code, self.message, self.object_id = code, message, object_id
+
+
+@dataclass(frozen=True)
+class LabConfig:
+    scale: ScaleConfig = field(default_factory=ScaleConfig)
+    hotplate: HotplateConfig = field(default_factory=HotplateConfig)
+    device_dt_s: float = 0.01
+    require_visible_tags: bool = True
+    grip_force_limit_n: float = 40.0
+    max_draws: int = 60
+
+
+def _as_int(v: object) -> int:
+    if not isinstance(v, int):
+        raise ValueError(f"expected an integer in the layout, got {v!r}")
+    return v
+
+
+def _as_float(v: object) -> float:
+    if not isinstance(v, int | float):
+        raise ValueError(f"expected a number in the layout, got {v!r}")
+    return float(v)
+
+
+def _xyz(v: np.ndarray) -> tuple[float, float, float]:
+    return float(v[0]), float(v[1]), float(v[2])
+
+
+def _pose(pos: np.ndarray, quat: np.ndarray) -> Pose:
+    q = (float(quat[0]), float(quat[1]), float(quat[2]), float(quat[3]))
+    return Pose(position_m=_xyz(pos), quat_wxyz=q, frame="base")
+
+
+class LabBase:
+    """Attributes shared by the Lab's parts (set in ``Lab.__init__`` and ``Lab.reset``)."""
+
+    config: LabConfig
+    scene: SceneModel
+    m: mujoco.MjModel
+    d: mujoco.MjData
+    intrinsics: cameras.Intrinsics
+    camera_rate_hz: float
+    liquid: LiquidState
+    scale: ScaleModel
+    hotplate: HotplateModel
+    mounted: ToolName | None
+    closed: bool
+    suction_on: bool
+    held: str | None
+    slipped: list[str]
+    bar_in: str | None
+    _regrasp_blocked: bool
+    _rig: cameras.CameraRig | None
+    _eq: dict[str, int]
+    _body: dict[str, int]
+    _geom_obj: dict[int, str]
+    _pads: dict[str, set[int]]
+    _finger_act: dict[str, list[int]]
+    _finger_q: dict[str, list[int]]
+    _tool_body: dict[str, int]
+    _tcp_site: dict[str, int]
+    _tcp_offset: dict[str, float]
+    _spec: dict[str, LabwareKind]
+    _flange: int
+    _arm_qadr: np.ndarray
+    _arm_vadr: np.ndarray
+    _arm_act: np.ndarray
+    _step_count: int
+    _wall_mark: tuple[float, float]
+
+    def vessel_on_plate(self) -> str | None:
+        raise NotImplementedError
+
+    def stirring(self) -> bool:
+        raise NotImplementedError
+
+    def _attach_here(self, eq_name: str) -> None:
+        """Activate weld ``eq_name`` at the bodies' current relative pose (DEPENDENCIES.md §5)."""
+        m, d = self.m, self.d
+        e = self._eq[eq_name]
+        b1, b2 = m.eq_obj1id[e], m.eq_obj2id[e]
+        qi = np.zeros(4)
+        mujoco.mju_negQuat(qi, d.xquat[b1])
+        rp = np.zeros(3)
+        mujoco.mju_rotVecQuat(rp, d.xpos[b2] - d.xpos[b1], qi)
+        rq = np.zeros(4)
+        mujoco.mju_mulQuat(rq, qi, d.xquat[b2])
+        m.eq_data[e, 3:6] = rp
+        m.eq_data[e, 6:10] = rq
+        d.eq_active[e] = 1
+
+    def _header(self) -> Header:
+        return Header(stamp_ns=round(self.d.time * 1e9))

@@ -1,0 +1,47 @@
+"""Every command in services/sim/README.md runs (in a subprocess, in a temporary folder)."""
+
+import json
+import pathlib
+import re
+import subprocess
+import sys
+
+import cv2
+import msgspec
+import numpy as np
+
+from models import HERE
+from services.sim.cameras import CalibrationFile
+
+ROOT = HERE.parent
+README = ROOT / "services" / "sim" / "README.md"
+
+
+def readme_commands() -> list[str]:
+    blocks = re.findall(r"```bash\n(.*?)```", README.read_text(), flags=re.S)
+    return [line for b in blocks for line in b.splitlines() if line.strip()]
+
+
+def test_readme_commands_run(tmp_path: pathlib.Path) -> None:
+    cmds = readme_commands()
+    assert len(cmds) == 2
+    for cmd in cmds:
+        # Outputs go to the temporary folder, not into the checkout.
+        cmd = cmd.replace("docs/img", str(tmp_path / "img")).replace(
+            "models/camera_calibration.json", str(tmp_path / "c.json")
+        )
+        cmd = cmd.replace("--out sim_bench.json", f"--out {tmp_path / 'bench.json'}")
+        args = cmd.split()
+        assert args[0] == "python"
+        res = subprocess.run([sys.executable, *args[1:]], cwd=ROOT, capture_output=True, text=True, timeout=120)
+        assert res.returncode == 0, res.stderr[-2000:]
+    # The committed picture is the default scene as rendered now (llvmpipe renders it byte-identically
+    # here; allow a little slack for another Mesa build).
+    fresh = cv2.imread(str(tmp_path / "img" / "cam1.png"))
+    committed = cv2.imread(str(ROOT / "docs" / "img" / "cam1.png"))
+    assert fresh is not None and committed is not None
+    assert np.mean(np.abs(fresh.astype(float) - committed.astype(float))) < 1.0
+    assert msgspec.json.decode((tmp_path / "c.json").read_bytes(), type=CalibrationFile).cameras[0].name == "cam1"
+    summary = json.loads((tmp_path / "bench.json").read_text())["summary"]
+    assert summary["n_seeds"] == 2 and summary["failures"] == 0
+    assert summary["steps_per_s"] > 500 and summary["render_ms_cam1"] > 0
