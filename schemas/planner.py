@@ -1,7 +1,139 @@
-"""Messages and routes of the planner service. See schemas/keys.py for the key layout."""
+"""Messages and routes of the planner service. See schemas/keys.py for the key layout.
+
+The planner takes a World State (what perception grounded at a procedure boundary), a goal (one
+XDL procedure, or a rearrangement) and the mounted tool, and replies with a time-parameterised
+joint trajectory whose segments carry operator labels, or with an ``Error``.
+
+Frames: every pose is ``T_base_obj`` in the arm base frame (x forward, y left, z up, origin at the
+arm base on the table top). A cylinder's frame is at its geometric centre with z along its axis;
+a box's frame is at its centre.
+"""
 
 from __future__ import annotations
 
+from typing import Literal
+
+from schemas.base import Header, Message, Pose
 from schemas.keys import Route
 
-ROUTES: tuple[Route, ...] = ()
+Primitive = Literal["box", "cylinder"]
+OperatorName = Literal["MoveFree", "Pick", "SidePick", "MoveHolding", "Pour", "Place", "Stir"]
+
+
+class ObjectState(Message, frozen=True, kw_only=True):
+    """A movable object. ``size_m`` (full x, y, z extents) for boxes; ``radius_m``/``height_m`` for
+    cylinders; ``opening_radius_m`` for vessels (0 when closed)."""
+
+    id: str
+    kind: str
+    pose: Pose
+    primitive: Primitive
+    size_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    radius_m: float = 0.0
+    height_m: float = 0.0
+    opening_radius_m: float = 0.0
+
+
+class EquipmentState(Message, frozen=True, kw_only=True):
+    """Fixed equipment (stirrer, scale) as a box on the table; ``size_m`` is its full extents."""
+
+    id: str
+    kind: str
+    pose: Pose
+    size_m: tuple[float, float, float]
+
+
+class WorldState(Message, frozen=True, kw_only=True):
+    """The grounded scene. ``grid`` maps each cell G1..G12 to the id of the object in it, or ""."""
+
+    header: Header = Header()
+    objects: tuple[ObjectState, ...]
+    equipment: tuple[EquipmentState, ...] = ()
+    mounted_tool: str = ""
+    grid: dict[str, str] = {}
+
+
+class TransferGoal(Message, frozen=True, kw_only=True, tag="transfer"):
+    """XDL Transfer: pour from ``from_vessel`` into ``to_vessel``, then put ``from_vessel`` back
+    in ``return_cell`` ("" = where it stood)."""
+
+    from_vessel: str
+    to_vessel: str
+    return_cell: str = ""
+
+
+class MoveGoal(Message, frozen=True, kw_only=True, tag="move"):
+    """XDL Move (and a rearrangement): carry ``object_id`` upright into grid cell ``cell``."""
+
+    object_id: str
+    cell: str
+
+
+class StirGoal(Message, frozen=True, kw_only=True, tag="stir"):
+    """XDL Stir: the vessel must stand on the stirrer with the stir bar in it. The planner moves the
+    vessel onto the stirrer if it is not there and drops ``stir_bar`` ("" = none) into its opening;
+    the stirring itself is a device operation with no motion."""
+
+    vessel: str
+    stir_bar: str = ""
+    rpm: float = 0.0
+    duration_s: float = 0.0
+
+
+Goal = TransferGoal | MoveGoal | StirGoal
+
+
+class PlanRequest(Message, frozen=True, kw_only=True):
+    """Request of ``planner/rpc/plan``. ``q_start_rad``: the arm's current joints (j1..j6).
+    ``particles``/``max_steps``: the optimiser's budget (0 = the planner's measured default)."""
+
+    header: Header = Header()
+    world: WorldState
+    goal: Goal
+    tool: str
+    q_start_rad: tuple[float, float, float, float, float, float]
+    max_tilt_deg: float = 5.0
+    particles: int = 0
+    max_steps: int = 0
+    seed: int = 0
+    time_budget_s: float = 60.0
+
+
+class TrajectoryPoint(Message, frozen=True, kw_only=True):
+    t_s: float
+    q_rad: tuple[float, float, float, float, float, float]
+
+
+class Segment(Message, frozen=True, kw_only=True):
+    """Points ``start``..``end`` (inclusive) of the trajectory belong to one operator.
+    ``holding``: the id of the object in the gripper during it, "" when empty."""
+
+    operator: OperatorName
+    start: int
+    end: int
+    object_id: str = ""
+    holding: str = ""
+
+
+class PlanStats(Message, frozen=True, kw_only=True):
+    attempts: int
+    planning_time_s: float
+    particles: int
+    steps: int
+    satisfied_particles: int
+    max_tilt_deg: float
+
+
+class PlanReply(Message, frozen=True, kw_only=True):
+    """Reply of ``planner/rpc/plan``: the trajectory (failures reply with ``schemas.base.Error``)."""
+
+    header: Header = Header()
+    joint_names: tuple[str, ...] = ("j1", "j2", "j3", "j4", "j5", "j6")
+    points: tuple[TrajectoryPoint, ...]
+    segments: tuple[Segment, ...]
+    stats: PlanStats
+
+
+PLAN = Route("planner", "rpc", "plan", PlanRequest, PlanReply, doc="World State + goal + tool -> trajectory")
+
+ROUTES: tuple[Route, ...] = (PLAN,)

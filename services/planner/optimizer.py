@@ -1,0 +1,377 @@
+"""The batched particle optimiser: IK-seeded keyframes, Adam on all costs, periodic satisfaction checks.
+
+For B particles it optimises, jointly, the skeleton's continuous parameters (grasps, placements,
+pour directions), the keyframe configurations Q (B, K, 6) and one free via configuration V per
+long motion (B, S, 6). Every motion is the piecewise-linear joint path start -> via -> end; the
+collision and upright costs are evaluated on ``samples_per_piece`` points of every piece, so the
+keyframes and vias move to make the whole motion valid, not only its ends.
+
+Every ``check_every`` steps (and before the first) the keyframes are projected onto their targets
+by closed-form IK (the branch nearest the current Q), every constraint is checked, and the best
+satisfying particles are re-checked on a dense path; the first that passes ends the search.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import torch
+from torch import Tensor
+
+from services.planner.costs import make_cost, upright_threshold
+from services.planner.geometry import G_WRIST1
+from services.planner.ik import ik_all
+from services.planner.problem import Dynamic, Params, Problem, SegmentSpec, batch_of
+from services.planner.robot import RobotModel
+from services.planner.world import WorldTensors
+
+CONSTRAINTS = ("ik", "joint_limits", "self_collision", "robot_world", "held_world", "upright", "region", "stability")
+METRIC_PARAMS = ("tz", "x", "y", "dx", "dy")
+
+
+@dataclass(frozen=True)
+class OptimizerCfg:
+    particles: int = 256
+    max_steps: int = 200
+    check_every: int = 10
+    lr_q: float = 0.02
+    lr_angle: float = 0.02
+    lr_metric: float = 0.005
+    samples_per_piece: int = 3
+    dense_samples: int = 40
+    max_candidates: int = 8
+    oversample: int = 16
+    min_oversample: int = 4
+    max_tilt_deg: float = 5.0
+    weights: dict[str, float] = field(
+        default_factory=lambda: {
+            "pose": 1e3,
+            "joint_limits": 1e2,
+            "self_collision": 1e3,
+            "robot_world": 1e3,
+            "held_world": 1e3,
+            "upright": 1e4,
+            "region": 1e3,
+            "stability": 1e3,
+            "path_length": 1e-3,
+            "joint_margin": 1e-2,
+        }
+    )
+
+
+@dataclass
+class Result:
+    """Outcome of one attempt. ``index`` is the chosen particle (or -1); ``satisfied`` counts per
+    constraint how many particles met it at the last check."""
+
+    index: int
+    P: Params
+    Q: Tensor
+    V: Tensor
+    steps: int
+    n_satisfied: int
+    satisfied: dict[str, int]
+    rejected: str = ""  # why the final check turned the last candidate down, if it did
+
+
+def dynamic_world(dyn: list[Dynamic], P: Params, dtype: torch.dtype) -> WorldTensors | None:
+    """The moved objects at their per-particle poses, as obstacles with batched poses (B, 1, O, 4, 4)."""
+    if not dyn:
+        return None
+    boxes = [d for d in dyn if d.obj.primitive == "box"]
+    cyls = [d for d in dyn if d.obj.primitive == "cylinder"]
+
+    def stackT(ds: list[Dynamic]) -> Tensor:
+        return torch.stack([d.T_base_obj(P) for d in ds], 1)[:, None]
+
+    B = batch_of(P)
+    return WorldTensors(
+        names=[d.obj.id for d in boxes + cyls],
+        floor_z=None,
+        box_T=stackT(boxes) if boxes else torch.zeros(B, 1, 0, 4, 4, dtype=dtype),
+        box_half=torch.tensor([d.obj.size_m for d in boxes], dtype=dtype).reshape(-1, 3) / 2,
+        cyl_T=stackT(cyls) if cyls else torch.zeros(B, 1, 0, 4, 4, dtype=dtype),
+        cyl_radius=torch.tensor([d.obj.radius_m for d in cyls], dtype=dtype),
+        cyl_height=torch.tensor([d.obj.height_m for d in cyls], dtype=dtype),
+    )
+
+
+class Evaluator:
+    """Costs and constraint violations of particles on a problem."""
+
+    def __init__(self, pb: Problem, robot: RobotModel, static: WorldTensors, q_start: Tensor, cfg: OptimizerCfg):
+        self.pb, self.robot, self.static, self.cfg = pb, robot, static, cfg
+        self.q_start = q_start.to(pb.dtype)
+        self.kin = robot.kin
+        self.via_index: list[int] = []
+        n = 0
+        for s in pb.segments:
+            self.via_index.append(n)
+            n += s.n_via
+        self.n_via = n
+        self.thr = upright_threshold(cfg.max_tilt_deg)
+        self.c = {name: make_cost(name) for name in cfg.weights}
+        self.arm_mask = robot.spheres.group <= G_WRIST1
+
+    def targets(self, P: Params) -> Tensor:
+        """(B, K, 4, 4) T_base_tcp of every keyframe."""
+        return torch.stack([fn(P) for _, fn in self.pb.keyframes], 1)
+
+    def knots(self, s: SegmentSpec, Q: Tensor, V: Tensor) -> Tensor:
+        """(B, 2 + n_via, 6): the segment's start, vias, end."""
+        B = Q.shape[0]
+        qa = self.q_start.expand(B, 6) if s.start == 0 else Q[:, s.start - 1]
+        i = self.via_index[self.pb.segments.index(s)]
+        return torch.cat([qa[:, None], V[:, i : i + s.n_via], Q[:, s.end - 1][:, None]], 1)
+
+    def path(self, s: SegmentSpec, Q: Tensor, V: Tensor, m: int, shift: float = 0.0) -> Tensor:
+        """(B, 1 + m * pieces, 6) joint-linear samples of the segment, ends included. Short
+        motions without a via (approach, lift, descent, retreat) get a third of the samples.
+        ``shift`` in [0, 1) moves the interior samples by that fraction of their spacing: the
+        optimiser draws it anew every step, so over the steps the costs see the whole path."""
+        k = self.knots(s, Q, V)
+        if s.n_via == 0:
+            m = max(1, m // 3)
+        t = (torch.arange(1, m + 1, dtype=Q.dtype) - shift) / m
+        pieces = k[:, :-1, None] + (k[:, 1:, None] - k[:, :-1, None]) * t[None, None, :, None]
+        return torch.cat([k[:, :1], pieces.flatten(1, 2)], 1)
+
+    def segment_terms(
+        self, s: SegmentSpec, X: Tensor, P: Params, frames: Tensor | None = None
+    ) -> dict[str, tuple[Tensor, Tensor]]:
+        """Per segment: name -> (cost (B,), worst violation (B,)) for the path X (B, n, 6);
+        ``frames`` (B, n, 8, 4, 4) may be passed when already computed."""
+        r = self.robot
+        if frames is None:
+            frames = r.frames(X)
+        C = r.centers(frames)
+        rad = r.radii
+        dyn = dynamic_world(s.dynamic, P, X.dtype)
+        out: dict[str, tuple[Tensor, Tensor]] = {}
+        rw = self.c["robot_world"]
+        cost, worst = rw.terms(C, rad, self.static)
+        if dyn is not None:
+            c2, w2 = rw.dense_terms(C, rad, dyn)
+            cost, worst = cost + c2, torch.maximum(worst, w2)
+        out["robot_world"] = (cost, worst)
+        out["self_collision"] = self.c["self_collision"].terms(C, rad, r.pairs)
+        if s.held is not None:
+            Tto = s.held.T_tcp_obj(P)  # (B, 4, 4)
+            T_obj = frames[..., 7, :, :] @ Tto[:, None]
+            hr, loc = s.held.sphere_r, s.held.sphere_centers
+            nh = loc.shape[0]
+            H = (T_obj[..., None, :3, :3] * loc[:, None, :]).sum(-1) + T_obj[..., None, :3, 3]  # (B, n, nh, 3)
+            hrad = H.new_full((nh,), hr)
+            # the rim gap of an axis-sphere model of a cylinder: (sqrt(2) - 1) r
+            hw = make_cost("held_world", cyl_margin_m=(math.sqrt(2) - 1) * hr)
+            cost, worst = hw.terms(H, hrad, self.static)
+            if dyn is not None:
+                c2, w2 = hw.dense_terms(H, hrad, dyn)
+                cost, worst = cost + c2, torch.maximum(worst, w2)
+            out["held_world"] = (cost, worst)
+            # the held object against the arm bodies it does not hang from
+            both = torch.cat([C[:, :, self.arm_mask], H], 2)
+            brad = torch.cat([rad[self.arm_mask], hrad])
+            na = int(self.arm_mask.sum())
+            pairs = torch.cartesian_prod(torch.arange(na), torch.arange(na, na + nh))
+            sc, sv = out["self_collision"]
+            hc, hv = self.c["self_collision"].terms(both, brad, pairs)
+            out["self_collision"] = (sc + hc, torch.maximum(sv, hv))
+            if s.upright:
+                u = Tto[:, :3, 2]
+                j = 1.0 - (frames[..., 7, :3, :3] @ u[:, None, :, None])[..., 2, 0]
+                v = j - self.thr
+                out["upright"] = (v.clamp_min(0).pow(2).sum(1), v.amax(1))
+        lim = self.c["joint_limits"](X, self.kin.lower, self.kin.upper)
+        out["joint_limits"] = (lim.sum(1), lim.amax(1))
+        return out
+
+    def evaluate(self, P: Params, Q: Tensor, V: Tensor, m: int, shift: float = 0.0) -> tuple[Tensor, dict[str, Tensor]]:
+        """Total weighted cost (B,) and worst violation per constraint (B,) (> 0 means violated)."""
+        w = self.cfg.weights
+        B = Q.shape[0]
+        total = Q.new_zeros(B)
+        viol = {k: Q.new_full((B,), -1.0) for k in CONSTRAINTS if k != "ik"}
+        paths = [self.path(s, Q, V, m, shift) for s in self.pb.segments]
+        Xall = torch.cat(paths, 1)
+        Fall = self.robot.frames(Xall)  # one FK pass for every waypoint of every motion
+        i0 = 0
+        for s, X in zip(self.pb.segments, paths, strict=True):
+            F = Fall[:, i0 : i0 + X.shape[1]]
+            i0 += X.shape[1]
+            for name, (c, v) in self.segment_terms(s, X, P, F).items():
+                total = total + w[name] * c
+                viol[name] = torch.maximum(viol[name], v)
+        T = self.kin.tcp_pose(Q)
+        total = total + w["pose"] * self.c["pose"](T, self.targets(P)).sum(1)
+        for reg in self.pb.regions:
+            xy = reg.xy(P)
+            c = self.c["region"](xy, xy.new_tensor(reg.center), xy.new_tensor(reg.half))
+            total = total + w["region"] * c
+            over = ((xy - xy.new_tensor(reg.center)).abs() - xy.new_tensor(reg.half)).amax(-1)
+            viol["region"] = torch.maximum(viol["region"], over)
+        for sup in self.pb.supports:
+            T_obj = T[:, sup.kf - 1] @ sup.held.T_tcp_obj(P)
+            base = T_obj[:, :3, 3] - T_obj[:, :3, 2] * (sup.held.height_m / 2)
+            cen, half = base.new_tensor(sup.center), base.new_tensor(sup.half)
+            top = base.new_full((B,), sup.top_z)
+            fr = base.new_full((B,), sup.footprint_r)
+            total = total + w["stability"] * self.c["stability"](base, cen, half, top, fr)
+            over = ((base[:, :2] - cen).abs() + fr[:, None] - half).amax(-1)
+            v = torch.maximum((base[:, 2] - top).abs() - 2e-3, over)
+            viol["stability"] = torch.maximum(viol["stability"], v)
+        knots = torch.cat([self.q_start.expand(B, 1, 6), Q, V], 1)
+        total = total + w["path_length"] * self.c["path_length"](torch.cat([self.q_start.expand(B, 1, 6), Q], 1))
+        total = total + w["joint_margin"] * self.c["joint_margin"](knots, self.kin.lower, self.kin.upper).sum(1)
+        return total, viol
+
+    def project(self, P: Params, Q: Tensor) -> tuple[Tensor, Tensor]:
+        """Keyframes snapped to their targets: the IK branch nearest Q. -> (Q' (B, K, 6), ok (B,))."""
+        with torch.no_grad():
+            qs, valid = ik_all(self.kin, self.targets(P))  # (B, K, 8, 6)
+            dist = (qs - Q[:, :, None]).abs().sum(-1)
+            dist = torch.where(valid, dist, torch.full_like(dist, math.inf))
+            best = dist.argmin(-1)
+            Qp = torch.gather(qs, 2, best[..., None, None].expand(*best.shape, 1, 6))[:, :, 0]
+            ok = valid.any(-1).all(-1)
+        return Qp, ok
+
+
+def seed_keyframes(ev: Evaluator, P: Params, gen: torch.Generator) -> tuple[Tensor, Tensor]:
+    """IK-seeded keyframes: a random valid branch for the first keyframe, then for each next
+    keyframe the valid branch nearest the previous one. -> (Q (B, K, 6), ok (B,))."""
+    qs, valid = ik_all(ev.kin, ev.targets(P))  # (B, K, 8, 6)
+    B, K = qs.shape[:2]
+    score = torch.rand(B, 8, generator=gen, dtype=qs.dtype)
+    score = torch.where(valid[:, 0], score, torch.full_like(score, -1.0))
+    b = score.argmax(-1)
+    cur = qs[torch.arange(B), 0, b]
+    ok = valid[:, 0].any(-1)
+    out = [cur]
+    for k in range(1, K):
+        dist = (qs[:, k] - cur[:, None]).abs().sum(-1)
+        dist = torch.where(valid[:, k], dist, torch.full_like(dist, math.inf))
+        j = dist.argmin(-1)
+        ok &= valid[:, k].any(-1)
+        cur = qs[torch.arange(B), k, j]
+        out.append(cur)
+    return torch.stack(out, 1), ok
+
+
+def _midpoint_vias(ev: Evaluator, Q: Tensor) -> Tensor:
+    """Each motion's via starts at the joint-space midpoint of its ends. -> (B, S, 6)."""
+    B = Q.shape[0]
+    zeros = torch.zeros(B, ev.n_via, 6, dtype=Q.dtype)
+    ends = []
+    for s in ev.pb.segments:
+        k = ev.knots(s, Q, zeros)
+        ends.append(((k[:, 0] + k[:, -1]) / 2)[:, None].expand(B, s.n_via, 6))
+    return torch.cat(ends, 1)
+
+
+def _select(P: Params, idx: Tensor) -> Params:
+    return {k: v[idx] for k, v in P.items()}
+
+
+def optimise(
+    pb: Problem,
+    robot: RobotModel,
+    static: WorldTensors,
+    q_start: Tensor,
+    cfg: OptimizerCfg,
+    deadline: float | None = None,
+    accept: Callable[[Result], str | None] | None = None,
+) -> Result:
+    """Run one attempt on the oversampled particles of ``pb`` (which holds cfg.oversample * B).
+
+    ``accept`` is the final check of a candidate (dense trajectory, fcl): it returns None to take
+    the particle or the reason it was rejected, and the next candidate is tried."""
+    import time
+
+    ev = Evaluator(pb, robot, static, q_start, cfg)
+    B = cfg.particles
+    Q0, ok = seed_keyframes(ev, pb.params, pb.generator)
+    V0 = _midpoint_vias(ev, Q0)
+    # constrained sampler: of the oversampled particles keep the B with an IK solution at every
+    # keyframe and the lowest initial cost. They are scored a chunk of ``min_oversample * B`` at a
+    # time, and scoring stops at the first chunk that holds a particle meeting every constraint:
+    # easy scenes pay for a small pool, hard ones draw on the whole one.
+    N = Q0.shape[0]
+    chunk = max(B, cfg.min_oversample * B)
+    c0 = torch.full((N,), math.inf, dtype=Q0.dtype)
+    with torch.no_grad():
+        for a in range(0, N, chunk):
+            idx = torch.arange(a, min(N, a + chunk))
+            c, viol = ev.evaluate(_select(pb.params, idx), Q0[idx], V0[idx], cfg.samples_per_piece)
+            good = ok[idx] & torch.isfinite(c)
+            c0[idx] = torch.where(good, c, torch.full_like(c, math.inf))
+            if (good & torch.stack([v <= 0 for v in viol.values()]).all(0)).any():
+                break
+    order = torch.argsort(c0)[:B]
+    P = {k: v.clone() for k, v in _select(pb.params, order).items()}
+    Q = Q0[order].clone()
+    V = V0[order].clone()
+    opt_names = [k for k in P if not k.startswith("fixed:")]
+    for k in opt_names:
+        P[k].requires_grad_(True)
+    Q.requires_grad_(True)
+    V.requires_grad_(True)
+    groups = [{"params": [Q, V], "lr": cfg.lr_q}]
+    metric = [P[k] for k in opt_names if k.rsplit(":", 1)[-1] in METRIC_PARAMS]
+    angle = [P[k] for k in opt_names if k.rsplit(":", 1)[-1] not in METRIC_PARAMS]
+    if metric:
+        groups.append({"params": metric, "lr": cfg.lr_metric})
+    if angle:
+        groups.append({"params": angle, "lr": cfg.lr_angle})
+    adam = torch.optim.Adam(groups)
+    sat_counts = {c: 0 for c in CONSTRAINTS}
+    rejected = ""
+    step = 0
+    while True:
+        if step % cfg.check_every == 0 or step == cfg.max_steps:
+            with torch.no_grad():
+                Qp, ik_ok = ev.project(P, Q)
+                Q.data = torch.where(ik_ok[:, None, None], Qp, Q.data)
+                total, viol = ev.evaluate(P, Q, V, cfg.samples_per_piece)
+                sat = ik_ok.clone()
+                sat_counts = {"ik": int(ik_ok.sum())}
+                for name, v in viol.items():
+                    good = v <= 0
+                    sat_counts[name] = int(good.sum())
+                    sat &= good
+                cand = torch.nonzero(sat)[:, 0]
+                if len(cand):
+                    cand = cand[torch.argsort(total[cand])][: cfg.max_candidates]
+                    Ps = _select(P, cand)
+                    _, vd = ev.evaluate(Ps, Q[cand], V[cand], cfg.dense_samples)
+                    dense_ok = torch.stack([v <= 0 for v in vd.values()]).all(0)
+                    for j in torch.nonzero(dense_ok)[:, 0].tolist():
+                        res = Result(
+                            int(cand[j]),
+                            {k: v.detach() for k, v in P.items()},
+                            Q.detach(),
+                            V.detach(),
+                            step,
+                            int(sat.sum()),
+                            sat_counts,
+                        )
+                        why = accept(res) if accept is not None else None
+                        if why is None:
+                            return res
+                        rejected = why
+            if step >= cfg.max_steps or (deadline is not None and time.perf_counter() > deadline):
+                break
+        adam.zero_grad(set_to_none=True)
+        shift = float(torch.rand((), generator=pb.generator))
+        total, _ = ev.evaluate(P, Q, V, cfg.samples_per_piece, shift)
+        total.sum().backward()
+        adam.step()
+        with torch.no_grad():
+            Q.data = torch.maximum(torch.minimum(Q.data, robot.kin.upper), robot.kin.lower)
+            V.data = torch.maximum(torch.minimum(V.data, robot.kin.upper), robot.kin.lower)
+            for k, (lo, hi) in pb.bounds.items():
+                P[k].data.clamp_(lo, hi)
+        step += 1
+    return Result(-1, {k: v.detach() for k, v in P.items()}, Q.detach(), V.detach(), step, 0, sat_counts, rejected)

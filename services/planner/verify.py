@@ -1,0 +1,111 @@
+"""Final, independent collision check of a trajectory with python-fcl against the World State.
+
+The robot is the same sphere model without the planning inflation; the held object is its true
+primitive (cylinder or box) rather than the planner's spheres; obstacles are the World State's
+boxes and cylinders. The held object may touch its support (fcl counts touching as no collision),
+so it is shrunk by ``touch_tol_m`` along its axis.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import fcl
+import numpy as np
+
+from schemas.planner import ObjectState, WorldState
+from services.planner.geometry import INFLATE_M
+from services.planner.robot import RobotModel
+from services.planner.world import pose_to_T, table_box
+
+
+@dataclass(frozen=True)
+class Waypoint:
+    """One configuration to check. q: (6,) rad; held: the held object and T_tcp_obj (4, 4), or None;
+    poses: current T_base_obj of objects the plan has moved (others stay where the World State says)."""
+
+    q: np.ndarray
+    held: tuple[ObjectState, np.ndarray] | None
+    poses: dict[str, np.ndarray]
+
+
+def _geom(o: ObjectState, shrink_z: float = 0.0) -> fcl.CollisionGeometry:
+    if o.primitive == "cylinder":
+        return fcl.Cylinder(o.radius_m, max(o.height_m - shrink_z, 1e-4))
+    sx, sy, sz = o.size_m
+    return fcl.Box(sx, sy, max(sz - shrink_z, 1e-4))
+
+
+_NAMES: dict[int, tuple[str, fcl.CollisionGeometry]] = {}
+
+
+def _obj(g: fcl.CollisionGeometry, T: np.ndarray, name: str = "") -> fcl.CollisionObject:
+    """A collision object; fcl contacts refer to geometries, so remember each geometry's name
+    (and keep the geometry alive so that its id stays unique)."""
+    _NAMES[id(g)] = (name, g)
+    return fcl.CollisionObject(g, fcl.Transform(T[:3, :3], T[:3, 3]))
+
+
+def _name(g: object) -> str:
+    entry = _NAMES.get(id(g))
+    return entry[0] if entry else "?"
+
+
+def first_collision(robot: RobotModel, world: WorldState, path: list[Waypoint], touch_tol_m: float = 2e-3) -> str | None:
+    """None when every waypoint is free, else 'waypoint i: A hits B'.
+
+    Uses fcl's broadphase (DynamicAABBTreeCollisionManager): the obstacles are rebuilt only when
+    the set of moved-object poses or the held object changes, the robot bodies are moved per waypoint.
+    """
+    import torch
+
+    tT, th = table_box(torch.float64)
+    _NAMES.clear()
+    static: list[tuple[str, fcl.CollisionObject]] = [("table", _obj(fcl.Box(*(2 * th).tolist()), tT.numpy(), "table"))]
+    for e in world.equipment:
+        static.append((e.id, _obj(fcl.Box(*e.size_m), pose_to_T(e.pose, torch.float64).numpy(), e.id)))
+    objs = {o.id: o for o in world.objects}
+    sph = robot.spheres
+    radii = (sph.radius.double() - INFLATE_M).clamp_min(1e-3).tolist()
+    eye = np.eye(4)
+    spheres = [_obj(fcl.Sphere(r), eye, f"robot sphere {j}") for j, r in enumerate(radii)]
+    env_key: tuple[object, ...] | None = None
+    env = fcl.DynamicAABBTreeCollisionManager()
+    held_obj: fcl.CollisionObject | None = None
+    for i, wp in enumerate(path):
+        held_id = wp.held[0].id if wp.held else ""
+        key = (held_id, tuple(sorted((k, v.tobytes()) for k, v in wp.poses.items())))
+        if key != env_key:
+            env_key = key
+            env = fcl.DynamicAABBTreeCollisionManager()
+            obstacles = list(static)
+            for oid, o in objs.items():
+                if oid == held_id:
+                    continue
+                T = wp.poses.get(oid, pose_to_T(o.pose, torch.float64).numpy())
+                obstacles.append((oid, _obj(_geom(o), T, oid)))
+            env.registerObjects([ob for _, ob in obstacles])
+            env.setup()
+            held_obj = None
+            if wp.held is not None:
+                held_obj = _obj(_geom(wp.held[0], touch_tol_m), eye, wp.held[0].id)
+        frames = robot.frames(torch.as_tensor(wp.q, dtype=robot.kin.dtype)).double()
+        centers = robot.centers(frames).numpy()
+        bodies = []
+        for o, c in zip(spheres, centers, strict=True):
+            o.setTranslation(c)
+            bodies.append(o)
+        if held_obj is not None and wp.held is not None:
+            T_obj = frames[7].numpy() @ wp.held[1]
+            held_obj.setTransform(fcl.Transform(T_obj[:3, :3], T_obj[:3, 3]))
+            bodies.append(held_obj)
+        rob = fcl.DynamicAABBTreeCollisionManager()
+        rob.registerObjects(bodies)
+        rob.setup()
+        cd = fcl.CollisionData(request=fcl.CollisionRequest(num_max_contacts=1, enable_contact=True))
+        rob.collide(env, cd, fcl.defaultCollisionCallback)
+        if cd.result.is_collision:
+            c = cd.result.contacts[0]
+            a, b = _name(c.o1), _name(c.o2)
+            return f"waypoint {i}: {a} hits {b}"
+    return None
