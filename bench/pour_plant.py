@@ -47,6 +47,68 @@ def lip_offset_m(radius_m: float, height_m: float, tilt_rad: float) -> float:
     return radius_m * math.cos(tilt_rad) + height_m / 2 * math.sin(tilt_rad)
 
 
+class PourPlant:
+    """The plant alone, stepped by the caller: a source vessel on the wrist, a target on the scale.
+
+    ``step(dt_s, rate_rad_s)`` advances by ``dt_s`` with the commanded tilt rate; ``reading()``
+    is the scale's displayed value, ``filtered()`` the last filter output at 50 Hz.
+    """
+
+    def __init__(self, reagent: str, *, seed: int, noise_g: float = 0.004, latency_s: float = 0.05,
+                 source: str = "beaker", target: str = "flask", fill_ml: float = 60.0, fall_s: float = 0.12,
+                 actuator_tau_s: float = 0.04) -> None:
+        self.rg = load_reagents().get(reagent)
+        kind = load_labware().kinds[source]
+        self.r, self.h = interior_radius_m(kind), kind.height_m
+        self.shape = VesselShape(self.h, self.r, kind.opening_radius_m)
+        self.fill_ml = fill_ml
+        self.contents = Contents(parts_ml={reagent: fill_ml})
+        self.opening_m = load_labware().kinds[target].opening_radius_m
+        self.aim_m = lip_offset_m(self.r, self.h, onset_tilt_rad(self.r, self.h, fill_ml) + math.radians(10))
+        self.scale = ScaleModel(ScaleConfig(noise_g=noise_g, latency_s=latency_s), np.random.default_rng(seed))
+        self.filter = StreamFilter(SCALE_FILTER)
+        self.fall_s, self.tau_s = fall_s, actuator_tau_s
+        self.tare_g = 95.0  # the target vessel's own mass
+        self.landed_g = self.spill_g = self.peak_g = 0.0
+        self.tilt = self.max_tilt = 0.0
+        self.t = 0.0
+        self._falling: deque[tuple[float, float]] = deque()
+        self._next_filter = 0.0
+        self._filtered = self.filter.update(self.tare_g)
+
+    def onset(self, poured_g: float) -> float:
+        return onset_tilt_rad(self.r, self.h, self.fill_ml - poured_g / self.rg.density_g_ml)
+
+    def step(self, dt_s: float, rate_rad_s: float) -> None:
+        end = self.t + dt_s
+        while self.t < end - 1e-12:
+            reading = self.scale.sample(self.t, DT_S, self.tare_g + self.landed_g)
+            if self.t >= self._next_filter:
+                self._filtered = self.filter.update(reading)
+                self._next_filter += 1.0 / SCALE_FILTER.rate_hz
+            # wrist: first-order tracking of the commanded rate
+            self.tilt = max(0.0, self.tilt + rate_rad_s * DT_S * (1 - math.exp(-DT_S / self.tau_s)) / (DT_S / self.tau_s))
+            self.max_tilt = max(self.max_tilt, self.tilt)
+            q_ml = pour_rate_ml_s(self.shape, self.contents, self.tilt) * DT_S
+            if q_ml > 0:
+                self.contents.take(q_ml)
+                if abs(lip_offset_m(self.r, self.h, self.tilt) - self.aim_m) <= self.opening_m:
+                    self._falling.append((self.t + self.fall_s, q_ml * self.rg.density_g_ml))
+                else:
+                    self.spill_g += q_ml * self.rg.density_g_ml
+            while self._falling and self._falling[0][0] <= self.t:
+                self.landed_g += self._falling.popleft()[1]
+            self.peak_g = max(self.peak_g, self.landed_g)
+            self.t += DT_S
+
+    def filtered(self) -> float:
+        return self._filtered
+
+    def land_all(self) -> None:
+        while self._falling:
+            self.landed_g += self._falling.popleft()[1]
+
+
 def run_pour(target_ml: float, reagent: str, *, seed: int, noise_g: float = 0.004, latency_s: float = 0.05,
              source: str = "beaker", target: str = "flask", fill_ml: float = 60.0, fall_s: float = 0.12,
              actuator_tau_s: float = 0.04, config: PourConfig | None = None) -> PourTrial:
@@ -56,58 +118,23 @@ def run_pour(target_ml: float, reagent: str, *, seed: int, noise_g: float = 0.00
     (as the planner does); liquid that leaves the lip while it is farther than the target's
     opening radius from that point is spilled.
     """
-    rg = load_reagents().get(reagent)
-    kind = load_labware().kinds[source]
-    r, h = interior_radius_m(kind), kind.height_m
-    shape = VesselShape(h, r, kind.opening_radius_m)
-    contents = Contents(parts_ml={reagent: fill_ml})
-    opening_m = load_labware().kinds[target].opening_radius_m
-    aim_m = lip_offset_m(r, h, onset_tilt_rad(r, h, fill_ml) + math.radians(10))
-    spill_g = 0.0
-    rng = np.random.default_rng(seed)
-    scale = ScaleModel(ScaleConfig(noise_g=noise_g, latency_s=latency_s), rng)
-    filt = StreamFilter(SCALE_FILTER)
-    cfg = (config or PourConfig()).scheduled(rg.viscosity_cp)
+    plant = PourPlant(reagent, seed=seed, noise_g=noise_g, latency_s=latency_s, source=source, target=target,
+                      fill_ml=fill_ml, fall_s=fall_s, actuator_tau_s=actuator_tau_s)
+    cfg = (config or PourConfig()).scheduled(plant.rg.viscosity_cp)
     cfg = PourConfig(**{**cfg.__dict__, "delay_s": cfg.delay_s + (latency_s - 0.05)})
-    target_g = target_ml * rg.density_g_ml
-    ctl = PourController(target_g, lambda poured_g: onset_tilt_rad(r, h, fill_ml - poured_g / rg.density_g_ml), cfg)
-    tare_g = 95.0  # the target vessel's own mass
-    landed_g = 0.0
-    falling: deque[tuple[float, float]] = deque()
-    tilt = cmd = 0.0
-    max_tilt = peak = 0.0
-    t = 0.0
-    control_every = round(1.0 / (cfg.rate_hz * DT_S))
-    k = 0
+    target_g = target_ml * plant.rg.density_g_ml
+    ctl = PourController(target_g, plant.onset, cfg)
     phases: list[str] = []
     max_rate = 0.0
-    while not ctl.done and t < cfg.timeout_s + 30:
-        reading = scale.sample(t, DT_S, tare_g + landed_g)
-        if k % control_every == 0:
-            m = filt.update(reading)
-            out = ctl.update(t, m, tilt)
-            cmd = out.tilt_rate_rad_s
-            max_rate = max(max_rate, abs(cmd))
-            if not phases or phases[-1] != out.phase:
-                phases.append(out.phase)
-        # wrist: first-order tracking of the commanded rate
-        tilt = max(0.0, tilt + cmd * DT_S * (1 - math.exp(-DT_S / actuator_tau_s)) / (DT_S / actuator_tau_s))
-        max_tilt = max(max_tilt, tilt)
-        q_ml = pour_rate_ml_s(shape, contents, tilt) * DT_S
-        if q_ml > 0:
-            contents.take(q_ml)
-            if abs(lip_offset_m(r, h, tilt) - aim_m) <= opening_m:
-                falling.append((t + fall_s, q_ml * rg.density_g_ml))
-            else:
-                spill_g += q_ml * rg.density_g_ml
-        while falling and falling[0][0] <= t:
-            landed_g += falling.popleft()[1]
-        peak = max(peak, landed_g)
-        t += DT_S
-        k += 1
-    while falling:
-        landed_g += falling.popleft()[1]
-    return PourTrial(target_g=target_g, poured_g=landed_g, error_g=landed_g - target_g,
-                     overshoot_g=max(peak, landed_g) - target_g, spill_g=spill_g, duration_s=t,
-                     max_tilt_deg=math.degrees(max_tilt), timed_out=ctl.timed_out, phases=tuple(phases),
-                     max_rate_rad_s=max_rate)
+    dt = 1.0 / cfg.rate_hz
+    while not ctl.done and plant.t < cfg.timeout_s + 30:
+        out = ctl.update(plant.t, plant.filtered(), plant.tilt)
+        max_rate = max(max_rate, abs(out.tilt_rate_rad_s))
+        if not phases or phases[-1] != out.phase:
+            phases.append(out.phase)
+        plant.step(dt, out.tilt_rate_rad_s)
+    plant.land_all()
+    return PourTrial(target_g=target_g, poured_g=plant.landed_g, error_g=plant.landed_g - target_g,
+                     overshoot_g=max(plant.peak_g, plant.landed_g) - target_g, spill_g=plant.spill_g,
+                     duration_s=plant.t, max_tilt_deg=math.degrees(plant.max_tilt), timed_out=ctl.timed_out,
+                     phases=tuple(phases), max_rate_rad_s=max_rate)

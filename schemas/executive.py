@@ -47,12 +47,16 @@ class RunProgress(Message, frozen=True, kw_only=True):
 
 
 class PourOutcome(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
-    """What the pouring skill reported: target, poured mass and spill in g."""
+    """What the pouring skill reported, in g: the target, what the scale gained, the error.
+
+    ``spill_g`` is None when nothing measured it: the skill sees only the scale under the target;
+    the sim's ground truth (``sim/state/contents``) is what measures a spill in tests and benchmarks.
+    """
 
     target_g: float
     poured_g: float
     error_g: float
-    spill_g: float
+    spill_g: float | None = None
 
 
 class StepReport(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
