@@ -49,7 +49,8 @@ class Notebook:
                 case Transfer(from_vessel=a, to_vessel=b) if pour is not None and a in self._items:
                     src = self._items[a]
                     ml = pour.poured_g / self.density_g_per_ml(src.reagent)
-                    self._set(a, src.volume_ml - ml - (pour.spill_g or 0.0) / self.density_g_per_ml(src.reagent), src.reagent)
+                    spilled_ml = (pour.spill_g or 0.0) / self.density_g_per_ml(src.reagent)
+                    self._set(a, src.volume_ml - ml - spilled_ml, src.reagent)
                     dst = self._items.get(b)
                     if dst is not None:
                         self._set(b, dst.volume_ml + ml, dst.reagent or src.reagent)
