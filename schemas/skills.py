@@ -31,14 +31,23 @@ class ChangeTool(Message, frozen=True, kw_only=True):
     tool: str
 
 
+class PourSpec(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """What a Transfer pours: ``target_g`` of ``reagent`` from ``source`` (holding
+    ``source_volume_ml`` before the pour, per the lab notebook) into ``target`` on the scale."""
+
+    target_g: float
+    reagent: str
+    source: str
+    source_volume_ml: float
+    target: str
+
+
 class Execute(Message, frozen=True, kw_only=True):
-    """Run a planned trajectory. Where it holds a Pour segment, pour ``pour_target_g`` into
-    ``pour_into`` closed-loop on the scale (None: no pour)."""
+    """Run a planned trajectory. Where it holds a Pour segment, pour ``pour`` closed-loop on the
+    scale instead of the planned tilt (a plan that pours needs one)."""
 
     plan: PlanReply
-    pour_target_g: float | None = None
-    pour_into: str | None = None
-    reagent: str | None = None
+    pour: PourSpec | None = None
 
 
 class Dispense(Message, frozen=True, kw_only=True):

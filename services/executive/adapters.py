@@ -103,9 +103,9 @@ class BusSkills:
     def change_tool(self, tool: str) -> None:
         self._run(skills.CHANGE_TOOL, skills.ChangeTool(tool=tool), TOOL_CHANGE_TIMEOUT_S)
 
-    def execute(self, plan: PlanReply, *, pour_target_g: float | None, pour_into: str | None) -> PourOutcome | None:
+    def execute(self, plan: PlanReply, pour: skills.PourSpec | None) -> PourOutcome | None:
         duration = plan.points[-1].t_s if plan.points else 0.0
-        req = skills.Execute(plan=plan, pour_target_g=pour_target_g, pour_into=pour_into)
+        req = skills.Execute(plan=plan, pour=pour)
         return self._run(skills.EXECUTE, req, duration + DEVICE_MARGIN_S).result.pour
 
     def add(self, vessel: str, reagent: str, volume_ml: float) -> None:

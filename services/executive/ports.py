@@ -13,6 +13,7 @@ from schemas.executive import PourOutcome
 from schemas.llm import GenerateReply, InventoryItem, ReasonReply, ReasonRequest, Step, ValidateReply
 from schemas.perception import WorldState
 from schemas.planner import Goal, PlanReply
+from schemas.skills import PourSpec
 
 Joints = tuple[float, float, float, float, float, float]
 
@@ -50,8 +51,8 @@ class Skills(Protocol):
 
     def change_tool(self, tool: str) -> None: ...
 
-    def execute(self, plan: PlanReply, *, pour_target_g: float | None, pour_into: str | None) -> PourOutcome | None:
-        """Run the trajectory; where it holds a Pour segment, pour ``pour_target_g`` closed-loop."""
+    def execute(self, plan: PlanReply, pour: PourSpec | None) -> PourOutcome | None:
+        """Run the trajectory; where it holds a Pour segment, pour ``pour`` closed-loop on the scale."""
         ...
 
     def add(self, vessel: str, reagent: str, volume_ml: float) -> None: ...

@@ -35,6 +35,7 @@ from schemas.llm import (
 )
 from schemas.perception import WorldState
 from schemas.planner import Goal, MoveGoal, PlanReply, StirGoal, TransferGoal
+from schemas.skills import PourSpec
 from services.executive.ports import Lab, Language, Perception, Planner, PortError, Skills
 
 PLAN_ATTEMPTS = 3
@@ -190,7 +191,7 @@ class Workflow:
                 world = self._ground((r.object_id,))
                 self._phase(i, op, "rearrange", f"{r.object_id} -> {r.target_cell} ({r.category})")
                 plan = self._plan(i, op, world, MoveGoal(object_id=r.object_id, cell=r.target_cell), r.tool, log)
-                self._execute(i, op, plan, None, None)
+                self._execute(i, op, plan, None)
                 log.rearrangements.append(r)
         if decision.main_tool is not None:
             self._tool(i, op, decision.main_tool, log)
@@ -201,16 +202,7 @@ class Workflow:
             if decision.main_tool is None:
                 raise PortError(Error(code="internal", message=f"{op} needs motion but the reasoner chose no tool"))
             plan = self._plan(i, op, world, goal, decision.main_tool, log)
-            pour_g = pour_into = None
-            if isinstance(step, Transfer):
-                reagent = {it.id: it.reagent for it in self.lab.inventory()}.get(step.from_vessel)
-                try:
-                    pour_g = step.volume_ml * self.lab.density_g_per_ml(reagent)
-                except KeyError as exc:
-                    raise PortError(Error(code="invalid_request", object_id=step.from_vessel,
-                                          message=str(exc).strip("'\""))) from None
-                pour_into = step.to_vessel
-            log.pour = self._execute(i, op, plan, pour_g, pour_into)
+            log.pour = self._execute(i, op, plan, self._pour_spec(step) if isinstance(step, Transfer) else None)
         match step:
             case Add(vessel=v, reagent=reagent, volume_ml=ml):
                 self._phase(i, op, "execute", f"dispense {ml:g} mL of {reagent} into {v}")
@@ -224,6 +216,19 @@ class Workflow:
             case CleanVessel(vessel=v):
                 self._phase(i, op, "execute", f"clean {v}")
                 self.skills.clean(v)
+
+    def _pour_spec(self, step: Transfer) -> PourSpec:
+        """The pour target from the notebook: the mass of ``volume_ml`` of what the source holds."""
+        src = {it.id: it for it in self.lab.inventory()}.get(step.from_vessel)
+        reagent = src.reagent if src is not None else None
+        try:
+            density = self.lab.density_g_per_ml(reagent)
+        except KeyError as exc:
+            raise PortError(Error(code="invalid_request", object_id=step.from_vessel,
+                                  message=str(exc).strip("'\""))) from None
+        assert src is not None and reagent is not None  # density_g_per_ml refuses an unknown reagent
+        return PourSpec(target_g=round(step.volume_ml * density, 6), reagent=reagent, source=step.from_vessel,
+                        source_volume_ml=src.volume_ml, target=step.to_vessel)
 
     def _ground(self, targets: tuple[str, ...]) -> WorldState:
         world = self.perception.ground(targets, targets, self.skills.mounted_tool())
@@ -258,12 +263,11 @@ class Workflow:
         raise PortError(Error(code="planning_failed", message=f"no plan after {PLAN_ATTEMPTS} attempts: "
                               f"{last.error.message}", service=last.error.service or "planner"))
 
-    def _execute(self, i: int, op: str, plan: PlanReply, pour_g: float | None, into: str | None
-                 ) -> PourOutcome | None:
+    def _execute(self, i: int, op: str, plan: PlanReply, pour: PourSpec | None) -> PourOutcome | None:
         labels = "-".join(s.operator for s in plan.segments)
         self._phase(i, op, "execute", labels)
         self.moved = True
-        return self.skills.execute(plan, pour_target_g=pour_g, pour_into=into)
+        return self.skills.execute(plan, pour)
 
     def _end(self, status: str, text: str, xdl: str, logs: list[_StepLog], steps: tuple[Step, ...],
              error: Error | None) -> RunReport:

@@ -11,13 +11,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
 
 from models import load_labware, load_reagents
 from models.vessels import interior_radius_m, onset_tilt_rad
 from schemas.executive import PourOutcome
 from schemas.planner import PlanReply, Segment, TrajectoryPoint
 from schemas.sim import JointTrajectory
+from schemas.skills import PourSpec
 from services.skills.ports import Arm, Clock, Joints, Sensors, fail
 from services.skills.pouring import PourConfig, PourController
 
@@ -27,17 +27,6 @@ loops track planned trajectories far closer than this, so exceeding it means a c
 stall, not noise."""
 JOIN_TOL_RAD = 1e-3
 POUR_OPERATOR = "Pour"
-
-
-@dataclass(frozen=True)
-class PourSpec:
-    """What a Transfer pours: ``target_g`` of ``reagent`` from ``source`` (holding
-    ``source_volume_ml`` before the pour) into the vessel on the scale."""
-
-    target_g: float
-    reagent: str
-    source: str
-    source_volume_ml: float
 
 
 def trajectory(points: Sequence[TrajectoryPoint], q_now: Joints) -> JointTrajectory:
@@ -71,10 +60,10 @@ def run_checked(arm: Arm, points: Sequence[TrajectoryPoint], what: str) -> float
     if not points:
         return 0.0
     res = arm.run(trajectory(points, arm.joints()))
-    contacts = getattr(res, "unexpected_contacts", ())
-    if contacts:
+    if res.contacts:
         arm.stop()
-        raise fail("execution_failed", f"{what}: unexpected contact {', '.join(contacts)}; the arm is stopped")
+        touched = ", ".join(f"{c.robot_part} with {c.other}" for c in res.contacts)
+        raise fail("execution_failed", f"{what}: unexpected contact of {touched}; the arm is stopped")
     if res.max_tracking_error_rad > TRACKING_LIMIT_RAD:
         arm.stop()
         raise fail("execution_failed", f"{what}: tracking error {res.max_tracking_error_rad:.3f} rad exceeds "

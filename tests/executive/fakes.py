@@ -19,6 +19,7 @@ from schemas.llm import (
 )
 from schemas.perception import ObjectState, Primitive, WorldState
 from schemas.planner import Goal, PlanReply, PlanStats, Segment, TrajectoryPoint
+from schemas.skills import PourSpec
 from services.executive.ports import Joints, PortError
 
 Q0: Joints = (0.0, -1.0, 1.0, 0.0, 1.5, 0.0)
@@ -91,6 +92,7 @@ class FakeSkills:
     calls: list[str] = field(default_factory=list)
     fail_on: str = ""
     on_execute: object = None
+    pours: list[PourSpec] = field(default_factory=list)
 
     def mounted_tool(self) -> str | None:
         return self.tool
@@ -107,13 +109,14 @@ class FakeSkills:
         self._do(f"tool {tool}")
         self.tool = tool
 
-    def execute(self, plan: PlanReply, *, pour_target_g: float | None, pour_into: str | None) -> PourOutcome | None:
+    def execute(self, plan: PlanReply, pour: PourSpec | None) -> PourOutcome | None:
         self._do("execute " + "-".join(s.operator for s in plan.segments))
         if callable(self.on_execute):
             self.on_execute()
-        if pour_target_g is None:
+        if pour is None:
             return None
-        return PourOutcome(target_g=pour_target_g, poured_g=pour_target_g - 0.05, error_g=-0.05, spill_g=0.0)
+        self.pours.append(pour)
+        return PourOutcome(target_g=pour.target_g, poured_g=pour.target_g - 0.05, error_g=-0.05)
 
     def add(self, vessel: str, reagent: str, volume_ml: float) -> None:
         self._do(f"add {vessel}")

@@ -46,6 +46,8 @@ def test_three_step_sentence_follows_algorithm_1() -> None:
                            (1, "execute")]
     transfer = report.steps[1]
     assert transfer.pour is not None and transfer.pour.target_g == pytest.approx(10.0 * 0.789)
+    spec = p["skills"].pours[0]
+    assert (spec.reagent, spec.source, spec.source_volume_ml, spec.target) == ("ethanol", "beaker_A", 50.0, "flask_B")
     assert transfer.tool_changes == ("two_finger",) and transfer.plan_attempts == 1
     assert [s.status for s in report.steps] == ["succeeded"] * 3
     assert p["lab"].applied == ["Move", "Transfer", "Stir"]

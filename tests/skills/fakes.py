@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 from bench.pour_plant import PourPlant
 from schemas.base import Header, Pose
 from schemas.perception import ScaleReading, TemperatureReading
-from schemas.sim import HotplateRaw, JointTrajectory, ToolState, TrajectoryResult
+from schemas.sim import HotplateRaw, JointTrajectory, ToolState, TrajectoryResult, UnexpectedContact
 from services.perception.filters import SCALE_FILTER
 from services.skills.ports import Joints
 
@@ -18,7 +18,7 @@ from services.skills.ports import Joints
 class FakeResult:
     completed: bool = True
     max_tracking_error_rad: float = 0.01
-    unexpected_contacts: tuple[str, ...] = ()
+    contacts: tuple[UnexpectedContact, ...] = ()
 
 
 @dataclass

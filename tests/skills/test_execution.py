@@ -6,7 +6,9 @@ import pytest
 
 from bench.pour_plant import PourPlant
 from schemas.planner import PlanReply, PlanStats, Segment, TrajectoryPoint
-from services.skills.execution import TRACKING_LIMIT_RAD, PourSpec, execute_plan, split_at_pour, trajectory
+from schemas.sim import UnexpectedContact
+from schemas.skills import PourSpec
+from services.skills.execution import TRACKING_LIMIT_RAD, execute_plan, split_at_pour, trajectory
 from services.skills.ports import SkillError
 from tests.skills.fakes import FakeLab, FakeResult
 
@@ -43,8 +45,8 @@ def test_split_at_pour_keeps_the_points_around_it() -> None:
 def test_plan_with_a_pour_pours_closed_loop_to_the_target(reagent: str) -> None:
     lab = FakeLab(PourPlant(reagent, seed=2, fill_ml=60.0))
     target_g = 8.0
-    out = execute_plan(lab, lab, lab, plan_with_pour(), PourSpec(target_g=target_g, reagent=reagent,
-                                                                 source="beaker_A", source_volume_ml=60.0))
+    out = execute_plan(lab, lab, lab, plan_with_pour(), PourSpec(target_g=target_g, reagent=reagent, source="beaker_A",
+                                                                 source_volume_ml=60.0, target="flask_B"))
     lab.plant.land_all()
     assert out is not None and abs(lab.plant.landed_g - target_g) <= 0.2
     assert out.poured_g == pytest.approx(lab.plant.landed_g, abs=0.1)  # what the scale saw is what landed
@@ -57,11 +59,13 @@ def test_tracking_error_or_contact_aborts_and_stops_the_arm() -> None:
     plan = plan_with_pour()
     with pytest.raises(SkillError, match="tracking error .* exceeds"):
         execute_plan(lab, lab, lab, plan, PourSpec(target_g=5, reagent="water", source="beaker_A",
-                                                   source_volume_ml=60))
+                                                   source_volume_ml=60, target="flask_B"))
     assert lab.calls[-1] == "stop"
-    lab = FakeLab(PourPlant("water", seed=1), results=[FakeResult(unexpected_contacts=("forearm-box_A",))])
-    with pytest.raises(SkillError, match="unexpected contact forearm-box_A"):
+    touch = UnexpectedContact(robot_geom="fr5_link3_geom", robot_part="fr5_link3", other="box_A", first_s=0.4,
+                              max_depth_m=0.003)
+    lab = FakeLab(PourPlant("water", seed=1), results=[FakeResult(contacts=(touch,))])
+    with pytest.raises(SkillError, match="unexpected contact of fr5_link3 with box_A"):
         execute_plan(lab, lab, lab, plan, PourSpec(target_g=5, reagent="water", source="beaker_A",
-                                                   source_volume_ml=60))
+                                                   source_volume_ml=60, target="flask_B"))
     with pytest.raises(SkillError, match="gives no pour target"):
         execute_plan(FakeLab(PourPlant("water", seed=1)), lab, lab, plan, None)
