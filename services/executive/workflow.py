@@ -8,6 +8,8 @@ Per procedure P_i with successor P_{i+1}:
   3. if b_r: change to T_a; for each obstacle: ground, plan Pick-MoveHolding-Place to G*, execute;
   4. change to T_m; ground again; plan P_i (up to PLAN_ATTEMPTS tries); execute through skills;
   5. the device part of P_i (pour on the scale is inside execute; stir, heat, add, clean after).
+A Transfer pours closed-loop on the scale, so a receiving vessel that stands elsewhere is first
+carried onto the scale (with the tool a Move of it takes), after any rearrangement.
 """
 
 from __future__ import annotations
@@ -40,6 +42,8 @@ from services.executive.ports import Lab, Language, Perception, Planner, PortErr
 
 PLAN_ATTEMPTS = 3
 STIR_BAR = "stir_bar"
+CARRY_TOOL = "three_finger"
+"""The tool that carries a cylindrical vessel upright by a top grasp (the reasoner's rule for Move)."""
 
 
 class Cancelled(Exception):
@@ -193,6 +197,8 @@ class Workflow:
                 plan = self._plan(i, op, world, MoveGoal(object_id=r.object_id, cell=r.target_cell), r.tool, log)
                 self._execute(i, op, plan, None)
                 log.rearrangements.append(r)
+        if isinstance(step, Transfer):
+            self._onto_scale(i, op, step.to_vessel, log)
         if decision.main_tool is not None:
             self._tool(i, op, decision.main_tool, log)
         self._phase(i, op, "ground", "before planning")
@@ -216,6 +222,18 @@ class Workflow:
             case CleanVessel(vessel=v):
                 self._phase(i, op, "execute", f"clean {v}")
                 self.skills.clean(v)
+
+    def _onto_scale(self, i: int, op: str, vessel: str, log: _StepLog) -> None:
+        """Carry ``vessel`` onto the scale unless it stands there already."""
+        self._phase(i, op, "ground", f"is {vessel} on the scale?")
+        world = self._ground((vessel,))
+        goal = _onto(vessel, "scale", world)
+        if goal is None:
+            return
+        self._tool(i, op, CARRY_TOOL, log)
+        self._phase(i, op, "rearrange", f"{vessel} -> scale (the pour is weighed there)")
+        plan = self._plan(i, op, world, goal, CARRY_TOOL, log)
+        self._execute(i, op, plan, None)
 
     def _pour_spec(self, step: Transfer) -> PourSpec:
         """The pour target from the notebook: the mass of ``volume_ml`` of what the source holds."""

@@ -11,7 +11,7 @@ from schemas.llm import InventoryItem, Move, ReasonReply, Stir, Transfer, Valida
 from services.executive.workflow import PLAN_ATTEMPTS, Workflow, goal_for, station_cell
 from tests.executive.fakes import FakeLab, FakeLanguage, FakePerception, FakePlanner, FakeSkills, rearrange
 
-CELLS = {"bottle_A": "G2", "beaker_A": "G6", "flask_B": "G7", "box_A": "G3"}
+CELLS = {"bottle_A": "G2", "beaker_A": "G6", "flask_B": "G7", "box_A": "G3", "flask_C": "G5"}
 INVENTORY = (InventoryItem(id="beaker_A", kind="beaker", volume_ml=50.0, reagent="ethanol"),
              InventoryItem(id="flask_B", kind="flask"), InventoryItem(id="bottle_A", kind="bottle"))
 SENTENCE = (Move(object="bottle_A", place="G4"), Transfer(from_vessel="beaker_A", to_vessel="flask_B", volume_ml=10.0),
@@ -33,13 +33,15 @@ def test_three_step_sentence_follows_algorithm_1() -> None:
     assert report.status == "succeeded" and report.failed_step is None and report.moved
     assert p["skills"].calls == [
         "tool three_finger", "execute MoveFree-Pick-MoveHolding-Place",
+        "execute MoveFree-Pick-MoveHolding-Place",  # flask_B onto the scale, still with the 3-finger
         "tool two_finger", "execute MoveFree-SidePick-MoveHolding-Pour-MoveHolding-Place",
         "tool three_finger", "execute MoveFree-Pick-MoveHolding-Place", "stir flask_B 250 10"]
-    assert p["planner"].goals == [("MoveGoal", "three_finger"), ("TransferGoal", "two_finger"),
-                                  ("StirGoal", "three_finger")]
+    assert p["planner"].goals == [("MoveGoal", "three_finger"), ("MoveGoal", "three_finger"),
+                                  ("TransferGoal", "two_finger"), ("StirGoal", "three_finger")]
     assert p["language"].calls == ["generate", "validate", "reason Move", "reason Transfer", "reason Stir"]
     # ground before reasoning and again before planning, for every step
-    assert p["perception"].calls == [("bottle_A",)] * 2 + [("beaker_A", "flask_B")] * 2 + [("flask_B",)] * 2
+    assert p["perception"].calls == ([("bottle_A",)] * 2 + [("beaker_A", "flask_B"), ("flask_B",), ("beaker_A", "flask_B")]
+                                     + [("flask_B",)] * 2)
     phases = [(e.step, e.phase) for e in events]
     assert phases[:2] == [(0, "generate"), (0, "validate")] and phases[-1] == (0, "finish")
     assert phases[2:8] == [(1, "ground"), (1, "reason"), (1, "tool_change"), (1, "ground"), (1, "plan"),
@@ -48,7 +50,7 @@ def test_three_step_sentence_follows_algorithm_1() -> None:
     assert transfer.pour is not None and transfer.pour.target_g == pytest.approx(10.0 * 0.789)
     spec = p["skills"].pours[0]
     assert (spec.reagent, spec.source, spec.source_volume_ml, spec.target) == ("ethanol", "beaker_A", 50.0, "flask_B")
-    assert transfer.tool_changes == ("two_finger",) and transfer.plan_attempts == 1
+    assert transfer.tool_changes == ("two_finger",) and transfer.plan_attempts == 2  # the scale move, the pour
     assert [s.status for s in report.steps] == ["succeeded"] * 3
     assert p["lab"].applied == ["Move", "Transfer", "Stir"]
     assert all(b.elapsed_s >= a.elapsed_s for a, b in zip(events, events[1:], strict=False))
@@ -57,8 +59,9 @@ def test_three_step_sentence_follows_algorithm_1() -> None:
 def test_rearrangement_uses_the_auxiliary_tool_first() -> None:
     decision = ReasonReply(main_tool="two_finger", rearrange=True, aux_tool="suction", target_cell="G12",
                            rearrangements=(rearrange("box_A", "suction", "G12"),))
-    wf, p, _ = make(SENTENCE[1:2], language={"decisions": {"Transfer": decision}})
-    report = wf.run("transfer 10 mL from beaker_A to flask_B")
+    wf, p, _ = make((Transfer(from_vessel="beaker_A", to_vessel="flask_C", volume_ml=10.0),),
+                    language={"decisions": {"Transfer": decision}})
+    report = wf.run("transfer 10 mL from beaker_A to flask_C")  # flask_C stands on the scale (G5)
     assert report.status == "succeeded"
     assert p["skills"].calls[:3] == ["tool suction", "execute MoveFree-Pick-MoveHolding-Place", "tool two_finger"]
     assert p["planner"].goals == [("MoveGoal", "suction"), ("TransferGoal", "two_finger")]
@@ -80,7 +83,8 @@ def test_an_invalid_protocol_stops_before_anything_moves() -> None:
 
 
 def test_planning_is_retried_then_fails_with_the_planners_diagnostic() -> None:
-    wf, p, _ = make(SENTENCE[1:2], planner=FakePlanner(fail_first=PLAN_ATTEMPTS - 1))
+    onto_scale = (Transfer(from_vessel="beaker_A", to_vessel="flask_C", volume_ml=10.0),)
+    wf, p, _ = make(onto_scale, planner=FakePlanner(fail_first=PLAN_ATTEMPTS - 1))
     assert wf.run("x").steps[0].plan_attempts == PLAN_ATTEMPTS
     wf, p, _ = make(SENTENCE, planner=FakePlanner(fail_first=99))
     report = wf.run("x")
