@@ -1,15 +1,18 @@
 """Perception benchmark over seeded scenes: object pose error per camera alone and fused.
 
-SYNTHETIC until the sim's renders exist: each scene is drawn by
-``services.perception.synthetic`` (labware silhouettes with 36h11 tags, supersampled, blurred,
-noisy) from the nominal camera mounts of ``models/lab_layout.json``.
+Default source ``sim``: each scene is ``services.sim.lab.Lab.reset(seed)`` (20 tagged objects,
+4-7 on the grid, the rest on the storage strips), rendered by MuJoCo from both cameras, with
+the calibration the sim wrote (``models/camera_calibration.json``) and the sim's body poses as
+ground truth. Source ``synthetic`` keeps the phase-1 frames of ``services.perception.synthetic``
+(silhouettes with 36h11 tags, supersampled, blurred, noisy) from the nominal mounts.
 
     python bench/perception.py --seeds 0-49 --out /tmp/perception.json
-    python bench/perception.py --seeds 0-49 --scale 2 --out /tmp/perception_1280.json
+    python bench/perception.py --source synthetic --seeds 0-49 --out /tmp/perception_synth.json
 
 For each scene the full core runs three times: on cam1's frame alone, on cam2's alone, and on
 both (fused). The error of every object in the scene is its World State pose against the
-ground truth; an object the mode does not localize is a failure, counted, not skipped.
+ground truth; an object the mode does not localize is a failure, counted, not skipped. The
+``common`` rows compare the three modes on the objects that all three localized.
 """
 
 from __future__ import annotations
@@ -19,17 +22,22 @@ import json
 import pathlib
 import sys
 import time
+from collections.abc import Iterator
 
 import numpy as np
 
 from schemas.perception import WorldStateRequest
-from services.perception.calibration import Calibration, layout_calibration, nominal_calibration
+from services.perception.calibration import Calibration, layout_calibration, load_calibration, nominal_calibration
+from services.perception.detect import DetectorConfig
 from services.perception.geometry import pose_to_T
 from services.perception.pipeline import PerceptionConfig, PerceptionCore
 from services.perception.synthetic import RenderConfig, random_scene, render_view
 from services.perception.world_state import pose_error
 
 MODES = ("cam1", "cam2", "fused")
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+SYNTHETIC_DETECTOR = DetectorConfig(refine="subpix", fallback=None)
+"""Phase 1's detector, kept for the synthetic frames (blurred edges suit subpix; README)."""
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -52,57 +60,112 @@ def scaled(cal: Calibration, k: int) -> Calibration:
     return nominal_calibration(mounts, fovy, c.width_px * k, c.height_px * k)
 
 
-def run(seeds: list[int], scale: int, n_objects: int) -> dict[str, object]:
+Scene = tuple[dict[str, np.ndarray], dict[str, np.ndarray], dict[str, "str | None"]]
+"""(frames {camera: image}, ground truth {object: T_base_obj (4, 4)}, true cells {object: cell})."""
+
+
+def synthetic_scenes(seeds: list[int], scale: int, n_objects: int) -> tuple[Calibration, Iterator[Scene]]:
     from models import load_labware
 
     lw = load_labware()
     cal = layout_calibration() if scale == 1 else scaled(layout_calibration(), scale)
+
+    def gen() -> Iterator[Scene]:
+        for seed in seeds:
+            poses, cells = random_scene(seed, n_objects)
+            rng = np.random.default_rng(seed)
+            frames = {c: render_view(cal.camera(c), poses, lw, rng, RenderConfig()) for c in ("cam1", "cam2")}
+            yield frames, poses, dict(cells)
+
+    return cal, gen()
+
+
+def sim_scenes(seeds: list[int]) -> tuple[Calibration, Iterator[Scene]]:
+    from services.sim.lab import Lab
+
+    cal = load_calibration(ROOT / "models" / "camera_calibration.json")
+
+    def gen() -> Iterator[Scene]:
+        lab = Lab()
+        try:
+            for seed in seeds:
+                reply = lab.reset(seed)
+                frames = {c: lab.render(c) for c in ("cam1", "cam2")}
+                poses = {o.object_id: pose_to_T(o.T_base_obj) for o in lab.poses().objects if o.object_id != "stir_bar"}
+                cells: dict[str, str | None] = {o: reply.cells.get(o) for o in poses}
+                yield frames, poses, cells
+        finally:
+            lab.close()
+
+    return cal, gen()
+
+
+def _stats(e: np.ndarray) -> dict[str, float | None]:
+    e = e.reshape(-1, 2)
+    if not len(e):
+        return {"pos_mm_median": None, "pos_mm_p95": None, "rot_deg_median": None, "rot_deg_p95": None}
+    return {
+        "pos_mm_median": float(np.median(e[:, 0])),
+        "pos_mm_p95": float(np.percentile(e[:, 0], 95)),
+        "rot_deg_median": float(np.median(e[:, 1])),
+        "rot_deg_p95": float(np.percentile(e[:, 1], 95)),
+    }
+
+
+def run(seeds: list[int], source: str = "sim", scale: int = 1, n_objects: int = 6) -> dict[str, object]:
+    if source == "sim":
+        cal, scenes = sim_scenes(seeds)
+        pcfg = PerceptionConfig()
+    elif source == "synthetic":
+        cal, scenes = synthetic_scenes(seeds, scale, n_objects)
+        pcfg = PerceptionConfig(detector=SYNTHETIC_DETECTOR)
+    else:
+        raise ValueError(f"unknown source {source!r}; valid: sim, synthetic")
     errs: dict[str, list[tuple[float, float]]] = {m: [] for m in MODES}
+    common: dict[str, list[tuple[float, float]]] = {m: [] for m in MODES}
     fails: dict[str, int] = {m: 0 for m in MODES}
     ws_ms: list[float] = []
     grid_wrong = 0
     total = 0
-    for seed in seeds:
-        poses, cells = random_scene(seed, n_objects)
-        rng = np.random.default_rng(seed)
-        frames = {c: render_view(cal.camera(c), poses, lw, rng, RenderConfig()) for c in ("cam1", "cam2")}
+    for frames, poses, cells in scenes:
         total += len(poses)
+        got: dict[str, dict[str, tuple[float, float]]] = {}
         for mode in MODES:
-            core = PerceptionCore(cal, PerceptionConfig())
+            core = PerceptionCore(cal, pcfg)
             use = frames if mode == "fused" else {mode: frames[mode]}
             t0 = time.perf_counter()
-            core.observe(use, stamp_ns=1)
+            core.observe(use, stamp_ns=1, color="rgb")
             ws = core.ground(WorldStateRequest(required=tuple(sorted(poses))), stamp_ns=1)
             dt = (time.perf_counter() - t0) * 1e3
             if mode == "fused":
                 ws_ms.append(dt)
-            got = {o.id: o for o in ws.objects}
+            by_id = {o.id: o for o in ws.objects}
+            got[mode] = {}
             for obj, T_true in poses.items():
-                if obj not in got:
+                if obj not in by_id:
                     fails[mode] += 1
                     continue
-                errs[mode].append(pose_error(pose_to_T(got[obj].pose), T_true))
-                if mode == "fused" and got[obj].cell != cells[obj]:
+                got[mode][obj] = pose_error(pose_to_T(by_id[obj].pose), T_true)
+                errs[mode].append(got[mode][obj])
+                if mode == "fused" and by_id[obj].cell != cells[obj]:
                     grid_wrong += 1
+        for obj in set.intersection(*(set(got[m]) for m in MODES)):
+            for m in MODES:
+                common[m].append(got[m][obj])
     summary: dict[str, object] = {}
     for m in MODES:
-        e = np.array(errs[m]).reshape(-1, 2)
-        summary[m] = {
-            "pos_mm_median": float(np.median(e[:, 0])) if len(e) else None,
-            "pos_mm_p95": float(np.percentile(e[:, 0], 95)) if len(e) else None,
-            "rot_deg_median": float(np.median(e[:, 1])) if len(e) else None,
-            "rot_deg_p95": float(np.percentile(e[:, 1], 95)) if len(e) else None,
-            "localized": len(e),
-            "failures": fails[m],
-        }
+        summary[m] = {**_stats(np.array(errs[m])), "localized": len(errs[m]), "failures": fails[m]}
+    summary["common"] = {m: _stats(np.array(common[m])) for m in MODES}
+    summary["common_objects"] = len(common["fused"])
     summary["objects"] = total
     summary["world_state_ms_median"] = float(np.median(ws_ms))
     summary["world_state_ms_p95"] = float(np.percentile(ws_ms, 95))
     summary["fused_grid_cell_wrong"] = grid_wrong
     i = cal.camera("cam1").intrinsics
     summary["image_px"] = [i.width_px, i.height_px]
-    summary["synthetic"] = True
-    return {"summary": summary, "seeds": [seeds[0], seeds[-1]], "n_objects": n_objects}
+    summary["source"] = source
+    summary["synthetic"] = source == "synthetic"
+    return {"summary": summary, "seeds": [seeds[0], seeds[-1]], "n_objects": n_objects if source == "synthetic" else None}
 
 
 def table(summary: dict[str, object]) -> str:
@@ -110,7 +173,7 @@ def table(summary: dict[str, object]) -> str:
     assert isinstance(px, list)
     w, h = px
     lines = [
-        f"Synthetic scenes, {w}x{h} px, {summary['objects']} objects; World State "
+        f"{str(summary['source']).capitalize()} scenes, {w}x{h} px, {summary['objects']} objects; World State "
         f"{summary['world_state_ms_median']:.1f} ms median ({summary['world_state_ms_p95']:.1f} p95)",
         "",
         "| mode | localized | failures | pos mm median | pos mm p95 | rot deg median | rot deg p95 |",
@@ -127,6 +190,15 @@ def table(summary: dict[str, object]) -> str:
             f"| {m} | {s['localized']} | {s['failures']} | {f(s['pos_mm_median'])} | {f(s['pos_mm_p95'])} "
             f"| {f(s['rot_deg_median'])} | {f(s['rot_deg_p95'])} |"
         )
+    common = summary["common"]
+    assert isinstance(common, dict)
+    for m in MODES:
+        c = common[m]
+        lines.append(
+            f"| {m}, common | {summary['common_objects']} | - | {f(c['pos_mm_median'])} | {f(c['pos_mm_p95'])} "
+            f"| {f(c['rot_deg_median'])} | {f(c['rot_deg_p95'])} |"
+        )
+    lines.append(f"\nfused grid cell wrong: {summary['fused_grid_cell_wrong']}")
     return "\n".join(lines)
 
 
@@ -134,10 +206,11 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", default="0-49", help="inclusive range A-B")
     ap.add_argument("--out", type=pathlib.Path, required=True)
-    ap.add_argument("--scale", type=int, default=1, help="render at this multiple of the layout's resolution")
-    ap.add_argument("--objects", type=int, default=6, help="objects per scene")
+    ap.add_argument("--source", choices=("sim", "synthetic"), default="sim", help="where the frames come from")
+    ap.add_argument("--scale", type=int, default=1, help="synthetic: render at this multiple of the layout's resolution")
+    ap.add_argument("--objects", type=int, default=6, help="synthetic: objects per scene")
     args = ap.parse_args(argv)
-    res = run(parse_seeds(args.seeds), args.scale, args.objects)
+    res = run(parse_seeds(args.seeds), args.source, args.scale, args.objects)
     args.out.write_text(json.dumps(res, indent=2))
     summary = res["summary"]
     assert isinstance(summary, dict)

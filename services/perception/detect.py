@@ -43,24 +43,42 @@ def tag_object_points(side_m: float) -> F64:
     return np.array([[-s, s, 0.0], [s, s, 0.0], [s, -s, 0.0], [-s, -s, 0.0]])
 
 
+APRILTAG_PIXEL_CENTRE_PX = 0.5
+"""OpenCV's ``CORNER_REFINE_APRILTAG`` reports corners in the AprilTag library's convention, where
+a pixel's centre is at (i + 0.5, j + 0.5); OpenCV's pinhole model (and ``solvePnP``) puts it at
+(i, j). On the sim's renders the apriltag corners sat +0.43/+0.36 px (x/y mean over 148 tags)
+from the projected ground truth, the other methods' corners showed no common offset; subtracting
+this half pixel brings the median corner error from 0.71 to 0.20 px."""
+
+
 @dataclass(frozen=True)
 class DetectorConfig:
     """Detector settings.
 
-    refine: corner refinement, one of ``REFINE_METHODS``. ``subpix`` is the default: on
-        synthetic views of this lab's 20-35 mm tags at about 1 m it detected more tags than
-        ``apriltag`` (89 vs 62 of 96 at 1280x960; OpenCV's apriltag refinement also changes
-        the quad detection) and gave lower triangulated error (0.3 vs 0.8 mm median).
+    refine: corner refinement of the first pass, one of ``REFINE_METHODS``. ``apriltag`` is the
+        default for the sim's renders (1280x960, sharp, 24-58 px tags): its corners were within
+        0.20 px median / 0.51 px p95 of the projected ground truth (after
+        ``APRILTAG_PIXEL_CENTRE_PX``), against 0.89 / 7.3 px for ``subpix``, whose window on a tag
+        with 3-7 px modules reaches the data bits and pulls corners inward or outward. On the older
+        synthetic, blurred frames ``subpix`` did better (README); the bench's synthetic mode uses it.
+    fallback: a second pass whose detections of ids the first pass missed are added, or None.
+        ``apriltag`` uses its own quad detector, which finds fewer tags (148 of the 176 that either
+        found on 12 sim frames); ``subpix`` recovers most of the rest, and its few bad corners are
+        caught by ``max_reproj_px``.
     max_reproj_px: a pose whose RMS corner reprojection error exceeds this is dropped, since a
         solvePnP result that does not explain its own corners is not a measurement.
     """
 
-    refine: RefineName = "subpix"
+    refine: RefineName = "apriltag"
+    fallback: RefineName | None = "subpix"
     max_reproj_px: float = 1.5
 
     def __post_init__(self) -> None:
-        if self.refine not in REFINE_METHODS:
-            raise ValueError(f"unknown corner refinement {self.refine!r}; valid: {', '.join(REFINE_METHODS)}")
+        for r in (self.refine, self.fallback):
+            if r is not None and r not in REFINE_METHODS:
+                raise ValueError(f"unknown corner refinement {r!r}; valid: {', '.join(REFINE_METHODS)}")
+        if self.fallback == self.refine:
+            raise ValueError(f"fallback {self.fallback!r} repeats the first pass; use None for one pass")
 
 
 @dataclass(frozen=True)
@@ -98,6 +116,7 @@ class DetectionStats:
     dropped_reproj: list[int] = field(default_factory=list)
     dropped_nan: list[int] = field(default_factory=list)
     ippe_fallbacks: int = 0
+    fallback_ids: list[int] = field(default_factory=list)
     detect_ms: float = 0.0
 
 
@@ -153,9 +172,40 @@ class TagDetector:
 
     def __init__(self, config: DetectorConfig | None = None) -> None:
         self.config = config or DetectorConfig()
-        params = cv2.aruco.DetectorParameters()
-        params.cornerRefinementMethod = REFINE_METHODS[self.config.refine]
-        self._detector = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(TAG_DICTIONARY), params)
+        passes = [self.config.refine] + ([self.config.fallback] if self.config.fallback else [])
+        self._passes: list[tuple[str, cv2.aruco.ArucoDetector]] = []
+        for name in passes:
+            params = cv2.aruco.DetectorParameters()
+            params.cornerRefinementMethod = REFINE_METHODS[name]
+            det = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(TAG_DICTIONARY), params)
+            self._passes.append((name, det))
+
+    def _quads(self, gray: np.ndarray, st: DetectionStats) -> dict[int, F64]:
+        """{tag id: (4, 2) corners in OpenCV's pixel convention} over the passes, first pass first.
+        An id decoded twice within one pass is dropped (at most one quad is the real tag and
+        nothing says which), and a later pass does not bring it back."""
+        out: dict[int, F64] = {}
+        banned: set[int] = set()
+        for name, det in self._passes:
+            corners, ids, _ = det.detectMarkers(gray)
+            if ids is None:
+                continue
+            flat = [int(i) for i in ids.reshape(-1)]
+            for c, tag_id in zip(corners, flat, strict=True):
+                if flat.count(tag_id) > 1:
+                    banned.add(tag_id)
+                    if tag_id not in st.duplicate_ids:
+                        st.duplicate_ids.append(tag_id)
+                    continue
+                if tag_id in out or tag_id in banned:
+                    continue
+                c2 = np.asarray(c, dtype=np.float64).reshape(4, 2)
+                if name == "apriltag":
+                    c2 = c2 - APRILTAG_PIXEL_CENTRE_PX
+                out[tag_id] = c2
+                if name != self.config.refine:
+                    st.fallback_ids.append(tag_id)
+        return out
 
     def detect(
         self,
@@ -164,63 +214,55 @@ class TagDetector:
         tag_sides_m: Mapping[int, float],
         camera: str = "",
         stats: DetectionStats | None = None,
+        color: Literal["rgb", "bgr"] = "bgr",
     ) -> list[TagObservation]:
         """Tags of the registry seen in ``image``.
 
-        image: (H, W) uint8 grey or (H, W, 3) uint8 BGR, of the size the intrinsics state.
+        image: (H, W) uint8 grey, or (H, W, 3) uint8 in ``color`` order, of the size the
+            intrinsics state (the sim's frames are ``rgb``; OpenCV's own images are ``bgr``).
         tag_sides_m: black-square side in m of every registered tag id; other ids are ignored
             (and listed in ``stats.unregistered_ids``).
         Returns the observations sorted by tag id. Raises ValueError on a wrong image size.
         """
         st = stats if stats is not None else DetectionStats()
         if image.ndim == 3:
-            image = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+            image = cv2.cvtColor(image, cv2.COLOR_RGB2GRAY if color == "rgb" else cv2.COLOR_BGR2GRAY)
         if image.shape != (intrinsics.height_px, intrinsics.width_px):
             raise ValueError(
                 f"camera {camera!r}: image is {image.shape[1]}x{image.shape[0]} px, "
                 f"calibration says {intrinsics.width_px}x{intrinsics.height_px}"
             )
         t0 = time.perf_counter()
-        corners, ids, _ = self._detector.detectMarkers(image)
         K, D = intrinsics.K(), intrinsics.D()
         out: list[TagObservation] = []
-        if ids is not None:
-            flat = [int(i) for i in ids.reshape(-1)]
-            for c, tag_id in zip(corners, flat, strict=True):
-                if flat.count(tag_id) > 1:
-                    # Two quads decoding to one id: at most one is the real tag, and nothing
-                    # here says which, so neither is a measurement.
-                    if tag_id not in st.duplicate_ids:
-                        st.duplicate_ids.append(tag_id)
-                    continue
-                if tag_id not in tag_sides_m:
-                    st.unregistered_ids.append(tag_id)
-                    continue
-                side = float(tag_sides_m[tag_id])
-                c2 = np.asarray(c, dtype=np.float64).reshape(4, 2)
-                cands = solve_tag_pose(c2, side, K, D)
-                if not cands:
-                    st.dropped_nan.append(tag_id)
-                    continue
-                best = cands[0]
-                st.ippe_fallbacks += best.solver == "ippe"
-                if best.reproj_px > self.config.max_reproj_px:
-                    st.dropped_reproj.append(tag_id)
-                    continue
-                ok = tuple(c for c in cands if c.reproj_px <= self.config.max_reproj_px)
-                out.append(
-                    TagObservation(
-                        tag_id=tag_id,
-                        camera=camera,
-                        corners_px=c2,
-                        T_cam_tag=best.T_cam_tag,
-                        distance_m=float(np.linalg.norm(best.T_cam_tag[:3, 3])),
-                        reproj_px=best.reproj_px,
-                        solver=best.solver,
-                        candidates=ok,
-                        side_m=side,
-                    )
+        for tag_id, c2 in self._quads(image, st).items():
+            if tag_id not in tag_sides_m:
+                st.unregistered_ids.append(tag_id)
+                continue
+            side = float(tag_sides_m[tag_id])
+            cands = solve_tag_pose(c2, side, K, D)
+            if not cands:
+                st.dropped_nan.append(tag_id)
+                continue
+            best = cands[0]
+            st.ippe_fallbacks += best.solver == "ippe"
+            if best.reproj_px > self.config.max_reproj_px:
+                st.dropped_reproj.append(tag_id)
+                continue
+            ok = tuple(c for c in cands if c.reproj_px <= self.config.max_reproj_px)
+            out.append(
+                TagObservation(
+                    tag_id=tag_id,
+                    camera=camera,
+                    corners_px=c2,
+                    T_cam_tag=best.T_cam_tag,
+                    distance_m=float(np.linalg.norm(best.T_cam_tag[:3, 3])),
+                    reproj_px=best.reproj_px,
+                    solver=best.solver,
+                    candidates=ok,
+                    side_m=side,
                 )
+            )
         st.found = len(out)
         st.detect_ms = (time.perf_counter() - t0) * 1e3
         out.sort(key=lambda o: o.tag_id)

@@ -180,7 +180,9 @@ class FusedTag:
     """A validated tag pose. cameras/weights: the views used and their eq. 2 weights;
     the disagreement fields are 0 for a single view; method: ``single`` or the fusion method;
     ray_origin_m: (3,) the camera's optical centre for a single view (None when fused), so
-    that a consumer with a prior on the tag's height can re-place it along the viewing ray."""
+    that a consumer with a prior on the tag's height can re-place it along the viewing ray;
+    view_rays: per view used, (optical centre (3,), that view's PnP tag centre (3,)) in base,
+    in ``cameras`` order: the viewing rays, for the same prior with two views."""
 
     tag_id: int
     T_base_tag: F64
@@ -190,6 +192,7 @@ class FusedTag:
     rot_disagreement_deg: float
     method: str
     ray_origin_m: F64 | None = None
+    view_rays: tuple[tuple[F64, F64], ...] = ()
 
 
 RejectReason = Literal["views_disagree_position", "views_disagree_rotation"]
@@ -260,6 +263,7 @@ def fuse_views(views: Sequence[ViewPose], cfg: FusionConfig = FusionConfig()) ->
             rot_disagreement_deg=0.0,
             method="single",
             ray_origin_m=v.cam_position_m.copy(),
+            view_rays=((v.cam_position_m.copy(), v.T_base_tag[:3, 3].copy()),),
         )
     a, b = resolve_pair(views[0], views[1])
     rot_gap = rot_angle_deg(a.T_base_tag[:3, :3], b.T_base_tag[:3, :3])
@@ -279,6 +283,7 @@ def fuse_views(views: Sequence[ViewPose], cfg: FusionConfig = FusionConfig()) ->
         pos_disagreement_m=pos_gap,
         rot_disagreement_deg=rot_gap,
         method=cfg.method,
+        view_rays=tuple((v.cam_position_m.copy(), v.T_base_tag[:3, 3].copy()) for v in (a, b)),
     )
 
 

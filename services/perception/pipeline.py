@@ -1,7 +1,7 @@
 """The perception core in one object: frames in, fused tags and World States out.
 
 core = PerceptionCore(load_calibration("calib.json"))
-core.observe({"cam1": img1, "cam2": img2}, stamp_ns)   # every frame pair
+core.observe({"cam1": rgb1, "cam2": rgb2}, stamp_ns)   # a frame pair
 ws = core.ground(WorldStateRequest(targets=("beaker_A",)), stamp_ns)   # at a boundary
 """
 
@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 
@@ -52,15 +53,18 @@ class PerceptionCore:
         self.last_stats: dict[str, DetectionStats] = {}
 
     def observe(
-        self, frames: Mapping[str, np.ndarray], stamp_ns: int
+        self, frames: Mapping[str, np.ndarray], stamp_ns: int, color: Literal["rgb", "bgr"] = "rgb"
     ) -> dict[int, FusedTag | FusionRejected]:
-        """Detect in every camera's frame, fuse, and update the tracker. A camera missing from
-        ``frames`` counts as seeing nothing. Raises ValueError for an uncalibrated camera."""
+        """Detect in every camera's frame, fuse, and update the tracker.
+
+        frames: {camera: (H, W) uint8 grey or (H, W, 3) uint8 in ``color`` order (the sim
+        publishes rgb8)}. A camera missing from ``frames`` counts as seeing nothing.
+        Raises ValueError for an uncalibrated camera or a frame of the wrong size."""
         obs: dict[str, list[TagObservation]] = {}
         for cam, img in frames.items():
             st = DetectionStats()
             obs[cam] = self.detector.detect(
-                img, self.calibration.camera(cam).intrinsics, self._sides, cam, st
+                img, self.calibration.camera(cam).intrinsics, self._sides, cam, st, color
             )
             self.last_stats[cam] = st
         self.last_observations = obs

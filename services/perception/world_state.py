@@ -50,12 +50,18 @@ class WorldStateConfig:
         or on the equipment in its cell. A single small tag's PnP depth is off by centimetres
         (its apparent size, a fraction of a pixel); its direction is good to a fraction of a mm.
         Only applied together with the upright prior (measured tilt below upright_snap_deg).
+    fused_support_plane: the same prior for a tag seen by two cameras: each view's ray is cut
+        at that height and the two points are averaged with eq. 2's weights. On the sim's
+        renders the triangulated centre was 0.35 mm median off, worse than one view on its
+        plane (0.29 mm): the plane fixes the height exactly and leaves only the error across
+        the rays, which two views then average.
     """
 
     inflate_m: float = 0.01
     boundary_window_ns: int = 500_000_000
     upright_snap_deg: float = 10.0
     single_view_support_plane: bool = True
+    fused_support_plane: bool = True
 
 
 @dataclass(frozen=True)
@@ -159,30 +165,44 @@ class ObjectTracker:
                 self._rejected[info.object_id] = (stamp_ns, res)
                 continue
             T_tag = res.T_base_tag
-            if res.ray_origin_m is not None and self.config.single_view_support_plane:
-                T_tag = self._on_support_plane(info.object_id, T_tag, res.ray_origin_m)
+            use_plane = (
+                self.config.single_view_support_plane if len(res.cameras) == 1 else self.config.fused_support_plane
+            )
+            if use_plane and res.view_rays:
+                T_tag = self._on_support_plane(info.object_id, T_tag, res.view_rays, res.weights)
             T = object_from_tag(T_tag, self.registry.T_obj_tag(info.object_id), self.config.upright_snap_deg)
             src: PoseSource = "fused" if len(res.cameras) == 2 else "single"
             self._last[info.object_id] = TrackedPose(info.object_id, T, src, res.cameras, stamp_ns)
 
-    def _on_support_plane(self, obj: str, T_base_tag: F64, origin: F64) -> F64:
-        """T_base_tag moved along the ray from ``origin`` to the height the tag has on an upright
-        object resting on its support (table top, or the equipment in the cell it lands in)."""
+    def _on_support_plane(
+        self,
+        obj: str,
+        T_base_tag: F64,
+        rays: tuple[tuple[F64, F64], ...],
+        weights: tuple[float, ...],
+    ) -> F64:
+        """T_base_tag moved to the height the tag has on an upright object resting on its support
+        (table top, or the equipment in the cell it lands in), along each viewing ray
+        (origin (3,), a point (3,)); several rays give the weighted mean of their cuts."""
         kind = self.registry.kind(obj)
         tilt = math.degrees(math.acos(max(-1.0, min(1.0, float(T_base_tag[2, 1])))))
         if tilt >= self.config.upright_snap_deg:
             return T_base_tag
-        d = T_base_tag[:3, 3] - origin
-        if abs(d[2]) < 1e-6:
+        if any(abs(float(pt[2] - o[2])) < 1e-6 for o, pt in rays):
             return T_base_tag
         above = kind.full_height_m / 2 + kind.tag_z_m
         table = table_top_z_m(self.layout)
-        z = table + above
-        p = origin + d * (z - origin[2]) / d[2]
+        w = np.asarray(weights, dtype=np.float64)
+        w = w / w.sum()
+
+        def cut(z: float) -> F64:
+            pts = [o + (pt - o) * (z - o[2]) / (pt[2] - o[2]) for o, pt in rays]
+            return np.asarray(sum(wi * p for wi, p in zip(w, pts, strict=True)), dtype=np.float64)
+
+        p = cut(table + above)
         for eq in self.layout.equipment.values():
             if eq.cell == self.layout.grid.cell_at(float(p[0]), float(p[1])):
-                z = table + eq.size_m[2] + above
-                p = origin + d * (z - origin[2]) / d[2]
+                p = cut(table + eq.size_m[2] + above)
                 break
         out = T_base_tag.copy()
         out[:3, 3] = p

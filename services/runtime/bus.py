@@ -344,7 +344,7 @@ class Bus:
                 except DecodeFailure as f:
                     raise RpcError(f.error) from None
             err = decode_error(r.err.payload.to_bytes() if r.err is not None else b"", key)
-            if err.code == "timeout":
+            if err.code == "timeout" and not err.service:  # Zenoh's own "Timeout", not a service's Error
                 err = Error(code="timeout", request_id=rid, message=f"{key}: {route.service} did not answer "
                             f"within {timeout_s:g} s")
             raise RpcError(err)

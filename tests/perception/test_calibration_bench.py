@@ -73,10 +73,11 @@ def test_round_trip_and_the_sims_matrix_format(tmp_path: pathlib.Path) -> None:
         load_calibration(tmp_path / "bad.json")
 
 
-def test_bench_command_writes_the_summary(tmp_path: pathlib.Path) -> None:
+@pytest.mark.parametrize(("source", "objects"), [("sim", 40), ("synthetic", 12)])
+def test_bench_command_writes_the_summary(tmp_path: pathlib.Path, source: str, objects: int) -> None:
     out = tmp_path / "b.json"
     r = subprocess.run(
-        [sys.executable, "bench/perception.py", "--seeds", "0-1", "--out", str(out)],
+        [sys.executable, "bench/perception.py", "--source", source, "--seeds", "0-1", "--out", str(out)],
         cwd=ROOT,
         capture_output=True,
         text=True,
@@ -86,6 +87,9 @@ def test_bench_command_writes_the_summary(tmp_path: pathlib.Path) -> None:
     s = json.loads(out.read_text())["summary"]
     for mode in ("fused", "cam1", "cam2"):
         assert {"pos_mm_median", "pos_mm_p95", "rot_deg_median"} <= set(s[mode])
-        assert s[mode]["localized"] + s[mode]["failures"] == s["objects"] == 12
-    assert s["fused"]["pos_mm_median"] < 3.0
+        assert s[mode]["localized"] + s[mode]["failures"] == s["objects"] == objects
+    assert s["source"] == source and s["fused"]["pos_mm_median"] < 3.0
+    # the sim guarantees every tag is seen by one camera at least; one camera alone misses some
+    if source == "sim":
+        assert s["fused"]["localized"] > max(s["cam1"]["localized"], s["cam2"]["localized"])
     assert "| fused |" in r.stdout

@@ -1,0 +1,16 @@
+"""``python -m services.perception``: the perception service (see ``services/perception/service.py``)."""
+
+from __future__ import annotations
+
+import sys
+
+from services.perception.service import setup
+from services.runtime import run_service
+
+
+def main() -> int:
+    return run_service("perception", setup)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
