@@ -1,10 +1,19 @@
-"""Sim core benchmark: physics steps per second, render time per frame per camera, real-time factor.
+"""Sim benchmark: physics steps per second, render time per frame per camera, real-time factor of
+the core, and the real-time factor the bus service reaches with its cameras off and on.
 
     python bench/sim.py --seeds 0-4 --out /tmp/sim_bench.json
 
 Each seed: reset (random scene, redrawn until every tag is visible), 2 s of sim time with the
 arm tracking a joint trajectory (physics and devices), the same again while rendering both
 cameras at their rate, then 5 timed renders per camera. A seed that raises counts as a failure.
+
+Service (``--service-s`` wall seconds per run, 0 to skip): a loopback router and
+``python -m services.sim`` with ``AUTOCHEM_SIM_RTF=max`` on the first seed's scene, once with
+``AUTOCHEM_SIM_CAMERA_HZ=0`` and once at the layout's 5 Hz; a client subscribed to the clock and
+to both cameras (as perception would be) measures sim seconds per wall second from the clock
+messages and counts the frames stamped inside that window that reach it (against two per 1/5 s
+of sim time: camera frames are lossy, so a slow subscriber may miss some). A run that does not come up or publishes no clock
+counts as a failure, and so does one that does not exit cleanly (code 0) on SIGTERM.
 """
 
 from __future__ import annotations
@@ -13,13 +22,18 @@ import argparse
 import json
 import os
 import statistics
+import threading
 import time
+from typing import Any
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np  # noqa: E402
 
-from schemas.sim import JointTrajectory  # noqa: E402
+from schemas.sim import CAM1, CAM2, CLOCK, JointTrajectory  # noqa: E402
+from services.runtime.bus import Bus  # noqa: E402
+from services.runtime.config import BusConfig  # noqa: E402
+from services.runtime.local import spawn_service, start_router, stop_process  # noqa: E402
 from services.sim.lab import TIMESTEP_S, Lab  # noqa: E402
 
 
@@ -64,12 +78,67 @@ def run_seed(lab: Lab, seed: int, sim_s: float, renders: int) -> dict[str, float
     return out
 
 
+def run_service(seed: int, camera_hz: float, wall_s: float) -> dict[str, float]:
+    """The service's achieved real-time factor at RTF=max over ``wall_s`` (see the module docstring)."""
+    router = start_router()
+    svc = spawn_service("services.sim", router, env={"AUTOCHEM_SIM_RTF": "max", "AUTOCHEM_SIM_SEED": str(seed),
+                                                    "AUTOCHEM_SIM_CAMERA_HZ": f"{camera_hz:g}"})
+    clocks: list[tuple[float, int]] = []
+    frame_stamps: list[int] = []
+    lock = threading.Lock()
+
+    def on_clock(m: Any) -> None:
+        with lock:
+            clocks.append((time.monotonic(), m.sim_time_ns))
+
+    def on_frame(item: Any) -> None:
+        with lock:
+            frame_stamps.append(item[0].header.stamp_ns)
+
+    try:
+        with Bus.open(BusConfig(service="perception", endpoint=router.endpoint)) as bus:
+            bus.subscribe(CLOCK, on_clock)
+            bus.subscribe(CAM1, on_frame)
+            bus.subscribe(CAM2, on_frame)
+            deadline = time.monotonic() + 120
+            while "sim" not in bus.alive_services(timeout_s=0.5):
+                if svc.poll() is not None or time.monotonic() > deadline:
+                    raise RuntimeError(f"the sim service did not come up (exit code {svc.poll()})")
+            time.sleep(1.0)  # past the start-up transient
+            with lock:
+                start = len(clocks)
+            time.sleep(wall_s)
+            with lock:
+                window = clocks[start:]
+            time.sleep(1.0)  # frames stamped inside the window may still be on their way
+            with lock:
+                stamps = list(frame_stamps)
+    finally:
+        rc = stop_process(svc)
+        stop_process(router.proc)
+    if len(window) < 2:
+        raise RuntimeError("no clock messages in the measuring window")
+    if rc != 0:
+        raise RuntimeError(f"the sim service exited with code {rc} on SIGTERM")
+    (w0, s0), (w1, s1) = window[0], window[-1]
+    sim_s = (s1 - s0) * 1e-9
+    # Frames go out at the multiples of 1/camera_hz of sim time, both cameras each time.
+    expected = 0
+    if camera_hz > 0:
+        period_ns = round(1e9 / camera_hz)
+        expected = 2 * (s1 // period_ns - s0 // period_ns)
+    received = sum(1 for st in stamps if s0 < st <= s1)
+    return {"real_time_factor": sim_s / (w1 - w0), "sim_s": sim_s, "frames_received": float(received),
+            "frames_expected": float(expected), "exit_code": float(rc)}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", default="0-4")
     ap.add_argument("--out", default="sim_bench.json")
     ap.add_argument("--sim-s", type=float, default=2.0)
     ap.add_argument("--renders", type=int, default=5)
+    ap.add_argument("--service-s", type=float, default=5.0, help="wall seconds per service run (0: skip)")
     args = ap.parse_args()
     lab = Lab()
     lab.render("cam1")  # renderer start-up is not a per-frame cost
@@ -80,11 +149,25 @@ def main() -> None:
             rows.append({"seed": seed, **run_seed(lab, seed, args.sim_s, args.renders)})
         except Exception as e:  # a failed seed is counted, never skipped
             failures.append({"seed": seed, "error": f"{type(e).__name__}: {e}"})
+    lab.close()
+    service: dict[str, dict[str, float]] = {}
+    service_failures: list[dict[str, object]] = []
+    if args.service_s > 0:
+        seed0 = parse_seeds(args.seeds)[0]
+        for label, hz in (("cameras_off", 0.0), ("cameras_on", lab.camera_rate_hz)):
+            try:
+                service[label] = run_service(seed0, hz, args.service_s)
+            except Exception as e:  # counted, never skipped
+                service_failures.append({"run": label, "error": f"{type(e).__name__}: {e}"})
     keys = [k for k in rows[0] if k != "seed"] if rows else []
-    summary = {k: statistics.median(r[k] for r in rows) for k in keys}
+    summary: dict[str, float | int] = {k: statistics.median(r[k] for r in rows) for k in keys}
+    for label, res in service.items():
+        summary[f"service_rtf_{label}"] = res["real_time_factor"]
     summary.update(
         n_seeds=len(rows) + len(failures),
         failures=len(failures),
+        service_runs=len(service) + len(service_failures),
+        service_failures=len(service_failures),
         width_px=lab.intrinsics.width_px,
         camera_rate_hz=lab.camera_rate_hz,
         height_px=lab.intrinsics.height_px,
@@ -92,7 +175,8 @@ def main() -> None:
         cpu_count=os.cpu_count() or 0,
     )
     with open(args.out, "w") as f:
-        json.dump({"summary": summary, "seeds": rows, "failures": failures}, f, indent=2)
+        json.dump({"summary": summary, "seeds": rows, "failures": failures, "service": service,
+                   "service_failures": service_failures}, f, indent=2)
     cams_hdr = " | ".join(f"{c} ms/frame" for c in lab.scene.cameras)
     print(f"| seed | physics steps/s | RTF physics | RTF with cameras | reset s (draws) | {cams_hdr} |")
     print("|---|---|---|---|---|" + "---|" * len(lab.scene.cameras))
@@ -109,6 +193,14 @@ def main() -> None:
         f"({summary.get('real_time_factor_with_cameras', 0):.1f}x with both cameras at {lab.camera_rate_hz:g} Hz, "
         f"{lab.intrinsics.width_px}x{lab.intrinsics.height_px}); failures {len(failures)}/{summary['n_seeds']}"
     )
+    if args.service_s > 0:
+        print("\n| service (RTF=max, client on clock + both cameras) | achieved RTF | sim s | frames received / expected |")
+        print("|---|---|---|---|")
+        for label, res in service.items():
+            print(f"| {label.replace('_', ' ')} | {res['real_time_factor']:.2f} | {res['sim_s']:.1f} | "
+                  f"{res['frames_received']:.0f} / {res['frames_expected']:.0f} |")
+        for fail in service_failures:
+            print(f"| {fail['run']} | FAILED: {fail['error']} | | |")
 
 
 if __name__ == "__main__":

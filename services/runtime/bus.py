@@ -39,6 +39,10 @@ class BusUnavailable(RuntimeError):
     """The router did not answer within the connect timeout."""
 
 
+class BusClosed(RuntimeError):
+    """A publish after the bus (or its publisher) was closed, e.g. from a thread racing shutdown."""
+
+
 class ServiceError(Exception):
     """Raised by an rpc handler to reply with a typed Error instead of a result."""
 
@@ -79,26 +83,39 @@ class Publisher(Generic[M]):
         self._pub = bus.session.declare_publisher(
             self.key, encoding=enc, congestion_control=cc, reliability=zenoh.Reliability.RELIABLE
         )
+        # A Zenoh publisher must not be used from two threads at once, nor undeclared while a put is
+        # in flight (the binding aborts the process): every use goes through this lock.
+        self._lock = threading.Lock()
+        self._closed = False
+
+    def _send(self, payload: bytes, **kw: Any) -> None:
+        with self._lock:
+            if self._closed:
+                raise BusClosed(f"{self.key}: the publisher is closed")
+            self._pub.put(payload, **kw)
 
     def put(self, msg: M, *, request_id: str = "") -> None:
         if self.route.binary:
             raise TypeError(f"{self.key} is a binary route: use put_binary(header, data)")
         self._check(msg)
-        self._pub.put(encode(msg), attachment=request_id.encode() if request_id else None)
+        self._send(encode(msg), attachment=request_id.encode() if request_id else None)
 
     def put_binary(self, header: M, data: bytes, *, encoding: str) -> None:
         """Send raw ``data`` (e.g. an image) with the typed ``header`` as the attachment."""
         if not self.route.binary:
             raise TypeError(f"{self.key} carries JSON: use put(msg)")
         self._check(header)
-        self._pub.put(data, encoding=encoding, attachment=encode(header))
+        self._send(data, encoding=encoding, attachment=encode(header))
 
     def _check(self, msg: Message) -> None:
         if type(msg) is not self.route.type:
             raise TypeError(f"{self.key} carries {self.route.type.__name__}, not {type(msg).__name__}")
 
     def undeclare(self) -> None:
-        self._pub.undeclare()
+        with self._lock:
+            if not self._closed:
+                self._closed = True
+                self._pub.undeclare()
 
 
 class _Worker:

@@ -37,6 +37,8 @@ class ServiceContext:
     started: float = field(default_factory=time.monotonic)
     period_s: float = 1.0
     status: str = "ok"
+    on_stop: list[Callable[[], None]] = field(default_factory=list)
+    """Called, newest first, when the service stops and before the bus closes (stop your threads here)."""
 
     @property
     def uptime_s(self) -> float:
@@ -92,6 +94,11 @@ def run_service(name: str, setup: Setup, env: Mapping[str, str] | None = None) -
                 tick(ctx)
             stop.wait(min(ctx.period_s, max(next_health - time.monotonic(), 0.0)))
         log.info("stopping")
+        for fn in reversed(ctx.on_stop):
+            try:
+                fn()
+            except Exception:
+                log.exception("a stop hook failed")
     return 0
 
 

@@ -4,15 +4,16 @@ exposes typed state readers and commands (message types from ``schemas.sim``).
 Time: ``step(n)`` advances n physics steps of ``TIMESTEP_S``; devices (grasp gate, liquid,
 scale, hotplate, stir bar) update every ``device_dt_s``. Real-time pacing is the service's job.
 
-Parts: ``effectors.py`` (tool change, touch-gated grasp, grip limit), ``readers.py`` (typed
-state readers), ``base.py`` (config, ``SimError``, shared attributes).
+Parts: ``motion.py`` (trajectories, stop, wrist velocity, tracking error, unexpected contacts),
+``effectors.py`` (tool change, touch-gated grasp, grip limit), ``devices.py`` (dosing pump, drain,
+declared inventory), ``readers.py`` (typed state readers), ``base.py`` (config, ``SimError``,
+shared attributes).
 """
 
 from __future__ import annotations
 
 import os
 import time
-from dataclasses import dataclass
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -20,17 +21,15 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
 from models import ARM_JOINTS, FLANGE_SITE, TOOL_NAMES, ToolName, load_labware, load_layout, load_tools  # noqa: E402
-from schemas.sim import (  # noqa: E402
-    JointTrajectory,
-    ResetReply,
-    TrajectoryResult,
-    WristVelocity,
-)
+from schemas.sim import ResetReply  # noqa: E402
 from services.sim import cameras  # noqa: E402
 from services.sim.base import LabConfig, SimError, _as_float, _as_int, _xyz  # noqa: E402
+from services.sim.contacts import ContactWatch  # noqa: E402
+from services.sim.devices import DevicesMixin  # noqa: E402
 from services.sim.effectors import EffectorsMixin  # noqa: E402
 from services.sim.hotplate import HotplateModel  # noqa: E402
-from services.sim.liquid import REAGENTS, Contents, LiquidState, VesselFrame, VesselShape  # noqa: E402
+from services.sim.liquid import Contents, LiquidState, VesselFrame, VesselShape, reagent_names  # noqa: E402
+from services.sim.motion import MotionMixin  # noqa: E402
 from services.sim.placement import ScenePlan, default_plan, load_stir_bar, random_plan  # noqa: E402
 from services.sim.readers import ReadersMixin  # noqa: E402
 from services.sim.scale import ScaleModel  # noqa: E402
@@ -40,30 +39,7 @@ G = 9.81
 SETTLE_S = 0.3
 
 
-@dataclass
-class _Trajectory:
-    t0: float
-    t: np.ndarray
-    q: np.ndarray
-    v: np.ndarray
-    max_err: float = 0.0
-    done: bool = False
-
-
-def _hermite(tr: _Trajectory, t: float) -> np.ndarray:
-    """Cubic Hermite target (6,) rad at trajectory time ``t`` s; holds the end points outside."""
-    if t <= tr.t[0]:
-        return tr.q[0]
-    if t >= tr.t[-1]:
-        return tr.q[-1]
-    k = int(np.searchsorted(tr.t, t) - 1)
-    h = tr.t[k + 1] - tr.t[k]
-    s = (t - tr.t[k]) / h
-    h00, h10, h01, h11 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s, -2 * s**3 + 3 * s**2, s**3 - s**2
-    return h00 * tr.q[k] + h10 * h * tr.v[k] + h01 * tr.q[k + 1] + h11 * h * tr.v[k + 1]
-
-
-class Lab(EffectorsMixin, ReadersMixin):
+class Lab(MotionMixin, EffectorsMixin, DevicesMixin, ReadersMixin):
     """The simulated lab. Not thread-safe: the service shell owns one and calls it from one thread."""
 
     def __init__(self, config: LabConfig | None = None) -> None:
@@ -90,8 +66,7 @@ class Lab(EffectorsMixin, ReadersMixin):
         self._tcp_offset: dict[str, float] = {t: tools.tools[t].flange_to_tcp_m for t in TOOL_NAMES}
         self._spec = {o: lw.kinds[lw.kind_of(o)] for o in self.scene.objects}
         self._shapes = {
-            v: VesselShape.from_capacity(self._spec[v].capacity_ml, self._spec[v].height_m, self._spec[v].opening_radius_m)
-            for v in self.scene.vessels
+v: VesselShape.of_kind(self._spec[v]) for v in self.scene.vessels
         }
         self._vessel_ids = np.array([self._body[v] for v in self.scene.vessels])
         self._vessel_half_h = np.array([self._spec[v].height_m / 2 for v in self.scene.vessels])
@@ -107,6 +82,11 @@ class Lab(EffectorsMixin, ReadersMixin):
         self._plate_xy = np.array(layout.grid.centre(st.cell))
         self._plate_half = np.array(st.size_m[:2]) / 2
         self._plate_top = st.size_m[2]
+        sc = layout.equipment["scale"]
+        self._scale_xy = np.array(layout.grid.centre(sc.cell))
+        self._scale_half = np.array(sc.size_m[:2]) / 2
+        self._scale_top = sc.size_m[2]
+        self._watch = ContactWatch(m, self.scene.objects)
         cams = layout.cameras
         self.intrinsics = cameras.intrinsics_from_fovy(
             _as_int(cams["width_px"]), _as_int(cams["height_px"]), _as_float(cams["fovy_deg"])
@@ -185,10 +165,11 @@ class Lab(EffectorsMixin, ReadersMixin):
         self.slipped: list[str] = []
         self._regrasp_blocked = False
         self.bar_in: str | None = None
-        self._traj: _Trajectory | None = None
-        self._last_result: TrajectoryResult | None = None
-        self._wrist_cmd: tuple[int, float, float] | None = None
+        self._traj = None
+        self._wrist_cmd = None
+        self._dose = None
         self.liquid = LiquidState(contents=self._initial_contents(plan, rng, seed), shapes=dict(self._shapes))
+        self._declare()
         self._update_masses()
         self.scale = ScaleModel(self.config.scale, np.random.default_rng(rng.integers(2**32)))
         self.hotplate = HotplateModel(self.config.hotplate, np.random.default_rng(rng.integers(2**32)))
@@ -199,7 +180,7 @@ class Lab(EffectorsMixin, ReadersMixin):
         self._wall_mark = (time.perf_counter(), 0.0)
 
     def _initial_contents(self, plan: ScenePlan, rng: np.random.Generator, seed: int | None) -> dict[str, Contents]:
-        names = list(REAGENTS)
+        names = reagent_names()
         out = {}
         for v in self.scene.vessels:
             r = "water" if seed is None else names[int(rng.integers(len(names)))]
@@ -224,37 +205,13 @@ class Lab(EffectorsMixin, ReadersMixin):
     def run_for(self, seconds: float) -> None:
         self.step(max(0, round(seconds / TIMESTEP_S)))
 
-    def _control(self) -> None:
-        d = self.d
-        t = d.time
-        if self._traj is not None and not self._traj.done:
-            tr = self._traj
-            self._q_target = _hermite(tr, t - tr.t0)
-            tr.max_err = max(tr.max_err, float(np.max(np.abs(d.qpos[self._arm_qadr] - self._q_target))))
-            if t - tr.t0 >= tr.t[-1]:
-                tr.done = True
-                self._last_result = TrajectoryResult(
-                    header=self._header(),
-                    completed=True,
-                    duration_s=float(tr.t[-1]),
-                    max_tracking_error_rad=tr.max_err,
-                    final_error_rad=float(np.max(np.abs(d.qpos[self._arm_qadr] - tr.q[-1]))),
-                )
-        if self._wrist_cmd is not None:
-            j, vel, t_end = self._wrist_cmd
-            if t < t_end:
-                lo, hi = self.m.jnt_range[j]
-                self._q_target = self._q_target.copy()
-                self._q_target[j] = float(np.clip(self._q_target[j] + vel * TIMESTEP_S, lo, hi))
-            else:
-                self._wrist_cmd = None
-        d.ctrl[self._arm_act] = self._q_target
-
     def _devices(self, dt: float) -> None:
         d = self.d
         self._grasp_gate()
         self._grip_limit()
         self._stir_bar()
+        self._watch_contacts()
+        self._pump_tick(dt)
         frames = self._vessel_frames()
         moved = self.liquid.step(dt, frames)
         if moved:
@@ -329,57 +286,6 @@ class Lab(EffectorsMixin, ReadersMixin):
         """True when the stirrer spins (> 10 rpm) under a vessel that holds the stir bar."""
         on = self.vessel_on_plate()
         return on is not None and self.bar_in == on and self.hotplate.rpm > 10.0
-
-    def execute_trajectory(self, traj: JointTrajectory) -> None:
-        """Start tracking ``traj`` now (replaces any running one). Raises SimError on a malformed one."""
-        t = np.asarray(traj.t_s, float)
-        lengths = sorted({len(w) for w in traj.q_rad})
-        if len(t) < 2 or len(traj.q_rad) != len(t) or lengths != [6]:
-            raise SimError(
-                "invalid_request",
-                f"trajectory needs >= 2 waypoints of 6 joints, one per time; got "
-                f"{len(t)} times, {len(traj.q_rad)} waypoints of lengths {lengths}",
-            )
-        q = np.asarray(traj.q_rad, float)
-        if t[0] != 0.0 or np.any(np.diff(t) <= 0):
-            raise SimError("invalid_request", "trajectory t_s must start at 0 and increase strictly")
-        lo, hi = self.m.jnt_range[:6, 0], self.m.jnt_range[:6, 1]
-        bad = np.argwhere((q < lo - 1e-9) | (q > hi + 1e-9))
-        if len(bad):
-            k, j = bad[0]
-            raise SimError("infeasible", f"waypoint {k}: {ARM_JOINTS[j]} = {q[k, j]:.4f} rad outside its limits")
-        v = np.gradient(q, t, axis=0)
-        v[0] = v[-1] = 0.0
-        self._wrist_cmd = None
-        self._traj = _Trajectory(self.d.time, t, q, v)
-        self._last_result = None
-
-    def run_trajectory(self, traj: JointTrajectory, settle_s: float = 0.3) -> TrajectoryResult:
-        """Execute ``traj`` to its end (plus ``settle_s``) and report tracking errors."""
-        self.execute_trajectory(traj)
-        self.run_for(traj.t_s[-1] + TIMESTEP_S)
-        self.run_for(settle_s)
-        assert self._last_result is not None and self._traj is not None
-        r = self._last_result
-        final = float(np.max(np.abs(self.d.qpos[self._arm_qadr] - self._traj.q[-1])))
-        return TrajectoryResult(
-            header=self._header(),
-            completed=True,
-            duration_s=r.duration_s,
-            max_tracking_error_rad=r.max_tracking_error_rad,
-            final_error_rad=final,
-        )
-
-    def trajectory_result(self) -> TrajectoryResult | None:
-        """The last trajectory's result once it has finished, else None."""
-        return self._last_result
-
-    def wrist_velocity(self, cmd: WristVelocity) -> None:
-        """Drive one wrist joint's target at a constant rate for ``duration_s`` (stops any trajectory)."""
-        if cmd.duration_s < 0:
-            raise SimError("invalid_request", f"duration_s must be >= 0, got {cmd.duration_s}")
-        self._traj = None
-        self._wrist_cmd = (ARM_JOINTS.index(cmd.joint), cmd.velocity_rad_s, self.d.time + cmd.duration_s)
 
     def set_hotplate(self, temp_c: float | None, stir_rpm: float) -> None:
         try:

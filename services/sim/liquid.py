@@ -1,22 +1,28 @@
 """Mass-conserving liquid model of the vessels' contents.
 
+Geometry and reagent data are shared with the pouring skill, so both see the same lab:
+``models.vessels`` (effective interior radius, exact tilted-cylinder retained volume) and
+``models/reagents.json`` (``models.load_reagents()``: densities and viscosities).
+
 Each vessel is modelled as an upright cylinder of the registry's height whose *effective*
 interior radius makes its volume up to the rim equal the registry capacity
-(``r_eff = sqrt(capacity / (pi h))``), so flasks and bottles with narrow necks behave as
+(``models.vessels.interior_radius_m``), so flasks and bottles with narrow necks behave as
 narrower cylinders; the pour lip is the registry's opening radius.
 
 Outflow (``pour_rate_ml_s``): tilting by ``theta`` lowers the volume the vessel can retain,
-``V_keep(theta)`` (exact for a cylinder, by quadrature over the base). Liquid above that level
-drains over the lip like a broad-crested weir, ``Q = C b sqrt(2 g) dh^1.5 / (1 + (mu/mu0)^0.5)``,
-with ``dh`` the excess volume spread over the free surface and ``b`` the lip width; viscosity
-slows it (water 1 cP drains ~4x faster than 80 % glycerol at 60 cP).
+``V_keep(theta)`` (``models.vessels.retained_volume_ml``). Liquid above that level drains over
+the lip like a broad-crested weir, ``Q = C b sqrt(2 g) dh^1.5 / (1 + (mu/mu0)^0.5)``, with ``dh``
+the excess volume spread over the free surface and ``b`` the lip width; viscosity slows it
+(water 1 cP drains ~4x faster than 80 % glycerol at 60 cP).
 
 Transport slosh: a vessel that is held and moving faster than ``CARRY_SPEED_M_S`` while tilted
 more than ``SAFE_TILT_DEG`` (the project's 5° upright rule) loses
 ``SLOSH_RATE_PER_S_RAD * (theta - 5°) * V`` ml/s over the rim, on top of any weir outflow.
 
 Everything that leaves a vessel goes either into the target whose opening lies under the lip,
-or into ``spilled``; ``LiquidState.total_mass_g`` therefore never changes.
+or into ``spilled``. The lab's two liquid devices cross the boundary on the books: the dosing
+pump's supply (``dispensed_ml``) and the drain (``drained_ml``), so ``LiquidState.balance_g``
+(in vessels + spilled + drained - dispensed) never changes.
 """
 
 from __future__ import annotations
@@ -24,7 +30,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-import numpy as np
+from models import LabwareKind, Reagent, load_reagents
+from models import vessels as vessel_geometry
 
 G_M_S2 = 9.81
 WEIR_C = 0.6
@@ -32,30 +39,24 @@ MU0_CP = 5.0
 SAFE_TILT_DEG = 5.0
 CARRY_SPEED_M_S = 0.01
 SLOSH_RATE_PER_S_RAD = 0.5
-_GL_X, _GL_W = np.polynomial.legendre.leggauss(64)
 
 
-@dataclass(frozen=True)
-class Reagent:
-    density_g_ml: float
-    viscosity_cp: float
-
-
-REAGENTS: dict[str, Reagent] = {
-    "water": Reagent(0.997, 0.89),
-    "ethanol": Reagent(0.789, 1.07),
-    "glycerol_50": Reagent(1.126, 6.0),
-    "glycerol_80": Reagent(1.208, 60.1),
-}
-"""Density and viscosity at 25 °C (CRC Handbook figures; glycerol mixes are mass fractions)."""
+def reagent_names() -> tuple[str, ...]:
+    """The reagents the lab stocks, in ``models/reagents.json`` order (scene draws index into it)."""
+    return tuple(load_reagents().reagents)
 
 
 def reagent(name: str) -> Reagent:
-    """Look a reagent up. Raises ValueError listing the known ones."""
+    """Look a reagent up in ``models/reagents.json``. Raises ValueError listing the known ones."""
     try:
-        return REAGENTS[name]
+        return load_reagents().get(name)
     except KeyError:
-        raise ValueError(f"unknown reagent {name!r}; reagents: {', '.join(REAGENTS)}") from None
+        raise ValueError(f"unknown reagent {name!r}; reagents: {', '.join(reagent_names())}") from None
+
+
+def mass_g(parts_ml: dict[str, float]) -> float:
+    """Mass (g) of ``parts_ml`` (ml per reagent)."""
+    return sum(v * reagent(r).density_g_ml for r, v in parts_ml.items())
 
 
 @dataclass
@@ -71,7 +72,7 @@ class Contents:
 
     @property
     def mass_g(self) -> float:
-        return sum(v * reagent(r).density_g_ml for r, v in self.parts_ml.items())
+        return mass_g(self.parts_ml)
 
     @property
     def viscosity_cp(self) -> float:
@@ -111,8 +112,9 @@ class VesselShape:
     lip_radius_m: float
 
     @staticmethod
-    def from_capacity(capacity_ml: float, height_m: float, opening_radius_m: float) -> VesselShape:
-        return VesselShape(height_m, math.sqrt(capacity_ml * 1e-6 / (math.pi * height_m)), opening_radius_m)
+    def of_kind(kind: LabwareKind) -> VesselShape:
+        """The shape of a registry vessel kind. Raises ValueError for a kind without capacity."""
+        return VesselShape(kind.height_m, vessel_geometry.interior_radius_m(kind), kind.opening_radius_m)
 
     @property
     def capacity_ml(self) -> float:
@@ -120,35 +122,8 @@ class VesselShape:
 
 
 def retained_volume_ml(shape: VesselShape, tilt_rad: float) -> float:
-    """Largest volume (ml) a cylinder tilted by ``tilt_rad`` holds with its surface at the rim.
-
-    The surface is the plane through the low rim point; the column height above base point x
-    (measured from the low wall across the diameter) is ``h - x tan(theta)``, integrated over the
-    base chords ``2 sqrt(r^2 - (x - r)^2)``. At 0 this is the capacity; at >= 90° it is 0.
-    """
-    if tilt_rad <= 0:
-        return shape.capacity_ml
-    if tilt_rad >= math.pi / 2:
-        return 0.0
-    r, h, t = shape.radius_m, shape.height_m, math.tan(tilt_rad)
-    if h >= 2 * r * t:
-        # The surface still covers the whole base: the column's mean height is h - r tan(theta).
-        return math.pi * r * r * (h - r * t) * 1e6
-    return retained_by_quadrature(shape, tilt_rad)
-
-
-def retained_by_quadrature(shape: VesselShape, tilt_rad: float) -> float:
-    """``retained_volume_ml`` by Gauss-Legendre quadrature of the column height over the base;
-    valid for every tilt in (0, 90°), used where the surface exposes part of the base."""
-    r, h, t = shape.radius_m, shape.height_m, math.tan(tilt_rad)
-    x_end = min(h / t, 2 * r)
-    # Substituting x = r (1 - cos(phi)) removes the chord's square-root end singularity, so the
-    # Gauss-Legendre rule is exact to rounding for this smooth integrand.
-    phi_end = math.acos(max(-1.0, 1.0 - x_end / r))
-    phi = (_GL_X + 1) * phi_end / 2
-    x = r * (1 - np.cos(phi))
-    integrand = (h - x * t) * 2 * r * r * np.sin(phi) ** 2
-    return float(np.sum(_GL_W * integrand) * phi_end / 2 * 1e6)
+    """Largest volume (ml) ``shape`` holds tilted by ``tilt_rad`` (``models.vessels.retained_volume_ml``)."""
+    return vessel_geometry.retained_volume_ml(shape.radius_m, shape.height_m, tilt_rad)
 
 
 def pour_rate_ml_s(shape: VesselShape, contents: Contents, tilt_rad: float) -> float:
@@ -183,18 +158,44 @@ class VesselFrame:
 
 @dataclass
 class LiquidState:
-    """Contents of every vessel plus everything spilled (ml per reagent)."""
+    """Contents of every vessel plus what was spilled, supplied by the pump and drained (ml per reagent)."""
 
     contents: dict[str, Contents]
     shapes: dict[str, VesselShape]
     spilled_ml: dict[str, float] = field(default_factory=dict)
     spilled_by: dict[str, float] = field(default_factory=dict)
     poured_into: dict[str, float] = field(default_factory=dict)
+    dispensed_ml: dict[str, float] = field(default_factory=dict)
+    drained_ml: dict[str, float] = field(default_factory=dict)
 
     @property
     def total_mass_g(self) -> float:
-        spilled = sum(v * reagent(r).density_g_ml for r, v in self.spilled_ml.items())
-        return sum(c.mass_g for c in self.contents.values()) + spilled
+        """Liquid in the lab (g): in the vessels plus spilled."""
+        return sum(c.mass_g for c in self.contents.values()) + mass_g(self.spilled_ml)
+
+    @property
+    def balance_g(self) -> float:
+        """``total_mass_g`` + drained - dispensed (g): constant, whatever the lab does."""
+        return self.total_mass_g + mass_g(self.drained_ml) - mass_g(self.dispensed_ml)
+
+    def supply(self, target: str | None, reagent_name: str, volume_ml: float, temp_c: float) -> None:
+        """The pump delivers ``volume_ml`` of ``reagent_name`` into ``target``, or onto the floor (None:
+        spilled, from source ``pump``)."""
+        reagent(reagent_name)
+        self.dispensed_ml[reagent_name] = self.dispensed_ml.get(reagent_name, 0.0) + volume_ml
+        if target is None:
+            self._spill("pump", {reagent_name: volume_ml})
+        else:
+            self.contents[target].add({reagent_name: volume_ml}, temp_c)
+
+    def drain(self, vessel: str) -> dict[str, float]:
+        """Empty ``vessel`` down the drain; returns the removed parts (ml per reagent)."""
+        c = self.contents[vessel]
+        parts = {r: p for r, p in c.parts_ml.items() if p > 0}
+        c.parts_ml.clear()
+        for r, p in parts.items():
+            self.drained_ml[r] = self.drained_ml.get(r, 0.0) + p
+        return parts
 
     def receiver(self, source: str, lip: tuple[float, float, float], frames: dict[str, VesselFrame]) -> str | None:
         """The vessel whose opening lies under ``lip`` (within its opening radius, below the lip)."""

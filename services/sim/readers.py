@@ -8,6 +8,7 @@ import time
 import mujoco
 import numpy as np
 
+from schemas.base import Header
 from schemas.sim import (
     FrameHeader,
     GroundTruthPoses,
@@ -25,6 +26,15 @@ from services.sim.base import LabBase, SimError, _pose
 
 
 class ReadersMixin(LabBase):
+    @property
+    def steps(self) -> int:
+        """Physics steps since the last reset."""
+        return self._step_count
+
+    def header(self) -> Header:
+        """A header stamped with the sim time now."""
+        return self._header()
+
     def clock(self) -> SimClock:
         wall0, sim0 = self._wall_mark
         now = time.perf_counter()
@@ -103,6 +113,8 @@ class ReadersMixin(LabBase):
             vessels=tuple(vs),
             spilled_ml=sum(self.liquid.spilled_ml.values()),
             total_liquid_mass_g=self.liquid.total_mass_g,
+            dispensed_ml=sum(self.liquid.dispensed_ml.values()),
+            drained_ml=sum(self.liquid.drained_ml.values()),
         )
 
     def poses(self, objects: tuple[str, ...] = ()) -> GroundTruthPoses:

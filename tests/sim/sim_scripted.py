@@ -1,10 +1,12 @@
-"""Scripted arm motions for the sim tests: tool pick-up, side grasp of a vessel, moves."""
+"""Scripted arm motions for the sim tests: tool pick-up, side grasp of a vessel, moves; and a test's
+hand that stands an object somewhere (on the scale)."""
 
 from __future__ import annotations
 
+import mujoco
 import numpy as np
 
-from models import load_layout
+from models import load_labware, load_layout
 from schemas.sim import JointTrajectory, TrajectoryResult
 from services.sim.kinematics import down_rotation, solve_flange
 from services.sim.lab import Lab
@@ -79,3 +81,21 @@ def lift_tcp(lab: Lab, q: np.ndarray, dz_m: float, duration_s: float = 1.0) -> n
     q_up = solve_flange(lab.m, q, p + [0, 0, dz_m], R)
     move(lab, q_up, duration_s)
     return q_up
+
+
+def stand(lab: Lab, obj: str, x: float, y: float, support_top_m: float) -> None:
+    """Put ``obj`` upright at (x, y) on a support whose top is at ``support_top_m`` (a test's hand)."""
+    m, d = lab.m, lab.d
+    a = m.jnt_qposadr[m.joint(f"{obj}_free").id]
+    v = m.jnt_dofadr[m.joint(f"{obj}_free").id]
+    d.qpos[a : a + 7] = (x, y, support_top_m + load_labware().kinds[obj.rsplit("_", 1)[0]].height_m / 2, 1, 0, 0, 0)
+    d.qvel[v : v + 6] = 0
+    mujoco.mj_forward(m, d)
+
+
+def on_scale(lab: Lab, obj: str) -> None:
+    layout = load_layout()
+    sc = layout.equipment["scale"]
+    stand(lab, obj, *layout.grid.centre(sc.cell), sc.size_m[2])
+    lab.run_for(1.5)  # the scale settles (0.1 s tau, 0.5 s average)
+    assert lab.vessel_on_scale() == obj

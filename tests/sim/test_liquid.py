@@ -1,25 +1,56 @@
-"""Liquid model: closed-form retained volume, mass conservation, viscosity, transport spill."""
+"""Liquid model: closed-form retained volume, mass conservation, viscosity, transport spill,
+the pump and the drain on the books, and the shared vessel and reagent data."""
 
 import math
 
 import pytest
 
+from models import load_labware, load_reagents
+from models import vessels as vessel_geometry
 from services.sim.liquid import (
     Contents,
     LiquidState,
     VesselFrame,
     VesselShape,
     pour_rate_ml_s,
-    retained_by_quadrature,
+    reagent,
     retained_volume_ml,
 )
 
-BEAKER = VesselShape.from_capacity(200.0, 0.085, 0.030)
-FLASK = VesselShape.from_capacity(150.0, 0.120, 0.016)
+BEAKER = VesselShape.of_kind(load_labware().kinds["beaker"])
+FLASK = VesselShape.of_kind(load_labware().kinds["flask"])
 
 
 def test_effective_radius_gives_capacity() -> None:
     assert BEAKER.capacity_ml == pytest.approx(200.0, rel=1e-12)
+    assert FLASK.capacity_ml == pytest.approx(150.0, rel=1e-12)
+    assert (BEAKER.height_m, BEAKER.lip_radius_m) == (0.085, 0.030)
+    # The same radius as the pouring skill's (models/vessels.py): r = sqrt(V / (pi h)).
+    assert BEAKER.radius_m == vessel_geometry.interior_radius_m(load_labware().kinds["beaker"])
+    assert BEAKER.radius_m == pytest.approx(math.sqrt(200e-6 / (math.pi * 0.085)), rel=1e-15)
+
+
+def test_reagents_come_from_models_reagents_json() -> None:
+    for name, r in load_reagents().reagents.items():
+        assert reagent(name) == r
+    assert reagent("glycerol_80").viscosity_cp == 60.1 and reagent("ethanol").density_g_ml == 0.789
+    assert Contents({"water": 10.0, "ethanol": 5.0}).mass_g == pytest.approx(10 * 0.997 + 5 * 0.789, rel=1e-15)
+    with pytest.raises(ValueError, match="unknown reagent 'mercury'; reagents: water, ethanol"):
+        reagent("mercury")
+
+
+def test_pump_and_drain_keep_the_books_balanced() -> None:
+    st = LiquidState({"a": Contents({"water": 50.0}), "b": Contents()}, {"a": BEAKER, "b": FLASK})
+    b0 = st.balance_g
+    st.supply("b", "ethanol", 12.0, 20.0)
+    st.supply(None, "ethanol", 0.5, 20.0)  # no vessel under the nozzle: spilled, from the pump
+    assert st.contents["b"].parts_ml == {"ethanol": 12.0}
+    assert st.spilled_by["pump"] == 0.5
+    assert st.total_mass_g == pytest.approx(50 * 0.997 + 12.5 * 0.789, rel=1e-12)
+    assert st.drain("a") == {"water": 50.0}
+    assert st.contents["a"].volume_ml == 0.0 and st.drained_ml == {"water": 50.0}
+    assert st.spilled_ml == {"ethanol": 0.5}  # drained is not spilled
+    assert st.balance_g == pytest.approx(b0, abs=1e-9)
 
 
 @pytest.mark.parametrize("deg", [0.0, 5.0, 20.0, 40.0])
@@ -29,9 +60,7 @@ def test_retained_volume_closed_form_before_base_shows(deg: float) -> None:
     r, h = BEAKER.radius_m, BEAKER.height_m
     assert h >= 2 * r * t
     expected = math.pi * r * r * (h - r * t) * 1e6
-    assert retained_volume_ml(BEAKER, math.radians(deg)) == pytest.approx(expected, rel=1e-12)
-    if deg > 0:
-        assert retained_by_quadrature(BEAKER, math.radians(deg)) == pytest.approx(expected, rel=1e-9)
+    assert retained_volume_ml(BEAKER, math.radians(deg)) == pytest.approx(expected, rel=1e-9)
 
 
 def test_retained_volume_wedge_closed_form() -> None:
@@ -49,9 +78,9 @@ def test_retained_volume_wedge_closed_form() -> None:
 
 def test_flow_grows_with_tilt_and_falls_with_viscosity() -> None:
     rates = {}
-    for reagent in ("water", "ethanol", "glycerol_50", "glycerol_80"):
-        c = Contents({reagent: 150.0})
-        rates[reagent] = [pour_rate_ml_s(BEAKER, c, math.radians(a)) for a in (42, 50, 60)]
+    for name in ("water", "ethanol", "glycerol_50", "glycerol_80"):
+        c = Contents({name: 150.0})
+        rates[name] = [pour_rate_ml_s(BEAKER, c, math.radians(a)) for a in (42, 50, 60)]
     for r in rates.values():
         assert r[0] < r[1] < r[2]
     assert rates["water"][1] > rates["ethanol"][1] > rates["glycerol_50"][1] > rates["glycerol_80"][1] > 0

@@ -45,3 +45,14 @@ def test_readme_commands_run(tmp_path: pathlib.Path) -> None:
     summary = json.loads((tmp_path / "bench.json").read_text())["summary"]
     assert summary["n_seeds"] == 2 and summary["failures"] == 0
     assert summary["steps_per_s"] > 500 and summary["render_ms_cam1"] > 0
+    assert summary["service_runs"] == 2 and summary["service_failures"] == 0
+    # The service at RTF=max: faster than real time without cameras, slower with them (renders).
+    assert summary["service_rtf_cameras_off"] > 1.0
+    assert 0 < summary["service_rtf_cameras_on"] < summary["service_rtf_cameras_off"]
+
+
+def test_readme_service_command_is_the_one_the_service_test_runs() -> None:
+    # The service runs until SIGTERM, so it is not run here: tests/sim/test_service.py starts
+    # ``python -m services.sim`` with these variables over a loopback router.
+    blocks = re.findall(r"```console\n(.*?)```", README.read_text(), flags=re.S)
+    assert blocks == ["AUTOCHEM_SIM_RTF=max AUTOCHEM_SIM_SEED=3 python -m services.sim\n"]
