@@ -73,3 +73,34 @@ services:
     healthcheck:
       <<: *health
       test: ["CMD", "python", "-m", "services.probe", "llm"]
+
+  sim:
+    <<: *autochem
+    command: ["python", "-m", "services.sim"]
+    environment:
+      <<: *env
+      AUTOCHEM_SIM_RTF: "1"
+      AUTOCHEM_SIM_CAMERA_HZ: "5"
+      LP_NUM_THREADS: "1"  # llvmpipe on one thread (DEPENDENCIES, MuJoCo)
+    healthcheck:
+      <<: *health
+      test: ["CMD", "python", "-m", "services.probe", "sim"]
+
+  perception:
+    <<: *autochem
+    command: ["python", "-m", "services.perception"]
+    environment:
+      <<: *env
+      AUTOCHEM_PERCEPTION_CALIBRATION: models/camera_calibration.json
+      AUTOCHEM_PERCEPTION_FUSION: triangulate
+      AUTOCHEM_PERCEPTION_INFLATE_M: "0.01"
+      AUTOCHEM_PERCEPTION_FRAME_WAIT_S: "3"
+      AUTOCHEM_PERCEPTION_CAPTURE: "1"
+    depends_on:
+      router:
+        condition: service_healthy
+      sim:
+        condition: service_healthy
+    healthcheck:
+      <<: *health
+      test: ["CMD", "python", "-m", "services.probe", "perception"]

@@ -33,7 +33,8 @@ def test_compose_parses_and_every_command_exists() -> None:
         assert spec.restart == "unless-stopped"
         if name != "router":
             assert spec.environment["AUTOCHEM_ZENOH_ENDPOINT"] == "tcp/router:7447"
-            assert spec.depends_on == {"router": "service_healthy"}
+            assert spec.depends_on.get("router") == "service_healthy"
+            assert set(spec.depends_on.values()) == {"service_healthy"}
     assert start_order(specs)[0] == "router"
 
 

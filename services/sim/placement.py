@@ -128,7 +128,9 @@ DEFAULT_LAYOUT: dict[str, tuple[float, float]] = {
 def default_plan() -> ScenePlan:
     """The default scene: the fixed arrangement ``DEFAULT_LAYOUT`` (the README pictures and the tag test use it).
 
-    Vessels are half full of water; the arm is at ``HOME_Q``.
+    The stocks (beakers A and B, tubes A and B, every bottle) are half full of water; the receivers
+    (beakers C and D, every flask, tubes C and D) start empty, as a chemist would set the bench up.
+    The arm is at ``HOME_Q``.
     """
     grid, lw = load_layout().grid, load_labware()
     placements = []
@@ -136,8 +138,13 @@ def default_plan() -> ScenePlan:
         cell = grid.cell_at(x, y)
         yaw = 0.0 if cell is not None else _yaw_across(x, y)
         placements.append(Placement(obj, x, y, yaw, cell))
-    fills = {o: 0.5 * lw.kinds[lw.kind_of(o)].capacity_ml for o in lw.instances if lw.kinds[lw.kind_of(o)].capacity_ml > 0}
+    fills = {o: 0.5 * lw.kinds[lw.kind_of(o)].capacity_ml if o in DEFAULT_STOCKS else 0.0
+             for o in lw.instances if lw.kinds[lw.kind_of(o)].capacity_ml > 0}
     return ScenePlan(tuple(placements), HOME_Q, fills, _stir_bar_home())
+
+
+DEFAULT_STOCKS = frozenset({"beaker_A", "beaker_B", "tube_A", "tube_B", "bottle_A", "bottle_B", "bottle_C",
+                            "bottle_D"})
 
 
 @dataclass(frozen=True)

@@ -105,14 +105,14 @@ def test_drain_empties_and_rinses_on_the_books(lab: Lab) -> None:
     lab.reset(None)
     b0, spilled0 = lab.liquid.balance_g, dict(lab.liquid.spilled_ml)
     before = lab.manifest()
-    rep = lab.drain("beaker_C", "ethanol", 12.0)
+    rep = lab.drain("beaker_B", "ethanol", 12.0)
     assert rep.drained_ml == pytest.approx(100.0, abs=1e-12) and rep.drained_parts_ml == {"water": 100.0}
     assert rep.rinse_ml == 12.0
-    assert lab.liquid.contents["beaker_C"].volume_ml == 0.0
+    assert lab.liquid.contents["beaker_B"].volume_ml == 0.0
     assert lab.liquid.drained_ml == {"water": 100.0, "ethanol": 12.0}
     assert lab.liquid.spilled_ml == spilled0  # drained, not spilled
     assert lab.liquid.balance_g == pytest.approx(b0, abs=1e-9)
-    assert lab.m.body_mass[lab.m.body("beaker_C").id] == pytest.approx(load_labware().kinds["beaker"].mass_empty_kg)
+    assert lab.m.body_mass[lab.m.body("beaker_B").id] == pytest.approx(load_labware().kinds["beaker"].mass_empty_kg)
     assert lab.manifest() == before  # declared at reset, not sensed
     with pytest.raises(SimError, match="box_B is a box, not a vessel"):
         lab.drain("box_B")

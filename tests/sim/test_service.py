@@ -213,7 +213,8 @@ def test_manifest_is_the_declared_inventory(client: Bus) -> None:
     man = client.call(MANIFEST, ManifestRequest())
     items = {i.id: i for i in man.items}
     assert len(items) == 20 and man.seed is None
-    assert (items["flask_C"].kind, items["flask_C"].volume_ml, items["flask_C"].reagent) == ("flask", 75.0, "water")
+    assert (items["beaker_A"].kind, items["beaker_A"].volume_ml, items["beaker_A"].reagent) == ("beaker", 100.0, "water")
+    assert (items["flask_C"].kind, items["flask_C"].volume_ml, items["flask_C"].reagent) == ("flask", 0.0, None)
     assert (items["box_A"].volume_ml, items["box_A"].reagent) == (0.0, None)
 
 
