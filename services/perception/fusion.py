@@ -157,7 +157,11 @@ class FusionConfig:
     max_pos_disagreement_m: two views whose tag positions differ by more than this are rejected
         (for ``triangulate``: whose corner rays pass further apart than this). 15 mm is several
         times the expected error of a resolvable tag and less than half a vial's diameter.
-    max_rot_disagreement_deg: the same for orientation (5 degrees).
+    max_rot_disagreement_deg: the same for orientation, 10 degrees: on the sim's renders a single
+        view's rotation error reaches about 3 degrees for the small, oblique tags in the storage
+        strips, so two good views can differ by 6 degrees (5 of 1,000 objects were rejected at 5.0-6.3
+        degrees with a 5 degree threshold, and one halted an end-to-end run); 10 degrees still rejects a
+        flipped planar-ambiguity solution, which is off by tens of degrees.
     upright_prior: resolve a single view's planar ambiguity by the tag's upright mounting.
     min_ray_angle_deg: ``triangulate`` falls back to eq. 2 below this angle between the rays.
     eps: eq. 2's regulariser.
@@ -165,7 +169,7 @@ class FusionConfig:
 
     method: FusionMethod = "triangulate"
     max_pos_disagreement_m: float = 0.015
-    max_rot_disagreement_deg: float = 5.0
+    max_rot_disagreement_deg: float = 10.0
     upright_prior: bool = True
     min_ray_angle_deg: float = 10.0
     eps: float = EPS

@@ -84,10 +84,10 @@ def test_disagreeing_views_are_rejected_with_a_reason() -> None:
     assert isinstance(r, FusionRejected) and r.reason == "views_disagree_position"
     assert r.pos_disagreement_m == pytest.approx(0.02)
     assert "20.0 mm" in r.message
-    turned = _view("cam2", (0.5, 0.0, 0.0), axis_angle_R((0, 1, 0), math.radians(8)), (1, -0.5, 0.7))
+    turned = _view("cam2", (0.5, 0.0, 0.0), axis_angle_R((0, 1, 0), math.radians(12)), (1, -0.5, 0.7))
     r2 = fuse_views([a, turned], FusionConfig(method="eq2"))
     assert isinstance(r2, FusionRejected) and r2.reason == "views_disagree_rotation"
-    assert r2.rot_disagreement_deg == pytest.approx(8.0)
+    assert r2.rot_disagreement_deg == pytest.approx(12.0)
     ok = _view("cam2", (0.505, 0.0, 0.0), axis_angle_R((0, 1, 0), math.radians(3)), (1, -0.5, 0.7))
     assert isinstance(fuse_views([a, ok], FusionConfig(method="eq2")), FusedTag)
 
