@@ -132,6 +132,9 @@ class Workflow:
         self._t0 = clock()
         self.moved = False
         self.seed = 0
+        # objects this run has moved and not seen since: perception must see them again at the next
+        # boundary (everything else may keep its last validated pose while the arm hides it)
+        self._unseen_moved: set[str] = set()
 
     def _phase(self, step: int, operator: str, phase: str, detail: str = "") -> None:
         if self.cancel.is_set():
@@ -249,9 +252,11 @@ class Workflow:
                         source_volume_ml=src.volume_ml, target=step.to_vessel)
 
     def _ground(self, targets: tuple[str, ...]) -> WorldState:
-        world = self.perception.ground(targets, targets, self.skills.mounted_tool())
+        required = tuple(sorted(set(targets) | self._unseen_moved))
+        world = self.perception.ground(targets, required, self.skills.mounted_tool())
         if world.errors:
             raise PortError(world.errors[0])
+        self._unseen_moved -= {o.id for o in world.objects if o.source != "tracked"}
         return world
 
     def _tool(self, i: int, op: str, tool: str, log: _StepLog) -> None:
@@ -285,6 +290,7 @@ class Workflow:
         labels = "-".join(s.operator for s in plan.segments)
         self._phase(i, op, "execute", labels)
         self.moved = True
+        self._unseen_moved |= {s.holding for s in plan.segments if s.holding and s.holding != STIR_BAR}
         return self.skills.execute(plan, pour)
 
     def _end(self, status: str, text: str, xdl: str, logs: list[_StepLog], steps: tuple[Step, ...],

@@ -232,9 +232,14 @@ class ObjectTracker:
     def ground(self, request: WorldStateRequest, stamp_ns: int) -> WorldState:
         """The World State at a boundary with sim time ``stamp_ns``.
 
-        Expected objects: every object seen before, plus ``request.targets`` and
-        ``request.required``. One of them not validated within ``boundary_window_ns`` gets an
-        ``Error`` and no ObjectState; an id not in the registry gets an ``unknown_object`` Error.
+        ``request.targets`` and ``request.required`` must be validated within
+        ``boundary_window_ns``: one that is not gets an ``Error`` and no ObjectState, never a stale
+        pose. Every other object seen before keeps its most recent validated pose (source
+        ``tracked``): objects are stationary between manipulations by construction of the workflow
+        (paper, Section V), and the arm standing where it just worked often hides a tag or two. The
+        caller names in ``required`` every object it has moved since it last saw it, so a moved
+        object is never reported where it used to be. An id not in the registry gets an
+        ``unknown_object`` Error.
         """
         rid = request.header.request_id
         errors: list[Error] = []
@@ -263,11 +268,14 @@ class ObjectTracker:
                 )
                 expected.discard(obj)
         objects: list[ObjectState] = []
+        strict = set(request.targets) | set(request.required)
         for obj in sorted(expected):
             tp = self._last.get(obj)
-            if tp is None or stamp_ns - tp.seen_ns > self.config.boundary_window_ns or tp.seen_ns > stamp_ns:
+            fresh = tp is not None and 0 <= stamp_ns - tp.seen_ns <= self.config.boundary_window_ns
+            if tp is None or (obj in strict and not fresh) or tp.seen_ns > stamp_ns:
                 errors.append(self._missing_error(obj, stamp_ns, rid))
                 continue
+            source = tp.source if fresh else "tracked"
             info = self.registry.by_object[obj]
             target = obj in request.targets
             x, y = float(tp.T_base_obj[0, 3]), float(tp.T_base_obj[1, 3])
@@ -280,7 +288,7 @@ class ObjectTracker:
                     inflate_m=0.0 if target else self.config.inflate_m,
                     is_target=target,
                     cell=self.layout.grid.cell_at(x, y),
-                    source=tp.source,
+                    source=source,
                     cameras=tp.cameras,
                     seen_ns=tp.seen_ns,
                 )

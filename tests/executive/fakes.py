@@ -53,9 +53,11 @@ class FakePerception:
     cells: dict[str, str]
     unseen: set[str] = field(default_factory=set)
     calls: list[tuple[str, ...]] = field(default_factory=list)
+    required: list[tuple[str, ...]] = field(default_factory=list)
 
     def ground(self, targets: tuple[str, ...], required: tuple[str, ...], mounted_tool: str | None) -> WorldState:
         self.calls.append(targets)
+        self.required.append(required)
         objects = tuple(
             ObjectState(id=o, kind=o.rsplit("_", 1)[0], pose=Pose(position_m=(0.4, 0.0, 0.05)),
                         primitive=Primitive(kind="cylinder", radius_m=0.03, height_m=0.1), inflate_m=0.0,
@@ -81,7 +83,9 @@ class FakePlanner:
         ops = ["MoveFree", "SidePick", "MoveHolding", "Pour", "MoveHolding", "Place"] if type(
             goal).__name__ == "TransferGoal" else ["MoveFree", "Pick", "MoveHolding", "Place"]
         pts = tuple(TrajectoryPoint(t_s=0.1 * k, q_rad=q_start) for k in range(len(ops) + 1))
-        segs = tuple(Segment(operator=o, start=k, end=k + 1) for k, o in enumerate(ops))  # type: ignore[arg-type]
+        held = getattr(goal, "object_id", "") or getattr(goal, "from_vessel", "")
+        segs = tuple(Segment(operator=o, start=k, end=k + 1, holding=held if o == "MoveHolding" else "")  # type: ignore[arg-type]
+                     for k, o in enumerate(ops))
         return PlanReply(points=pts, segments=segs, stats=PlanStats(attempts=1, planning_time_s=0.01, particles=8,
                                                                     steps=10, satisfied_particles=8, max_tilt_deg=1.0))
 

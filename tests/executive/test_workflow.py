@@ -129,3 +129,11 @@ def test_goals_and_stations() -> None:
     assert goal_for(CleanVessel(vessel="flask_B"), world) is None
     heat = goal_for(HeatChill(vessel="flask_B", temp_c=60, time_s=30), world)
     assert heat is not None and getattr(heat, "cell", None) == "G8"
+
+
+def test_an_object_the_run_moved_must_be_seen_again() -> None:
+    wf, p, _ = make(SENTENCE)
+    assert wf.run("x").status == "succeeded"
+    # bottle_A was carried in step 1: the first boundary of step 2 requires it, the fake saw it, so no later one does
+    req = p["perception"].required
+    assert "bottle_A" not in req[0] and "bottle_A" in req[2] and "bottle_A" not in req[3]

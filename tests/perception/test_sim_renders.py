@@ -118,14 +118,18 @@ def test_one_camera_occluded(default_scene: SimScene, kept: str) -> None:
 
 def test_both_cameras_occluded_names_every_object(default_scene: SimScene) -> None:
     core, _ = ground(default_scene, ("cam1", "cam2"))
-    # 2 s later both views are blocked: the poses from 10 ns are stale, not reported.
+    # 2 s later both views are blocked: a required object's pose from 10 ns is stale and never reported;
+    # the others keep their last validated pose, marked as tracked.
     later = 2_000_000_010
     core.observe({}, stamp_ns=later)
-    ws = core.ground(WorldStateRequest(targets=("beaker_A",)), stamp_ns=later)
+    ws = core.ground(WorldStateRequest(targets=("beaker_A",), required=tuple(ALL)), stamp_ns=later)
     assert ws.objects == () and not ws.ok
     assert sorted(str(e.object_id) for e in ws.errors) == list(ALL)
     e = next(e for e in ws.errors if e.object_id == "beaker_A")
     assert e.code == "unavailable" and "beaker_A" in e.message and "2.00 s before" in e.message
+    ws = core.ground(WorldStateRequest(targets=("beaker_A",)), stamp_ns=later)
+    assert [e.object_id for e in ws.errors] == ["beaker_A"]
+    assert {o.id for o in ws.objects} == set(ALL) - {"beaker_A"} and {o.source for o in ws.objects} == {"tracked"}
 
 
 def test_grid_cells(default_scene: SimScene) -> None:
