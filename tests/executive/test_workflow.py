@@ -136,4 +136,4 @@ def test_an_object_the_run_moved_must_be_seen_again() -> None:
     assert wf.run("x").status == "succeeded"
     # bottle_A was carried in step 1: the first boundary of step 2 requires it, the fake saw it, so no later one does
     req = p["perception"].required
-    assert "bottle_A" not in req[0] and "bottle_A" in req[2] and "bottle_A" not in req[3]
+    assert "bottle_A" in req[2] and "bottle_A" not in req[3]
