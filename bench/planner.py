@@ -9,6 +9,10 @@ particle satisfied every constraint.
 
     python bench/planner.py --seeds 0-29 --tasks transfer,move,stir --planners batched,sequential --out bench.json
     python bench/planner.py --seeds 0-2 --tasks move --particles 128 --out /tmp/quick.json
+    python bench/planner.py --seeds 0-29 --planners batched --device cuda --out gpu.json   # untested here
+
+``--device`` places the batched planner's tensors (cpu or cuda); the sequential baseline binds one
+sample at a time and runs on the CPU either way.
 """
 
 from __future__ import annotations
@@ -124,23 +128,25 @@ def table(summary: dict[str, dict[str, dict[str, float | int]]]) -> str:
     return "\n".join(rows)
 
 
-def step_timing(tasks: list[str], sizes: list[int], steps: int = 10) -> dict[str, dict[int, float]]:
+def step_timing(tasks: list[str], sizes: list[int], device: str, steps: int = 10) -> dict[str, dict[int, float]]:
     """Median ms per optimiser step (cost + backward + Adam) for each task and particle count."""
     from services.planner.optimizer import Evaluator, seed_keyframes
-    from services.planner.problem import build_problem
     from services.planner.robot import RobotModel
-    from services.planner.world import build_world
+    from services.planner.skeletons import build_problem
+    from services.planner.world import build_world, scene_from_request
 
     out: dict[str, dict[int, float]] = {}
     for task in tasks:
         world, goal, tool = random_scene(task, 0)
-        robot = RobotModel(tool)
+        scene = scene_from_request(world, goal, tool)
+        robot = RobotModel(tool, device=device)
         out[task] = {}
         for B in sizes:
-            pb = build_problem(world, goal, tool, B, seed=0, dtype=robot.kin.dtype)
-            ev = Evaluator(pb, robot, build_world(world, exclude=pb.moved), torch.tensor(Q_HOME), OptimizerCfg())
+            pb = build_problem(scene, goal, tool, B, seed=0, dtype=robot.kin.dtype, device=device)
+            static = build_world(scene, exclude=pb.moved, device=device)
+            ev = Evaluator(pb, robot, static, torch.tensor(Q_HOME, device=device), OptimizerCfg(device=device))
             Q, _ = seed_keyframes(ev, pb.params, pb.generator)
-            V = torch.zeros(B, ev.n_via, 6)
+            V = torch.zeros(B, ev.n_via, 6, device=device)
             Q.requires_grad_(True)
             V.requires_grad_(True)
             adam = torch.optim.Adam([Q, V], lr=0.01)
@@ -151,6 +157,8 @@ def step_timing(tasks: list[str], sizes: list[int], steps: int = 10) -> dict[str
                 total, _ = ev.evaluate(pb.params, Q, V, OptimizerCfg().samples_per_piece)
                 total.sum().backward()
                 adam.step()
+                if device == "cuda":
+                    torch.cuda.synchronize()
                 times.append(time.perf_counter() - t0)
             out[task][B] = 1000 * statistics.median(times)
             print(f"step timing {task:9s} B={B:5d}: {out[task][B]:7.1f} ms/step", file=sys.stderr, flush=True)
@@ -173,15 +181,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--particles", type=int, default=OptimizerCfg().particles)
     ap.add_argument("--steps", type=int, default=OptimizerCfg().max_steps)
     ap.add_argument("--budget-s", type=float, default=60.0)
-    ap.add_argument("--device", default="cpu", help="cpu (the core runs on CPU tensors)")
+    ap.add_argument("--device", default="cpu", choices=("cpu", "cuda"), help="where the batched planner's tensors live")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument(
         "--step-timing", default="", help="also time optimiser steps for these particle counts, e.g. 256,512,1024"
     )
     ap.add_argument("--out", required=True)
     a = ap.parse_args(argv)
-    if a.device != "cpu":
-        print(f"device {a.device!r}: this build of the planner core runs on cpu only", file=sys.stderr)
+    if a.device == "cuda" and not torch.cuda.is_available():
+        print("--device cuda: torch sees no CUDA device here", file=sys.stderr)
         return 2
     torch.set_num_threads(a.threads)
     tasks = a.tasks.split(",")
@@ -192,9 +200,9 @@ def main(argv: list[str] | None = None) -> int:
     for p in planners:
         if p not in PLANNERS:
             ap.error(f"unknown planner {p!r}; planners: {', '.join(PLANNERS)}")
-    cfg = replace(OptimizerCfg(), particles=a.particles, max_steps=a.steps)
+    cfg = replace(OptimizerCfg(), particles=a.particles, max_steps=a.steps, device=a.device)
     seeds = parse_seeds(a.seeds)
-    timing = step_timing(tasks, [int(b) for b in a.step_timing.split(",")]) if a.step_timing else {}
+    timing = step_timing(tasks, [int(b) for b in a.step_timing.split(",")], a.device) if a.step_timing else {}
     # warm-up (imports, first-call allocations) so that the first trial is not charged for them
     w0 = time.perf_counter()
     run_trial(tasks[0], "batched", 10_000, a.budget_s, cfg)

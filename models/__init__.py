@@ -62,9 +62,20 @@ class LabwareKind(_Doc, frozen=True, kw_only=True):
         return 2 * self.radius_m if self.primitive == "cylinder" else max(self.size_m[0], self.size_m[1])
 
 
+class StirBar(_Doc, frozen=True, kw_only=True):
+    """The magnetic stir bar: a capsule of ``radius_m`` along its local x with ``half_length_m``
+    (cylinder part); ``home_m``: (x, y) in the base frame where it lies after every reset."""
+
+    radius_m: float
+    half_length_m: float
+    mass_kg: float
+    home_m: tuple[float, float]
+
+
 class Labware(_Doc, frozen=True, kw_only=True):
     kinds: dict[str, LabwareKind]
     instances: dict[str, int]
+    stir_bar: StirBar
 
     def kind_of(self, object_id: str) -> str:
         """``beaker_A`` -> ``beaker``. Raises KeyError naming the id when it is not registered."""

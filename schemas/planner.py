@@ -13,44 +13,21 @@ from __future__ import annotations
 
 from typing import Literal
 
-from schemas.base import Header, Message, Pose
+from schemas.base import Header, Message
 from schemas.keys import Route
+from schemas.perception import WorldState
 
-Primitive = Literal["box", "cylinder"]
-OperatorName = Literal["MoveFree", "Pick", "SidePick", "MoveHolding", "Pour", "Place", "Stir"]
+OperatorName = Literal[
+    "MoveFree", "Pick", "SidePick", "MoveHolding", "Pour", "Place", "Stir", "Dock", "Retreat"
+]
+RackAction = Literal["dock", "retreat"]
 
+PREDOCK_M = 0.10
+"""Height (m) of the pre-dock pose's flange above the coupling face of a rack slot."""
 
-class ObjectState(Message, frozen=True, kw_only=True):
-    """A movable object. ``size_m`` (full x, y, z extents) for boxes; ``radius_m``/``height_m`` for
-    cylinders; ``opening_radius_m`` for vessels (0 when closed)."""
-
-    id: str
-    kind: str
-    pose: Pose
-    primitive: Primitive
-    size_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    radius_m: float = 0.0
-    height_m: float = 0.0
-    opening_radius_m: float = 0.0
-
-
-class EquipmentState(Message, frozen=True, kw_only=True):
-    """Fixed equipment (stirrer, scale) as a box on the table; ``size_m`` is its full extents."""
-
-    id: str
-    kind: str
-    pose: Pose
-    size_m: tuple[float, float, float]
-
-
-class WorldState(Message, frozen=True, kw_only=True):
-    """The grounded scene. ``grid`` maps each cell G1..G12 to the id of the object in it, or ""."""
-
-    header: Header = Header()
-    objects: tuple[ObjectState, ...]
-    equipment: tuple[EquipmentState, ...] = ()
-    mounted_tool: str = ""
-    grid: dict[str, str] = {}
+STIR_BAR_ID = "stir_bar"
+"""The lab's one magnetic stir bar (``models/labware.json`` ``stir_bar``). It carries no tag, so a
+World State normally lacks it; the planner then takes it from its registered home pose."""
 
 
 class TransferGoal(Message, frozen=True, kw_only=True, tag="transfer"):
@@ -71,8 +48,8 @@ class MoveGoal(Message, frozen=True, kw_only=True, tag="move"):
 
 class StirGoal(Message, frozen=True, kw_only=True, tag="stir"):
     """XDL Stir: the vessel must stand on the stirrer with the stir bar in it. The planner moves the
-    vessel onto the stirrer if it is not there and drops ``stir_bar`` ("" = none) into its opening;
-    the stirring itself is a device operation with no motion."""
+    vessel onto the stirrer if it is not there and drops ``stir_bar`` ("" = none; normally
+    ``STIR_BAR_ID``) into its opening; the stirring itself is a device operation with no motion."""
 
     vessel: str
     stir_bar: str = ""
@@ -80,12 +57,30 @@ class StirGoal(Message, frozen=True, kw_only=True, tag="stir"):
     duration_s: float = 0.0
 
 
-Goal = TransferGoal | MoveGoal | StirGoal
+class RackGoal(Message, frozen=True, kw_only=True, tag="rack"):
+    """A tool-rack motion for a tool change at ``tool``'s slot (``models/lab_layout.json``
+    ``tool_rack.slots``; the slot position is where that tool's coupling face sits, face down).
+
+    dock: a collision-free MoveFree to the pre-dock pose (flange pointing down, ``PREDOCK_M``
+    above the coupling face), then a straight vertical descent (Dock) until the flange meets the
+    coupling face. retreat: a straight vertical ascent (Retreat) from the coupling face back to
+    the pre-dock pose; the request's ``q_start_rad`` must have the flange on the coupling face.
+    The request's ``tool`` is what the flange carries during the motion ("" = bare flange)."""
+
+    tool: str
+    action: RackAction
+
+
+Goal = TransferGoal | MoveGoal | StirGoal | RackGoal
 
 
 class PlanRequest(Message, frozen=True, kw_only=True):
-    """Request of ``planner/rpc/plan``. ``q_start_rad``: the arm's current joints (j1..j6).
-    ``particles``/``max_steps``: the optimiser's budget (0 = the planner's measured default)."""
+    """Request of ``planner/rpc/plan``.
+
+    world: the World State perception grounded (``schemas.perception.WorldState``); a World State
+        with ``errors`` is refused. tool: the end-effector mounted during the motion ("" = bare
+        flange, only for a ``RackGoal``). q_start_rad: the arm's current joints (j1..j6).
+    particles/max_steps: the optimiser's budget (0 = the planner's configured default)."""
 
     header: Header = Header()
     world: WorldState

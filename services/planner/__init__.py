@@ -1,5 +1,6 @@
-"""The planner's pure core: kinematics, closed-form IK, sphere geometry, cost terms, the batched
-particle optimiser, the sequential baseline and the final fcl check.
+"""The planner: kinematics, closed-form IK, sphere geometry, cost terms, the batched particle
+optimiser, the sequential baseline and the final fcl check (the pure core), and the bus service
+(``python -m services.planner``, see ``service.py``).
 
     from services.planner import plan
     reply = plan(request)   # schemas.planner.PlanReply, or schemas.base.Error naming the cause

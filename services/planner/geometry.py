@@ -47,8 +47,13 @@ class Spheres:
             torch.cat([self.group, other.group]),
         )
 
-    def to(self, dtype: torch.dtype) -> Spheres:
-        return Spheres(self.frame, self.center.to(dtype), self.radius.to(dtype), self.group)
+    def to(self, dtype: torch.dtype, device: torch.device | str | None = None) -> Spheres:
+        return Spheres(
+            self.frame.to(device=device),
+            self.center.to(dtype=dtype, device=device),
+            self.radius.to(dtype=dtype, device=device),
+            self.group.to(device=device),
+        )
 
 
 def _make(rows: list[tuple[int, float, float, float, float, int]], dtype: torch.dtype) -> Spheres:
@@ -85,7 +90,11 @@ TOOL_BODY_RADIUS_M = {"two_finger": 0.045, "three_finger": 0.05, "suction": 0.02
 
 
 def tool_spheres(tool: str, dtype: torch.dtype = torch.float32, inflate_m: float = INFLATE_M) -> Spheres:
-    """Spheres of a mounted tool's body in the flange frame. Raises ValueError listing the tools."""
+    """Spheres of a mounted tool's body in the flange frame ("" = bare flange: none). Raises
+    ValueError listing the tools."""
+    if tool == "":
+        none = torch.zeros(0, dtype=torch.long)
+        return Spheres(none, torch.zeros(0, 3, dtype=dtype), torch.zeros(0, dtype=dtype), none)
     tools = load_tools().tools
     if tool not in tools:
         raise ValueError(f"unknown tool {tool!r}; tools: {', '.join(sorted(tools))}")

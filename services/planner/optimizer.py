@@ -35,9 +35,13 @@ METRIC_PARAMS = ("tz", "x", "y", "dx", "dy")
 class OptimizerCfg:
     particles: int = 256
     max_steps: int = 200
-    check_every: int = 10
+    # measured on Transfer seeds 0-29 (one run each, shared cores): checking every 5 steps
+    # instead of 10 and a larger step on the angles (a side grasp's approach angle must often
+    # turn by a radian to clear a neighbour) cut the summed steps 300 -> 190; with the
+    # table-aware constrained initialisation below, lr_angle 0.1 needed 45 steps in all, 0.05 70
+    check_every: int = 5
     lr_q: float = 0.02
-    lr_angle: float = 0.02
+    lr_angle: float = 0.1
     lr_metric: float = 0.005
     samples_per_piece: int = 3
     dense_samples: int = 40
@@ -45,6 +49,8 @@ class OptimizerCfg:
     oversample: int = 16
     min_oversample: int = 4
     max_tilt_deg: float = 5.0
+    # where every tensor of the search lives: "cpu" (the default, what the tests run) or "cuda"
+    device: str = "cpu"
     weights: dict[str, float] = field(
         default_factory=lambda: {
             "pose": 1e3,
@@ -87,14 +93,15 @@ def dynamic_world(dyn: list[Dynamic], P: Params, dtype: torch.dtype) -> WorldTen
         return torch.stack([d.T_base_obj(P) for d in ds], 1)[:, None]
 
     B = batch_of(P)
+    dev = next(iter(P.values())).device
     return WorldTensors(
         names=[d.obj.id for d in boxes + cyls],
         floor_z=None,
-        box_T=stackT(boxes) if boxes else torch.zeros(B, 1, 0, 4, 4, dtype=dtype),
-        box_half=torch.tensor([d.obj.size_m for d in boxes], dtype=dtype).reshape(-1, 3) / 2,
-        cyl_T=stackT(cyls) if cyls else torch.zeros(B, 1, 0, 4, 4, dtype=dtype),
-        cyl_radius=torch.tensor([d.obj.radius_m for d in cyls], dtype=dtype),
-        cyl_height=torch.tensor([d.obj.height_m for d in cyls], dtype=dtype),
+        box_T=stackT(boxes) if boxes else torch.zeros(B, 1, 0, 4, 4, dtype=dtype, device=dev),
+        box_half=torch.tensor([d.obj.size_m for d in boxes], dtype=dtype, device=dev).reshape(-1, 3) / 2,
+        cyl_T=stackT(cyls) if cyls else torch.zeros(B, 1, 0, 4, 4, dtype=dtype, device=dev),
+        cyl_radius=torch.tensor([d.obj.radius_m for d in cyls], dtype=dtype, device=dev),
+        cyl_height=torch.tensor([d.obj.height_m for d in cyls], dtype=dtype, device=dev),
     )
 
 
@@ -103,7 +110,7 @@ class Evaluator:
 
     def __init__(self, pb: Problem, robot: RobotModel, static: WorldTensors, q_start: Tensor, cfg: OptimizerCfg):
         self.pb, self.robot, self.static, self.cfg = pb, robot, static, cfg
-        self.q_start = q_start.to(pb.dtype)
+        self.q_start = q_start.to(dtype=pb.dtype, device=pb.device)
         self.kin = robot.kin
         self.via_index: list[int] = []
         n = 0
@@ -134,7 +141,7 @@ class Evaluator:
         k = self.knots(s, Q, V)
         if s.n_via == 0:
             m = max(1, m // 3)
-        t = (torch.arange(1, m + 1, dtype=Q.dtype) - shift) / m
+        t = (torch.arange(1, m + 1, dtype=Q.dtype, device=Q.device) - shift) / m
         pieces = k[:, :-1, None] + (k[:, 1:, None] - k[:, :-1, None]) * t[None, None, :, None]
         return torch.cat([k[:, :1], pieces.flatten(1, 2)], 1)
 
@@ -175,7 +182,7 @@ class Evaluator:
             both = torch.cat([C[:, :, self.arm_mask], H], 2)
             brad = torch.cat([rad[self.arm_mask], hrad])
             na = int(self.arm_mask.sum())
-            pairs = torch.cartesian_prod(torch.arange(na), torch.arange(na, na + nh))
+            pairs = torch.cartesian_prod(torch.arange(na, device=X.device), torch.arange(na, na + nh, device=X.device))
             sc, sv = out["self_collision"]
             hc, hv = self.c["self_collision"].terms(both, brad, pairs)
             out["self_collision"] = (sc + hc, torch.maximum(sv, hv))
@@ -239,15 +246,25 @@ class Evaluator:
         return Qp, ok
 
 
-def seed_keyframes(ev: Evaluator, P: Params, gen: torch.Generator) -> tuple[Tensor, Tensor]:
-    """IK-seeded keyframes: a random valid branch for the first keyframe, then for each next
-    keyframe the valid branch nearest the previous one. -> (Q (B, K, 6), ok (B,))."""
+def seed_keyframes(ev: Evaluator, P: Params, gen: torch.Generator, prefer_clear: bool = False) -> tuple[Tensor, Tensor]:
+    """IK-seeded keyframes: a random valid branch for the first keyframe (the one nearest the
+    start configuration when ``pb.seed_from_start``), then for each next keyframe the valid
+    branch nearest the previous one. ``prefer_clear``: the first keyframe's random branch is drawn
+    among those that clear the table where there are any. -> (Q (B, K, 6), ok (B,))."""
     qs, valid = ik_all(ev.kin, ev.targets(P))  # (B, K, 8, 6)
     B, K = qs.shape[:2]
-    score = torch.rand(B, 8, generator=gen, dtype=qs.dtype)
-    score = torch.where(valid[:, 0], score, torch.full_like(score, -1.0))
+    if ev.pb.seed_from_start:
+        score = -(qs[:, 0] - ev.q_start).abs().sum(-1)
+    else:
+        score = torch.rand(B, 8, generator=gen, dtype=qs.dtype).to(qs.device)
+        if prefer_clear:
+            # half of the branches fold the arm through the table at a side grasp's low
+            # keyframes, and no gradient step changes a particle's branch
+            score = score + table_clear(ev, qs[:, 0])
+    score = torch.where(valid[:, 0], score, torch.full_like(score, -math.inf))
     b = score.argmax(-1)
-    cur = qs[torch.arange(B), 0, b]
+    rows = torch.arange(B, device=qs.device)
+    cur = qs[rows, 0, b]
     ok = valid[:, 0].any(-1)
     out = [cur]
     for k in range(1, K):
@@ -255,15 +272,68 @@ def seed_keyframes(ev: Evaluator, P: Params, gen: torch.Generator) -> tuple[Tens
         dist = torch.where(valid[:, k], dist, torch.full_like(dist, math.inf))
         j = dist.argmin(-1)
         ok &= valid[:, k].any(-1)
-        cur = qs[torch.arange(B), k, j]
+        cur = qs[rows, k, j]
         out.append(cur)
     return torch.stack(out, 1), ok
+
+
+def table_clear(ev: Evaluator, q: Tensor) -> Tensor:
+    """(...,) float 1/0: every robot sphere is above the table top at configuration q (..., 6).
+    Cheap (FK and a height test), so it can screen a whole particle pool."""
+    with torch.no_grad():
+        c = ev.robot.centers(ev.robot.frames(q))
+        floor = ev.static.floor_z if ev.static.floor_z is not None else -math.inf
+        return ((c[..., 2] - ev.robot.radii).amin(-1) >= floor).to(q.dtype)
+
+
+def recombine_blocks(ev: Evaluator, P: Params, Q: Tensor, ok: Tensor, gen: torch.Generator) -> tuple[Params, int]:
+    """Constrained initialisation: a particle whose block (pick, pour, place, ...) has a keyframe
+    without IK or through the table takes that block's parameters from a random particle whose
+    block is clear. Blocks sample their parameters independently, so the pool keeps the
+    skeleton's distribution, conditioned block by block. -> (new params, particles changed)."""
+    clear = table_clear(ev, Q).bool() & ok[:, None]  # (B, K)
+    names = list(P)
+    out = dict(P)
+    changed = torch.zeros(Q.shape[0], dtype=torch.bool, device=Q.device)
+    for blk in ev.pb.blocks:
+        feas = clear[:, blk.kf_start : blk.kf_end].all(-1)
+        donors = torch.nonzero(feas)[:, 0]
+        bad = torch.nonzero(~feas)[:, 0]
+        if len(donors) == 0 or len(bad) == 0:
+            continue
+        src = donors[torch.randint(len(donors), (len(bad),), generator=gen).to(Q.device)]
+        for k in names[blk.params_start : blk.params_end]:
+            v = out[k].clone()
+            v[bad] = v[src]
+            out[k] = v
+        changed[bad] = True
+    return out, int(changed.sum())
+
+
+def _score_pool(
+    ev: Evaluator, P: Params, Q0: Tensor, V0: Tensor, ok: Tensor, chunk: int, max_chunks: int
+) -> tuple[Tensor, bool]:
+    """Initial cost (N,) of the pool (inf: not scored or no IK), scored ``chunk`` particles at a
+    time until a chunk holds one that meets every constraint (-> True) or ``max_chunks`` ran."""
+    N = Q0.shape[0]
+    c0 = torch.full((N,), math.inf, dtype=Q0.dtype, device=Q0.device)
+    with torch.no_grad():
+        for i, a in enumerate(range(0, N, chunk)):
+            if i >= max_chunks:
+                break
+            idx = torch.arange(a, min(N, a + chunk), device=Q0.device)
+            c, viol = ev.evaluate(_select(P, idx), Q0[idx], V0[idx], ev.cfg.samples_per_piece)
+            good = ok[idx] & torch.isfinite(c)
+            c0[idx] = torch.where(good, c, torch.full_like(c, math.inf))
+            if (good & torch.stack([v <= 0 for v in viol.values()]).all(0)).any():
+                return c0, True
+    return c0, False
 
 
 def _midpoint_vias(ev: Evaluator, Q: Tensor) -> Tensor:
     """Each motion's via starts at the joint-space midpoint of its ends. -> (B, S, 6)."""
     B = Q.shape[0]
-    zeros = torch.zeros(B, ev.n_via, 6, dtype=Q.dtype)
+    zeros = torch.zeros(B, ev.n_via, 6, dtype=Q.dtype, device=Q.device)
     ends = []
     for s in ev.pb.segments:
         k = ev.knots(s, Q, zeros)
@@ -300,15 +370,17 @@ def optimise(
     # easy scenes pay for a small pool, hard ones draw on the whole one.
     N = Q0.shape[0]
     chunk = max(B, cfg.min_oversample * B)
-    c0 = torch.full((N,), math.inf, dtype=Q0.dtype)
-    with torch.no_grad():
-        for a in range(0, N, chunk):
-            idx = torch.arange(a, min(N, a + chunk))
-            c, viol = ev.evaluate(_select(pb.params, idx), Q0[idx], V0[idx], cfg.samples_per_piece)
-            good = ok[idx] & torch.isfinite(c)
-            c0[idx] = torch.where(good, c, torch.full_like(c, math.inf))
-            if (good & torch.stack([v <= 0 for v in viol.values()]).all(0)).any():
-                break
+    c0, found = _score_pool(ev, pb.params, Q0, V0, ok, chunk, max_chunks=1)
+    if not found:
+        # no solution in the plain draw: condition the pool block by block on clearing the table
+        # (measured: Transfer's summed steps over 30 seeds 190 -> 45, p95 5.2 -> 2.9 s)
+        Q0, ok = seed_keyframes(ev, pb.params, pb.generator, prefer_clear=True)
+        params, n = recombine_blocks(ev, pb.params, Q0, ok, pb.generator)
+        if n:
+            pb.params = params
+            Q0, ok = seed_keyframes(ev, pb.params, pb.generator, prefer_clear=True)
+        V0 = _midpoint_vias(ev, Q0)
+        c0, found = _score_pool(ev, pb.params, Q0, V0, ok, chunk, max_chunks=N)
     order = torch.argsort(c0)[:B]
     P = {k: v.clone() for k, v in _select(pb.params, order).items()}
     Q = Q0[order].clone()

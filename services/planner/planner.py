@@ -10,21 +10,32 @@ import math
 import time
 from dataclasses import dataclass, replace
 
+import msgspec
 import numpy as np
 import torch
 
 from schemas.base import Error
-from schemas.planner import PlanReply, PlanRequest, PlanStats, Segment, StirGoal, TrajectoryPoint
+from schemas.planner import PlanReply, PlanRequest, PlanStats, RackGoal, Segment, StirGoal, TrajectoryPoint
+from services.planner.ik import ik_all
+from services.planner.kinematics import ArmKinematics
 from services.planner.optimizer import CONSTRAINTS, Evaluator, OptimizerCfg, Result, optimise
-from services.planner.problem import GRASP_MODE, Problem, build_problem
+from services.planner.problem import Problem
+from services.planner.rack import START_TOL_DEG, START_TOL_M, dock_error
 from services.planner.robot import RobotModel
+from services.planner.se3 import axis_angle, make_T, rotation_angle
+from services.planner.skeletons import build_problem, tools_for
 from services.planner.verify import Waypoint, first_collision
-from services.planner.world import build_world, object_by_id
+from services.planner.world import RequestError, Scene, build_world, object_by_id, scene_from_request
 
 RETRIES = 3
 MAX_JOINT_STEP_RAD = 0.02
 JOINT_SPEED_RAD_S = 0.8
-DEFAULT_PARTICLES = 256
+# docking is slow and straight: the coupling's locating pins need the flange square to the face
+CARTESIAN_SPEED_M_S = 0.05
+CARTESIAN_STEP_M = 0.005
+# consecutive IK solutions along a 5 mm step further apart than this are a branch switch, not motion
+MAX_IK_JUMP_RAD = 0.1
+DEFAULT_PARTICLES = OptimizerCfg().particles
 
 
 @dataclass
@@ -44,9 +55,45 @@ def _dense(knots: torch.Tensor) -> torch.Tensor:
     out = [knots[:1]]
     for a, b in zip(knots[:-1], knots[1:], strict=True):
         n = max(1, math.ceil(float((b - a).abs().max()) / MAX_JOINT_STEP_RAD))
-        t = torch.linspace(0, 1, n + 1, dtype=knots.dtype)[1:, None]
+        t = torch.linspace(0, 1, n + 1, dtype=knots.dtype, device=knots.device)[1:, None]
         out.append(a + (b - a) * t)
     return torch.cat(out)
+
+
+def cartesian_path(kin: ArmKinematics, qa: torch.Tensor, qb: torch.Tensor) -> tuple[torch.Tensor, str | None]:
+    """Joint configurations (n, 6) whose TCP moves on the straight line (constant-rate rotation)
+    from FK(qa) to FK(qb), ``CARTESIAN_STEP_M`` apart, each the IK branch nearest the previous.
+
+    Returns (path, None), or (the joint-linear chord, reason) when the line leaves the workspace
+    or needs a branch switch."""
+    Ta, Tb = kin.tcp_pose(qa).double(), kin.tcp_pose(qb).double()
+    Ra, Rb = Ta[:3, :3], Tb[:3, :3]
+    dist = float(torch.linalg.norm(Tb[:3, 3] - Ta[:3, 3]))
+    ang = float(rotation_angle(Ra, Rb))
+    n = max(1, math.ceil(dist / CARTESIAN_STEP_M), math.ceil(ang / 0.01))
+    s = torch.linspace(0, 1, n + 1, dtype=torch.float64, device=qa.device)
+    p = Ta[:3, 3] + s[:, None] * (Tb[:3, 3] - Ta[:3, 3])
+    if ang > 1e-9:
+        Rr = Ra.T @ Rb
+        w = torch.stack([Rr[2, 1] - Rr[1, 2], Rr[0, 2] - Rr[2, 0], Rr[1, 0] - Rr[0, 1]])
+        R = Ra @ axis_angle((w / w.norm()).expand(n + 1, 3), s * ang)
+    else:
+        R = Ra.expand(n + 1, 3, 3)
+    qs, valid = ik_all(kin, make_T(R, p).to(kin.dtype))  # (n + 1, 8, 6)
+    out = [qa]
+    for i in range(1, n):
+        d = (qs[i] - out[-1]).abs().amax(-1)
+        d = torch.where(valid[i], d, torch.full_like(d, math.inf))
+        j = int(d.argmin())
+        if not math.isfinite(float(d[j])):
+            return _dense(torch.stack([qa, qb])), f"no IK solution {i * dist / n * 1000:.0f} mm along the line"
+        if float(d[j]) > MAX_IK_JUMP_RAD:
+            return _dense(torch.stack([qa, qb])), f"IK branch switch {i * dist / n * 1000:.0f} mm along the line"
+        out.append(qs[i, j])
+    if float((qb - out[-1]).abs().max()) > MAX_IK_JUMP_RAD:
+        return _dense(torch.stack([qa, qb])), "the line's end is on another IK branch"
+    out.append(qb)
+    return _dense(torch.stack(out)), None
 
 
 def build_trajectory(ev: Evaluator, res: Result, goal_is_stir: str) -> Trajectory:
@@ -58,10 +105,17 @@ def build_trajectory(ev: Evaluator, res: Result, goal_is_stir: str) -> Trajector
     qs: list[torch.Tensor] = []
     segs: list[Segment] = []
     wps: list[Waypoint] = []
+    slow: list[bool] = []
     tilt = 0.0
     violation: str | None = None
     for s in pb.segments:
-        X = _dense(ev.knots(s, Q, V)[0])
+        if s.cartesian:
+            k = ev.knots(s, Q, V)[0]
+            X, why = cartesian_path(ev.kin, k[0], k[-1])
+            if why is not None and violation is None:
+                violation = f"{s.operator} (straight line: {why})"
+        else:
+            X = _dense(ev.knots(s, Q, V)[0])
         with torch.no_grad():
             terms = ev.segment_terms(s, X[None], P)
         for name, (_, v) in terms.items():
@@ -70,16 +124,17 @@ def build_trajectory(ev: Evaluator, res: Result, goal_is_stir: str) -> Trajector
         held = None
         if s.held is not None:
             Tto = s.held.T_tcp_obj(P)[0]
-            held = (object_by_id(pb.world, s.held.object_id), Tto.double().numpy())
+            held = (object_by_id(pb.world, s.held.object_id), Tto.double().cpu().numpy())
             if s.upright:
                 R = ev.robot.frames(X)[:, 7, :3, :3]
                 uz = (R @ Tto[:3, 2])[:, 2].clamp(-1, 1)
                 tilt = max(tilt, math.degrees(float(torch.arccos(uz).max())))
-        poses = {d.obj.id: d.T_base_obj(P)[0].detach().double().numpy() for d in s.dynamic}
+        poses = {d.obj.id: d.T_base_obj(P)[0].detach().double().cpu().numpy() for d in s.dynamic}
         start = sum(len(x) for x in qs) - (1 if qs else 0)
         body = X if not qs else X[1:]
         qs.append(body)
-        wps += [Waypoint(q.double().numpy(), held, poses) for q in X]
+        slow += [s.cartesian] * len(body)
+        wps += [Waypoint(q.double().cpu().numpy(), held, poses, s.absent) for q in X]
         segs.append(
             Segment(
                 operator=s.operator,
@@ -89,11 +144,16 @@ def build_trajectory(ev: Evaluator, res: Result, goal_is_stir: str) -> Trajector
                 holding=s.held.object_id if s.held else "",
             )
         )
-    q = torch.cat(qs).double().numpy()
+    qt = torch.cat(qs)
+    q = qt.double().cpu().numpy()
     if goal_is_stir:
         segs.append(Segment(operator="Stir", start=len(q) - 1, end=len(q) - 1, object_id=goal_is_stir))
     dt = np.abs(np.diff(q, axis=0)).max(axis=1) / JOINT_SPEED_RAD_S
-    t = np.concatenate([[0.0], np.cumsum(dt)])
+    if any(slow):
+        p = ev.kin.tcp_pose(qt)[:, :3, 3].double().cpu().numpy()
+        dt_cart = np.linalg.norm(np.diff(p, axis=0), axis=1) / CARTESIAN_SPEED_M_S
+        dt = np.where(np.array(slow[1:]), np.maximum(dt, dt_cart), dt)
+    t = np.concatenate([[0.0], np.cumsum(np.maximum(dt, 1e-3))])
     return Trajectory(q, t, segs, tilt, violation, wps)
 
 
@@ -103,25 +163,56 @@ def diagnose(satisfied: dict[str, int]) -> str:
     return f"{name} ({satisfied.get(name, 0)} particles satisfied it)"
 
 
+def _retreat_start_error(req: PlanRequest, robot: RobotModel) -> Error | None:
+    """A retreat starts with the flange on the coupling face; else an Error naming q_start_rad."""
+    assert isinstance(req.goal, RackGoal)
+    q0 = torch.tensor(req.q_start_rad, dtype=torch.float64, device=robot.device)
+    kin = ArmKinematics(0.0, dtype=torch.float64, device=robot.device)
+    dist, ang = dock_error(kin.flange_pose(q0), req.goal.tool)
+    if dist <= START_TOL_M and ang <= START_TOL_DEG:
+        return None
+    return Error(
+        code="invalid_request",
+        field="q_start_rad",
+        message=f"retreat from the {req.goal.tool} slot: the flange is {dist * 1000:.1f} mm / {ang:.1f} deg from its "
+        f"coupling face (a retreat starts docked, within {START_TOL_M * 1000:.0f} mm / {START_TOL_DEG:.0f} deg)",
+    )
+
+
 def plan(req: PlanRequest, cfg: OptimizerCfg | None = None) -> PlanReply | Error:
-    """Plan a goal in a World State. Every failure is an ``Error`` naming its cause."""
+    """Plan a goal in a World State. Every failure is an ``Error`` naming its cause (the request
+    id and ``service`` are filled in)."""
+    r = _plan(req, cfg)
+    if isinstance(r, Error):
+        return msgspec.structs.replace(r, service=r.service or "planner", request_id=r.request_id or req.header.request_id)
+    return r
+
+
+def _plan(req: PlanRequest, cfg: OptimizerCfg | None) -> PlanReply | Error:
     t0 = time.perf_counter()
-    if req.tool not in GRASP_MODE:
+    if req.tool not in tools_for(req.goal):
         return Error(
             code="invalid_request",
-            message=f"unknown tool {req.tool!r}; tools: {', '.join(GRASP_MODE)}",
+            message=f"unknown tool {req.tool!r} for {type(req.goal).__name__}; tools: "
+            f"{', '.join(map(repr, tools_for(req.goal)))}",
             field="tool",
-            service="planner",
-            request_id=req.header.request_id,
         )
+    try:
+        scene: Scene = scene_from_request(req.world, req.goal, req.tool)
+    except RequestError as e:
+        return e.error
     cfg = cfg or OptimizerCfg()
     if req.particles:
         cfg = replace(cfg, particles=req.particles)
     if req.max_steps:
         cfg = replace(cfg, max_steps=req.max_steps)
     cfg = replace(cfg, max_tilt_deg=req.max_tilt_deg)
-    robot = RobotModel(req.tool)
-    q0 = torch.tensor(req.q_start_rad, dtype=robot.kin.dtype)
+    robot = RobotModel(req.tool, device=cfg.device)
+    if isinstance(req.goal, RackGoal) and req.goal.action == "retreat":
+        bad = _retreat_start_error(req, robot)
+        if bad is not None:
+            return bad
+    q0 = torch.tensor(req.q_start_rad, dtype=robot.kin.dtype, device=robot.device)
     stir = req.goal.vessel if isinstance(req.goal, StirGoal) else ""
     deadline = t0 + req.time_budget_s
     last: dict[str, int] = {}
@@ -130,26 +221,25 @@ def plan(req: PlanRequest, cfg: OptimizerCfg | None = None) -> PlanReply | Error
     for attempt in range(1 + RETRIES):
         try:
             pb: Problem = build_problem(
-                req.world,
+                scene,
                 req.goal,
                 req.tool,
                 cfg.particles * cfg.oversample,
                 seed=req.seed * 1009 + attempt,
                 dtype=robot.kin.dtype,
+                device=robot.device,
             )
         except KeyError as e:
-            return Error(
-                code="unknown_object", message=str(e).strip("'\""), service="planner", request_id=req.header.request_id
-            )
+            return Error(code="unknown_object", message=str(e).strip("'\""))
         except ValueError as e:
-            return Error(code="infeasible", message=str(e), service="planner", request_id=req.header.request_id)
-        static = build_world(req.world, exclude=pb.moved, dtype=robot.kin.dtype)
+            return Error(code="infeasible", message=str(e))
+        static = build_world(scene, exclude=pb.moved, dtype=robot.kin.dtype, device=robot.device)
         ev = Evaluator(pb, robot, static, q0, cfg)
         found: list[Trajectory] = []
 
         def accept(res: Result, ev: Evaluator = ev, found: list[Trajectory] = found) -> str | None:
             traj = build_trajectory(ev, res, stir)
-            why = traj.violation or first_collision(robot, req.world, traj.waypoints)
+            why = traj.violation or first_collision(robot, scene, traj.waypoints)
             if why is None:
                 found.append(traj)
             return why
@@ -182,13 +272,6 @@ def plan(req: PlanRequest, cfg: OptimizerCfg | None = None) -> PlanReply | Error
                 code="timeout",
                 message=f"no plan within {req.time_budget_s:.0f} s after {attempt + 1} attempts; "
                 f"hardest constraint: {diagnose(last)}",
-                service="planner",
-                request_id=req.header.request_id,
             )
     msg = reason or f"no particle satisfied {diagnose(last)}"
-    return Error(
-        code="planning_failed",
-        message=f"{type(req.goal).__name__}: {msg} after {1 + RETRIES} attempts",
-        service="planner",
-        request_id=req.header.request_id,
-    )
+    return Error(code="planning_failed", message=f"{type(req.goal).__name__}: {msg} after {1 + RETRIES} attempts")

@@ -8,8 +8,8 @@ A ``Problem`` holds, for B particles:
   operator label, the held object (if any), whether the upright constraint applies at every
   waypoint, how many free via configurations it gets, and the objects that are obstacles then.
 
-Blocks (``add_pick``, ``add_pour``, ``add_place``, ``add_drop``) append keyframes and segments;
-``SKELETONS`` maps each goal type to the blocks it is made of.
+Blocks (``add_pick``, ``add_pour``, ``add_place``, ``add_drop``; the rack's in ``rack.py``) append
+keyframes and segments; ``skeletons.SKELETONS`` maps each goal type to the blocks it is made of.
 """
 
 from __future__ import annotations
@@ -21,9 +21,9 @@ from dataclasses import dataclass, field
 import torch
 from torch import Tensor
 
-from schemas.planner import Goal, MoveGoal, ObjectState, OperatorName, StirGoal, TransferGoal, WorldState
+from schemas.planner import MoveGoal, OperatorName, StirGoal, TransferGoal
 from services.planner.se3 import axis_angle, make_T, rot_x, rot_z, trans
-from services.planner.world import object_by_id, pose_to_T
+from services.planner.world import Body, Scene, object_by_id, pose_to_T
 
 Params = dict[str, Tensor]
 PoseFn = Callable[[Params], Tensor]
@@ -52,7 +52,7 @@ class Held:
     sphere_r: float
 
 
-def object_spheres(o: ObjectState, dtype: torch.dtype) -> tuple[Tensor, float]:
+def object_spheres(o: Body, dtype: torch.dtype, device: torch.device | str = "cpu") -> tuple[Tensor, float]:
     """Spheres filling a cylinder (along its axis, its radius) or a box (a grid, radius = its
     smallest half extent, spaced no more than one radius apart), in the object frame."""
     if o.primitive == "cylinder":
@@ -61,7 +61,9 @@ def object_spheres(o: ObjectState, dtype: torch.dtype) -> tuple[Tensor, float]:
     else:
         r = min(o.size_m) / 2
         half = tuple(max(s / 2 - r, 0.0) for s in o.size_m)  # type: ignore[assignment]
-    axes = [torch.linspace(-h, h, max(1, math.ceil(2 * h / r) + 1) if h > 0 else 1, dtype=dtype) for h in half]
+    axes = [
+        torch.linspace(-h, h, max(1, math.ceil(2 * h / r) + 1) if h > 0 else 1, dtype=dtype, device=device) for h in half
+    ]
     grid = torch.stack(torch.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
     return grid, r
 
@@ -70,7 +72,7 @@ def object_spheres(o: ObjectState, dtype: torch.dtype) -> tuple[Tensor, float]:
 class Dynamic:
     """An object that this plan moves, as an obstacle at a parameter-dependent pose."""
 
-    obj: ObjectState
+    obj: Body
     T_base_obj: PoseFn
 
 
@@ -84,6 +86,11 @@ class SegmentSpec:
     n_via: int
     dynamic: list[Dynamic]
     object_id: str = ""
+    # a straight Cartesian line of the TCP between its ends (Dock, Retreat): the final trajectory
+    # follows it through IK; the optimiser sees its joint-linear chord (a few mm off over 0.1 m)
+    cartesian: bool = False
+    # objects that are not there during this motion (the tool being coupled at the coupling face)
+    absent: frozenset[str] = frozenset()
 
 
 @dataclass
@@ -131,8 +138,12 @@ class Problem:
     B: int
     dtype: torch.dtype
     generator: torch.Generator
-    world: WorldState
+    world: Scene
     tool: str
+    device: torch.device = torch.device("cpu")
+    # the first keyframe takes the IK branch nearest the start configuration (a straight move
+    # out of the start pose) instead of a random one
+    seed_from_start: bool = False
     params: Params = field(default_factory=dict)
     bounds: dict[str, tuple[float, float]] = field(default_factory=dict)
     keyframes: list[tuple[str, PoseFn]] = field(default_factory=list)
@@ -155,23 +166,24 @@ class Problem:
 
     # ---- parameter helpers
     def uniform(self, name: str, lo: float, hi: float, bounded: bool = True) -> None:
-        u = torch.rand(self.B, generator=self.generator, dtype=self.dtype)
+        # sampled on the CPU generator, then moved: the same particles on every device
+        u = torch.rand(self.B, generator=self.generator, dtype=self.dtype).to(self.device)
         self.params[name] = lo + (hi - lo) * u
         if bounded:
             self.bounds[name] = (lo, hi)
 
     def choice(self, name: str, values: tuple[float, ...]) -> None:
         idx = torch.randint(len(values), (self.B,), generator=self.generator)
-        self.params["fixed:" + name] = torch.tensor(values, dtype=self.dtype)[idx]
+        self.params["fixed:" + name] = torch.tensor(values, dtype=self.dtype)[idx].to(self.device)
 
     def const(self, T: Tensor) -> PoseFn:
-        Tc = T.to(self.dtype)
+        Tc = T.to(dtype=self.dtype, device=self.device)
         return lambda P: Tc.expand(batch_of(P), 4, 4)
 
     def pose_of(self, object_id: str) -> PoseFn:
         if object_id in self.poses:
             return self.poses[object_id]
-        return self.const(pose_to_T(object_by_id(self.world, object_id).pose, self.dtype))
+        return self.const(pose_to_T(object_by_id(self.world, object_id).pose, self.dtype, self.device))
 
     def dynamic_obstacles(self, exclude: str = "") -> list[Dynamic]:
         return [Dynamic(object_by_id(self.world, o), self.pose_of(o)) for o in sorted(self.moved) if o != exclude]
@@ -208,7 +220,7 @@ def add_pick(pb: Problem, object_id: str) -> None:
         pb.uniform(key + "tz", -h / 3, h / 3)  # eq. 6
         pb.choice(key + "yaw", SIDE_YAWS)
         rho = obj.radius_m - SIDE_GRASP_DEPTH_M
-        R_base = torch.tensor([[0.0, 0.0, -1.0], [1.0, 0.0, 0.0], [0.0, -1.0, 0.0]], dtype=dt)
+        R_base = torch.tensor([[0.0, 0.0, -1.0], [1.0, 0.0, 0.0], [0.0, -1.0, 0.0]], dtype=dt, device=pb.device)
 
         def T_obj_tcp(P: Params) -> Tensor:
             a, tz, y = P[key + "alpha"], P[key + "tz"], P["fixed:" + key + "yaw"]
@@ -219,24 +231,24 @@ def add_pick(pb: Problem, object_id: str) -> None:
     else:
         pb.uniform(key + "theta", 0.0, 2 * math.pi, bounded=False)
         depth = 0.0 if mode == "suction" else min(TOP_GRASP_DEPTH_M, h / 3)
-        flip = rot_x(torch.tensor(math.pi, dtype=dt))
+        flip = rot_x(torch.tensor(math.pi, dtype=dt, device=pb.device))
 
         def T_obj_tcp(P: Params) -> Tensor:
             th = P[key + "theta"]
-            p = torch.zeros(th.shape[0], 3, dtype=dt)
+            p = torch.zeros(th.shape[0], 3, dtype=dt, device=th.device)
             p[:, 2] = h / 2 - depth
             return make_T(rot_z(th) @ flip, p)
 
         op = "Pick"
     T0 = pb.pose_of(object_id)
-    back = trans(torch.tensor([0.0, 0.0, -APPROACH_M], dtype=dt))
-    up = trans(torch.tensor([0.0, 0.0, LIFT_M], dtype=dt))
+    back = trans(torch.tensor([0.0, 0.0, -APPROACH_M], dtype=dt, device=pb.device))
+    up = trans(torch.tensor([0.0, 0.0, LIFT_M], dtype=dt, device=pb.device))
     start = pb.last()
     k_pre = pb.add_keyframe(key + "pregrasp", lambda P: T0(P) @ T_obj_tcp(P) @ back)
     k_grasp = pb.add_keyframe(key + "grasp", lambda P: T0(P) @ T_obj_tcp(P))
     k_lift = pb.add_keyframe(key + "lift", lambda P: up @ T0(P) @ T_obj_tcp(P))
     radius = obj.radius_m if obj.primitive == "cylinder" else min(obj.size_m[:2]) / 2
-    centers, r = object_spheres(obj, dt)
+    centers, r = object_spheres(obj, dt, pb.device)
     held = Held(object_id, radius, h, lambda P: _inv(T_obj_tcp(P)), centers, r)
     dyn = pb.dynamic_obstacles()
     pb.segments.append(SegmentSpec("MoveFree", start, k_pre, None, False, 1, dyn))
@@ -273,7 +285,7 @@ def add_pour(pb: Problem, target_id: str) -> None:
     bx, by = float(Bt[0, 3]), float(Bt[1, 3])
     zc = b_top + POUR_CLEARANCE_M + A.height_m / 2
     dt = pb.dtype
-    ez = torch.tensor([0.0, 0.0, 1.0], dtype=dt)
+    ez = torch.tensor([0.0, 0.0, 1.0], dtype=dt, device=pb.device)
     tilt = math.radians(POUR_TILT_DEG)
 
     def T_pre(P: Params) -> Tensor:
@@ -325,8 +337,8 @@ def add_place(
         x, y, psi = P[key + "x"], P[key + "y"], P[key + "psi"]
         return make_T(rot_z(psi), torch.stack([x, y, torch.full_like(x, zc)], -1))
 
-    up = trans(torch.tensor([0.0, 0.0, LIFT_M], dtype=dt))
-    back = trans(torch.tensor([0.0, 0.0, -APPROACH_M], dtype=dt))
+    up = trans(torch.tensor([0.0, 0.0, LIFT_M], dtype=dt, device=pb.device))
+    back = trans(torch.tensor([0.0, 0.0, -APPROACH_M], dtype=dt, device=pb.device))
     T_tcp_obj = held.T_tcp_obj
     start = pb.last()
     k_pre = pb.add_keyframe(key + "preplace", lambda P: up @ T_place(P) @ _inv(T_tcp_obj(P)))
@@ -363,10 +375,10 @@ def add_drop(pb: Problem, vessel_id: str) -> None:
         off = make_T(rot_z(psi), torch.stack([dx, dy, torch.full_like(dx, dz)], -1))
         Tv = T_V(P)
         # keep the vessel's axis, drop its yaw: the offset is in a yaw-free frame at the opening
-        Tv_pos = make_T(torch.eye(3, dtype=dt).expand(Tv.shape[0], 3, 3), Tv[..., :3, 3])
+        Tv_pos = make_T(torch.eye(3, dtype=dt, device=Tv.device).expand(Tv.shape[0], 3, 3), Tv[..., :3, 3])
         return Tv_pos @ off
 
-    back = trans(torch.tensor([0.0, 0.0, -APPROACH_M], dtype=dt))
+    back = trans(torch.tensor([0.0, 0.0, -APPROACH_M], dtype=dt, device=pb.device))
     T_tcp_obj = held.T_tcp_obj
     start = pb.last()
     k_pre = pb.add_keyframe(key + "predrop", lambda P: T_drop(P) @ _inv(T_tcp_obj(P)))
@@ -403,11 +415,11 @@ def _table_face() -> tuple[tuple[float, float], tuple[float, float]]:
     return ((xr[0] + xr[1]) / 2, (yr[0] + yr[1]) / 2), ((xr[1] - xr[0]) / 2, (yr[1] - yr[0]) / 2)
 
 
-def _footprint(o: ObjectState) -> float:
+def _footprint(o: Body) -> float:
     return o.radius_m if o.primitive == "cylinder" else 0.5 * math.hypot(o.size_m[0], o.size_m[1])
 
 
-def _cell_of(o: ObjectState) -> str:
+def _cell_of(o: Body) -> str:
     from models import load_layout
 
     cell = load_layout().grid.cell_at(o.pose.position_m[0], o.pose.position_m[1])
@@ -431,7 +443,7 @@ def build_move(pb: Problem, goal: MoveGoal) -> None:
     add_place(pb, c, h, 0.0, goal.cell, _table_face())
 
 
-def _stirrer(world: WorldState) -> tuple[tuple[float, float], tuple[float, float], float]:
+def _stirrer(world: Scene) -> tuple[tuple[float, float], tuple[float, float], float]:
     for e in world.equipment:
         if e.kind == "hotplate_stirrer":
             p = e.pose.position_m
@@ -439,7 +451,7 @@ def _stirrer(world: WorldState) -> tuple[tuple[float, float], tuple[float, float
     raise ValueError("Stir needs a hotplate_stirrer in the World State's equipment")
 
 
-def on_stirrer(world: WorldState, o: ObjectState, tol_m: float = 0.005) -> bool:
+def on_stirrer(world: Scene, o: Body, tol_m: float = 0.005) -> bool:
     c, h, top = _stirrer(world)
     p = o.pose.position_m
     return abs(p[0] - c[0]) <= h[0] and abs(p[1] - c[1]) <= h[1] and abs(p[2] - o.height_m / 2 - top) <= tol_m
@@ -455,22 +467,3 @@ def build_stir(pb: Problem, goal: StirGoal) -> None:
     if goal.stir_bar:
         add_pick(pb, goal.stir_bar)
         add_drop(pb, V.id)
-
-
-SKELETONS: dict[type, Callable[[Problem, Goal], None]] = {
-    TransferGoal: build_transfer,  # type: ignore[dict-item]
-    MoveGoal: build_move,  # type: ignore[dict-item]
-    StirGoal: build_stir,  # type: ignore[dict-item]
-}
-
-
-def build_problem(world: WorldState, goal: Goal, tool: str, B: int, seed: int, dtype: torch.dtype) -> Problem:
-    """Sample B particles' parameters and the keyframe program for a goal. Raises ValueError for a
-    goal type with no skeleton or a tool the skeleton cannot use."""
-    if type(goal) not in SKELETONS:
-        raise ValueError(f"no skeleton for {type(goal).__name__}; skeletons: {', '.join(t.__name__ for t in SKELETONS)}")
-    if tool not in GRASP_MODE:
-        raise ValueError(f"unknown tool {tool!r}; tools: {', '.join(sorted(GRASP_MODE))}")
-    pb = Problem(B=B, dtype=dtype, generator=torch.Generator().manual_seed(seed), world=world, tool=tool)
-    SKELETONS[type(goal)](pb, goal)
-    return pb

@@ -23,7 +23,8 @@ def structural_contacts(kin: ArmKinematics, spheres: Spheres, n: int = 2000, see
     checking them would flag every configuration.
     """
     g = torch.Generator().manual_seed(seed)
-    q = kin.lower + torch.rand(n, 6, generator=g, dtype=kin.dtype) * (kin.upper - kin.lower)
+    u = torch.rand(n, 6, generator=g, dtype=kin.dtype).to(kin.device)
+    q = kin.lower + u * (kin.upper - kin.lower)
     frames = frames_from_links(kin.link_poses(q), kin.offsets[6], kin.T_flange_tcp)
     c = sphere_centers(frames, spheres)
     d = torch.cdist(c, c) - (spheres.radius[:, None] + spheres.radius[None, :])
@@ -31,16 +32,18 @@ def structural_contacts(kin: ArmKinematics, spheres: Spheres, n: int = 2000, see
 
 
 class RobotModel:
-    """Arm + mounted tool: FK with the TCP, the sphere model and its self-collision pairs.
+    """Arm + mounted tool ("" = bare flange): FK with the TCP, the sphere model and its
+    self-collision pairs, all on ``device``.
 
     ``spheres`` are the arm's and the tool's spheres; ``pairs`` (M, 2) index into them. A held
     object's spheres are attached per motion by the optimiser (they depend on the sampled grasp).
     """
 
-    def __init__(self, tool: str, dtype: torch.dtype = torch.float32) -> None:
+    def __init__(self, tool: str, dtype: torch.dtype = torch.float32, device: torch.device | str = "cpu") -> None:
         self.tool = tool
-        self.kin = ArmKinematics.for_tool(tool, dtype=dtype)
-        self.spheres = arm_spheres(dtype).cat(tool_spheres(tool, dtype))
+        self.device = torch.device(device)
+        self.kin = ArmKinematics.for_tool(tool or None, dtype=dtype, device=self.device)
+        self.spheres = arm_spheres(dtype).cat(tool_spheres(tool, dtype)).to(dtype, self.device)
         self.pairs = self_collision_pairs(self.spheres, structural_contacts(self.kin, self.spheres))
 
     def frames(self, q: Tensor) -> Tensor:

@@ -21,14 +21,16 @@ from typing import Literal
 
 import torch
 
-from schemas.planner import Goal, WorldState
+from schemas.perception import WorldState
+from schemas.planner import Goal
 from services.planner.ik import ik_all
 from services.planner.optimizer import Evaluator, OptimizerCfg, Result
 from services.planner.planner import build_trajectory
-from services.planner.problem import Block, Params, build_problem
+from services.planner.problem import Block, Params
 from services.planner.robot import RobotModel
+from services.planner.skeletons import build_problem
 from services.planner.verify import first_collision
-from services.planner.world import build_world
+from services.planner.world import build_world, scene_from_request
 
 Status = Literal["success", "timeout", "early_termination"]
 
@@ -56,9 +58,11 @@ class SequentialResult:
 def plan_sequential(
     world: WorldState, goal: Goal, tool: str, q_start: tuple[float, ...], seed: int, cfg: SequentialCfg | None = None
 ) -> SequentialResult:
-    """Plan by sequential binding; returns the status, the planning time and the carry's worst tilt."""
+    """Plan by sequential binding; returns the status, the planning time and the carry's worst tilt.
+    Raises RequestError for a World State that cannot be planned on (as the batched planner refuses)."""
     cfg = cfg or SequentialCfg()
     t0 = time.perf_counter()
+    scene = scene_from_request(world, goal, tool)
     deadline = t0 + cfg.budget_s
     rng = random.Random(seed)
     robot = RobotModel(tool)
@@ -66,8 +70,8 @@ def plan_sequential(
     ocfg = OptimizerCfg(max_tilt_deg=cfg.max_tilt_deg)
     samples = 0
     for restart in range(cfg.max_restarts + 1):
-        pb = build_problem(world, goal, tool, cfg.max_samples, seed=seed * 7919 + restart, dtype=robot.kin.dtype)
-        static = build_world(world, exclude=pb.moved, dtype=robot.kin.dtype)
+        pb = build_problem(scene, goal, tool, cfg.max_samples, seed=seed * 7919 + restart, dtype=robot.kin.dtype)
+        static = build_world(scene, exclude=pb.moved, dtype=robot.kin.dtype)
         ev = Evaluator(pb, robot, static, q0, ocfg)
         names = list(pb.params)
         K = len(pb.keyframes)
@@ -95,7 +99,7 @@ def plan_sequential(
             continue
         res = Result(0, P, Q, V, 0, 1, {})
         traj = build_trajectory(ev, res, "")
-        hit = traj.violation or first_collision(robot, world, traj.waypoints)
+        hit = traj.violation or first_collision(robot, scene, traj.waypoints)
         if hit is None:
             return SequentialResult("success", time.perf_counter() - t0, samples, traj.max_tilt_deg)
     return SequentialResult(

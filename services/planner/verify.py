@@ -2,8 +2,9 @@
 
 The robot is the same sphere model without the planning inflation; the held object is its true
 primitive (cylinder or box) rather than the planner's spheres; obstacles are the World State's
-boxes and cylinders. The held object may touch its support (fcl counts touching as no collision),
-so it is shrunk by ``touch_tol_m`` along its axis.
+boxes and cylinders (and the tools hanging in the rack), at their true size. The held object may
+touch its support (fcl counts touching as no collision), so it is shrunk by ``touch_tol_m`` along
+its axis.
 """
 
 from __future__ import annotations
@@ -13,23 +14,24 @@ from dataclasses import dataclass
 import fcl
 import numpy as np
 
-from schemas.planner import ObjectState, WorldState
 from services.planner.geometry import INFLATE_M
 from services.planner.robot import RobotModel
-from services.planner.world import pose_to_T, table_box
+from services.planner.world import Body, Scene, pose_to_T, table_box
 
 
 @dataclass(frozen=True)
 class Waypoint:
     """One configuration to check. q: (6,) rad; held: the held object and T_tcp_obj (4, 4), or None;
-    poses: current T_base_obj of objects the plan has moved (others stay where the World State says)."""
+    poses: current T_base_obj of objects the plan has moved (others stay where the World State says);
+    absent: objects that are not obstacles at this waypoint (a tool being coupled)."""
 
     q: np.ndarray
-    held: tuple[ObjectState, np.ndarray] | None
+    held: tuple[Body, np.ndarray] | None
     poses: dict[str, np.ndarray]
+    absent: frozenset[str] = frozenset()
 
 
-def _geom(o: ObjectState, shrink_z: float = 0.0) -> fcl.CollisionGeometry:
+def _geom(o: Body, shrink_z: float = 0.0) -> fcl.CollisionGeometry:
     if o.primitive == "cylinder":
         return fcl.Cylinder(o.radius_m, max(o.height_m - shrink_z, 1e-4))
     sx, sy, sz = o.size_m
@@ -51,7 +53,7 @@ def _name(g: object) -> str:
     return entry[0] if entry else "?"
 
 
-def first_collision(robot: RobotModel, world: WorldState, path: list[Waypoint], touch_tol_m: float = 2e-3) -> str | None:
+def first_collision(robot: RobotModel, world: Scene, path: list[Waypoint], touch_tol_m: float = 2e-3) -> str | None:
     """None when every waypoint is free, else 'waypoint i: A hits B'.
 
     Uses fcl's broadphase (DynamicAABBTreeCollisionManager): the obstacles are rebuilt only when
@@ -63,7 +65,7 @@ def first_collision(robot: RobotModel, world: WorldState, path: list[Waypoint], 
     _NAMES.clear()
     static: list[tuple[str, fcl.CollisionObject]] = [("table", _obj(fcl.Box(*(2 * th).tolist()), tT.numpy(), "table"))]
     for e in world.equipment:
-        static.append((e.id, _obj(fcl.Box(*e.size_m), pose_to_T(e.pose, torch.float64).numpy(), e.id)))
+        static.append((e.id, _obj(_geom(e), pose_to_T(e.pose, torch.float64).numpy(), e.id)))
     objs = {o.id: o for o in world.objects}
     sph = robot.spheres
     radii = (sph.radius.double() - INFLATE_M).clamp_min(1e-3).tolist()
@@ -74,13 +76,13 @@ def first_collision(robot: RobotModel, world: WorldState, path: list[Waypoint], 
     held_obj: fcl.CollisionObject | None = None
     for i, wp in enumerate(path):
         held_id = wp.held[0].id if wp.held else ""
-        key = (held_id, tuple(sorted((k, v.tobytes()) for k, v in wp.poses.items())))
+        key = (held_id, wp.absent, tuple(sorted((k, v.tobytes()) for k, v in wp.poses.items())))
         if key != env_key:
             env_key = key
             env = fcl.DynamicAABBTreeCollisionManager()
             obstacles = list(static)
             for oid, o in objs.items():
-                if oid == held_id:
+                if oid == held_id or oid in wp.absent:
                     continue
                 T = wp.poses.get(oid, pose_to_T(o.pose, torch.float64).numpy())
                 obstacles.append((oid, _obj(_geom(o), T, oid)))
@@ -89,7 +91,7 @@ def first_collision(robot: RobotModel, world: WorldState, path: list[Waypoint], 
             held_obj = None
             if wp.held is not None:
                 held_obj = _obj(_geom(wp.held[0], touch_tol_m), eye, wp.held[0].id)
-        frames = robot.frames(torch.as_tensor(wp.q, dtype=robot.kin.dtype)).double()
+        frames = robot.frames(torch.as_tensor(wp.q, dtype=robot.kin.dtype, device=robot.device)).double().cpu()
         centers = robot.centers(frames).numpy()
         bodies = []
         for o, c in zip(spheres, centers, strict=True):

@@ -5,69 +5,37 @@ from __future__ import annotations
 import math
 from dataclasses import replace
 
-import mujoco
 import numpy as np
 import pytest
 import torch
 
-from models import ARM_JOINTS, ARM_MJCF, FLANGE_SITE, load_layout, load_tools
+from models import load_labware, load_layout
 from schemas.base import Error, Pose
-from schemas.planner import MoveGoal, ObjectState, PlanReply, PlanRequest, WorldState
+from schemas.perception import ObjectState, Primitive
+from schemas.planner import STIR_BAR_ID, MoveGoal, PlanReply, PlanRequest
 from services.planner.optimizer import OptimizerCfg
 from services.planner.planner import plan
-from services.planner.scenes import Q_HOME, random_scene
-from services.planner.world import object_by_id
+from services.planner.scenes import Q_HOME, random_scene, world_state
+from services.planner.world import Scene, object_by_id, scene_from_request
+from tests.planner.mj import MjArm, T_of
 
 torch.set_num_threads(1)
 CFG = replace(OptimizerCfg(), particles=64, max_steps=60)
 
 
-class MjArm:
-    """TCP poses from MuJoCo's own kinematics of models/fr5.xml (not the planner's FK)."""
-
-    def __init__(self, tool: str) -> None:
-        self.m = mujoco.MjModel.from_xml_path(str(ARM_MJCF))
-        self.d = mujoco.MjData(self.m)
-        self.adr = [self.m.jnt_qposadr[self.m.joint(j).id] for j in ARM_JOINTS]
-        self.site = self.m.site(FLANGE_SITE).id
-        self.tcp = load_tools().tools[tool].flange_to_tcp_m
-
-    def T_tcp(self, q: tuple[float, ...]) -> np.ndarray:
-        self.d.qpos[self.adr] = q
-        mujoco.mj_kinematics(self.m, self.d)
-        T = np.eye(4)
-        T[:3, :3] = self.d.site_xmat[self.site].reshape(3, 3)
-        T[:3, 3] = self.d.site_xpos[self.site] + T[:3, 2] * self.tcp
-        return T
-
-
-def _T_obj(o: ObjectState) -> np.ndarray:
-    w, x, y, z = o.pose.quat_wxyz
-    R = np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-    T = np.eye(4)
-    T[:3, :3], T[:3, 3] = R, o.pose.position_m
-    return T
-
-
-def _plan(task: str, seed: int) -> tuple[PlanReply, WorldState, str]:
+def _plan(task: str, seed: int) -> tuple[PlanReply, Scene, str]:
     world, goal, tool = random_scene(task, seed)
     r = plan(PlanRequest(world=world, goal=goal, tool=tool, q_start_rad=Q_HOME, seed=seed), CFG)
     assert isinstance(r, PlanReply), r
-    return r, world, tool
+    return r, scene_from_request(world, goal, tool), tool
 
 
-def _grasp(r: PlanReply, arm: MjArm, world: WorldState, object_id: str) -> tuple[np.ndarray, int]:
+def _grasp(r: PlanReply, arm: MjArm, world: Scene, object_id: str) -> tuple[np.ndarray, int]:
     """T_tcp_obj fixed at the grasp: the end of the first segment that touches the object."""
     seg = next(s for s in r.segments if s.operator in ("Pick", "SidePick") and s.holding == "")
     assert seg.object_id == object_id
     T_tcp = arm.T_tcp(r.points[seg.end].q_rad)
-    return np.linalg.inv(T_tcp) @ _T_obj(object_by_id(world, object_id)), seg.end
+    return np.linalg.inv(T_tcp) @ T_of(object_by_id(world, object_id).pose), seg.end
 
 
 def test_transfer_keeps_the_vessel_within_5_deg_during_every_carry() -> None:
@@ -123,10 +91,15 @@ def test_stir_places_the_vessel_on_the_stirrer_and_drops_the_bar_in_it() -> None
     assert abs(T_flask[0, 3] - cx) <= st.size_m[0] / 2 - flask.radius_m + 1e-3
     assert abs(T_flask[1, 3] - cy) <= st.size_m[1] / 2 - flask.radius_m + 1e-3
     assert abs(T_flask[2, 3] - (st.size_m[2] + flask.height_m / 2)) < 2e-3
-    # the bar, released where its MoveHolding ends, hangs over the flask's opening
-    pick_bar = [s for s in r.segments if s.operator == "Pick" and s.object_id == "stirbar_A" and s.holding == ""][0]
-    T_tcp_bar = np.linalg.inv(arm.T_tcp(r.points[pick_bar.end].q_rad)) @ _T_obj(object_by_id(world, "stirbar_A"))
-    carry = [s for s in r.segments if s.operator == "MoveHolding" and s.holding == "stirbar_A"][0]
+    # the bar (untagged: picked up at its registered home), released where its MoveHolding ends,
+    # hangs over the flask's opening
+    bar = load_labware().stir_bar
+    pick_bar = [s for s in r.segments if s.operator == "Pick" and s.object_id == STIR_BAR_ID and s.holding == ""][0]
+    T_home = np.eye(4)
+    T_home[:3, 3] = (*bar.home_m, bar.radius_m)
+    T_tcp_bar = np.linalg.inv(arm.T_tcp(r.points[pick_bar.end].q_rad)) @ T_home
+    assert np.linalg.norm(T_tcp_bar[:2, 3]) < 0.01  # the grasp really closes on the bar at its home
+    carry = [s for s in r.segments if s.operator == "MoveHolding" and s.holding == STIR_BAR_ID][0]
     T_bar = arm.T_tcp(r.points[carry.end].q_rad) @ T_tcp_bar
     assert math.hypot(T_bar[0, 3] - T_flask[0, 3], T_bar[1, 3] - T_flask[1, 3]) <= flask.opening_radius_m
     assert T_bar[2, 3] > T_flask[2, 3] + flask.height_m / 2
@@ -136,9 +109,20 @@ def test_impossible_goal_fails_with_a_diagnostic() -> None:
     world, _, _ = random_scene("move", 5)
     # a wall of boxes filling G12 leaves no room for the placement
     x, y = load_layout().grid.centre("G12")
-    wall = ObjectState(id="box_D", kind="box", primitive="box", size_m=(0.15, 0.18, 0.3), pose=Pose(position_m=(x, y, 0.15)))
-    objs = tuple(o for o in world.objects if load_layout().grid.cell_at(*o.pose.position_m[:2]) != "G12")
-    world = WorldState(objects=objs + (wall,), equipment=world.equipment)
+    wall = ObjectState(
+        id="box_D",
+        kind="box",
+        primitive=Primitive(kind="box", size_m=(0.15, 0.18, 0.3)),
+        pose=Pose(position_m=(x, y, 0.15)),
+        inflate_m=0.0,
+        is_target=False,
+        cell="G12",
+        source="fused",
+        cameras=("cam1",),
+        seen_ns=0,
+    )
+    objs = tuple(o for o in world.objects if o.cell != "G12")
+    world = world_state(objs + (wall,), "three_finger")
     oid = objs[0].id
     cfg = replace(CFG, particles=32, max_steps=10)
     r = plan(

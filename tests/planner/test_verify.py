@@ -6,11 +6,11 @@ import numpy as np
 import torch
 
 from schemas.base import Pose
-from schemas.planner import ObjectState, WorldState
 from services.planner.ik import ik_all
 from services.planner.robot import RobotModel
 from services.planner.scenes import Q_HOME
 from services.planner.verify import Waypoint, first_collision
+from services.planner.world import Body, Scene
 
 torch.set_num_threads(1)
 
@@ -27,8 +27,8 @@ def _path(robot: RobotModel) -> list[np.ndarray]:
     return [(q0 + (q1 - q0) * t).double().numpy() for t in np.linspace(0, 1, 30)]
 
 
-def _box(oid: str, p: np.ndarray) -> ObjectState:
-    return ObjectState(
+def _box(oid: str, p: np.ndarray) -> Body:
+    return Body(
         id=oid,
         kind="box",
         primitive="box",
@@ -41,13 +41,13 @@ def test_fcl_rejects_a_path_through_an_obstacle() -> None:
     robot = RobotModel("three_finger")
     qs = _path(robot)
     mid = robot.kin.flange_pose(torch.tensor(qs[15], dtype=robot.kin.dtype))[:3, 3].double().numpy()
-    blocked = WorldState(objects=(_box("box_A", mid),))
+    blocked = Scene(objects=(_box("box_A", mid),))
     hit = first_collision(robot, blocked, [Waypoint(q, None, {}) for q in qs])
     assert hit is not None and "box_A" in hit
     i = int(hit.split(":")[0].split()[1])
     assert 5 <= i <= 15  # it is first hit on the way to the middle, not at the start
     # the same box 0.5 m behind the arm's base leaves the path free
-    clear = WorldState(objects=(_box("box_A", np.array([-0.3, -0.6, 0.03])),))
+    clear = Scene(objects=(_box("box_A", np.array([-0.3, -0.6, 0.03])),))
     assert first_collision(robot, clear, [Waypoint(q, None, {}) for q in qs]) is None
 
 
@@ -57,7 +57,7 @@ def test_fcl_checks_the_held_object() -> None:
     # a vessel hanging 0.2 m below the TCP sweeps through a box that the robot itself clears
     T_tcp_obj = np.eye(4)
     T_tcp_obj[2, 3] = 0.2
-    vessel = ObjectState(
+    vessel = Body(
         id="beaker_A",
         kind="beaker",
         primitive="cylinder",
@@ -66,7 +66,7 @@ def test_fcl_checks_the_held_object() -> None:
         pose=Pose(position_m=(0.0, 0.0, 0.0)),
     )
     T_mid = robot.kin.tcp_pose(torch.tensor(qs[15], dtype=robot.kin.dtype)).double().numpy() @ T_tcp_obj
-    world = WorldState(objects=(vessel, _box("box_B", T_mid[:3, 3])))
+    world = Scene(objects=(vessel, _box("box_B", T_mid[:3, 3])))
     free = first_collision(robot, world, [Waypoint(q, None, {"beaker_A": _far()}) for q in qs])
     assert free is None
     held = first_collision(robot, world, [Waypoint(q, (vessel, T_tcp_obj), {}) for q in qs])
