@@ -104,3 +104,51 @@ services:
     healthcheck:
       <<: *health
       test: ["CMD", "python", "-m", "services.probe", "perception"]
+
+  planner:
+    <<: *autochem
+    command: ["python", "-m", "services.planner"]
+    environment:
+      <<: *env
+      AUTOCHEM_PLANNER_DEVICE: auto
+    healthcheck:
+      <<: *health
+      test: ["CMD", "python", "-m", "services.probe", "planner"]
+
+  skills:
+    <<: *autochem
+    command: ["python", "-m", "services.skills"]
+    environment:
+      <<: *env
+    depends_on:
+      router:
+        condition: service_healthy
+      sim:
+        condition: service_healthy
+      perception:
+        condition: service_healthy
+      planner:
+        condition: service_healthy
+    healthcheck:
+      <<: *health
+      test: ["CMD", "python", "-m", "services.probe", "skills"]
+
+  executive:
+    <<: *autochem
+    command: ["python", "-m", "services.executive"]
+    environment:
+      <<: *env
+    depends_on:
+      router:
+        condition: service_healthy
+      llm:
+        condition: service_healthy
+      perception:
+        condition: service_healthy
+      planner:
+        condition: service_healthy
+      skills:
+        condition: service_healthy
+    healthcheck:
+      <<: *health
+      test: ["CMD", "python", "-m", "services.probe", "executive"]

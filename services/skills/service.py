@@ -1,0 +1,118 @@
+"""The skills' bus shell: every skill an action (accepted, progress, one done), one at a time.
+
+    python -m services.skills
+
+``stop`` halts the arm, the pump and the hotplate at once and ends the running goal as
+``cancelled``. ``status`` reports the mounted tool, the joints and the running goal.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import Any
+
+from schemas import skills as sk
+from schemas.base import Error
+from services.runtime import ServiceContext, ServiceError
+from services.runtime.action import ActionRunner
+from services.skills import devices
+from services.skills.execution import execute_plan
+from services.skills.lab_bus import LabBus
+from services.skills.ports import SkillError
+from services.skills.toolchange import change_tool
+
+
+def _done(skill: str) -> Callable[[str, Error | None, Any], sk.SkillDone]:
+    def make(goal_id: str, error: Error | None, result: Any) -> sk.SkillDone:
+        return sk.SkillDone(goal_id=goal_id, skill=skill, ok=error is None, error=error,
+                            result=result if isinstance(result, sk.SkillResult) else sk.SkillResult())
+    return make
+
+
+class Skills:
+    """Binds each skill rpc to the core over ``lab``; ``runner`` serialises the goals."""
+
+    def __init__(self, ctx: ServiceContext, lab: LabBus) -> None:
+        self.ctx, self.lab = ctx, lab
+        self.runner = ActionRunner(ctx.bus, sk.DONE, self._make_done)
+        self._skill = ""
+        self._t0 = 0.0
+
+    def _make_done(self, goal_id: str, error: Error | None, result: Any) -> sk.SkillDone:
+        return _done(self._skill)(goal_id, error, result)
+
+    def _start(self, skill: str, fn: Callable[[], sk.SkillResult]) -> sk.Accepted:
+        def run() -> sk.SkillResult:
+            self.lab.stopped.clear()
+            t0 = time.monotonic()
+            try:
+                res = fn()
+            except SkillError as exc:
+                raise ServiceError(exc.error) from None
+            return sk.SkillResult(**{**{f: getattr(res, f) for f in res.__struct_fields__},
+                                     "duration_s": round(time.monotonic() - t0, 3)})
+        if self.runner.running is None:
+            self._skill = skill
+        goal = self.runner.start(run, name=skill)
+        return sk.Accepted(goal_id=goal, skill=skill)
+
+    def change_tool(self, req: sk.ChangeTool) -> sk.Accepted:
+        def run() -> sk.SkillResult:
+            change_tool(self.lab, self.lab, req.tool)
+            return sk.SkillResult(mounted_tool=self.lab.tool_state().mounted)
+        return self._start("change_tool", run)
+
+    def execute(self, req: sk.Execute) -> sk.Accepted:
+        return self._start("execute", lambda: sk.SkillResult(pour=execute_plan(self.lab, self.lab, self.lab,
+                                                                               req.plan, req.pour)))
+
+    def dispense(self, req: sk.Dispense) -> sk.Accepted:
+        return self._start("dispense", lambda: sk.SkillResult(reached=devices.dispense(
+            self.lab, self.lab, self.lab, req.vessel, req.reagent, req.volume_ml)))
+
+    def stir(self, req: sk.StirGoal) -> sk.Accepted:
+        return self._start("stir", lambda: sk.SkillResult(reached=devices.stir(self.lab, self.lab, req.vessel,
+                                                                               req.rpm, req.time_s)))
+
+    def heat(self, req: sk.HeatGoal) -> sk.Accepted:
+        return self._start("heat", lambda: sk.SkillResult(reached=devices.heat(
+            self.lab, self.lab, self.lab, req.vessel, req.temp_c, req.time_s)))
+
+    def clean(self, req: sk.CleanGoal) -> sk.Accepted:
+        def run() -> sk.SkillResult:
+            self.lab.drain(req.vessel)
+            return sk.SkillResult()
+        return self._start("clean", run)
+
+    def stop(self, req: sk.StopRequest) -> sk.StopReply:
+        running = self.runner.running
+        self.lab.stopped.set()
+        for off in (self.lab.stop, self.lab.stop_dispense, lambda: self.lab.hotplate(None, 0.0)):
+            try:
+                off()
+            except SkillError as exc:
+                self.ctx.log.error("stop: %s", exc)
+                raise ServiceError(exc.error) from None
+        return sk.StopReply(stopped_goal=running)
+
+    def status(self, _: sk.SkillStatusRequest) -> sk.SkillStatus:
+        try:
+            return sk.SkillStatus(mounted_tool=self.lab.tool_state().mounted, q_rad=self.lab.joints(),
+                                  running_goal=self.runner.running)
+        except SkillError as exc:
+            raise ServiceError(exc.error) from None
+
+
+def setup(ctx: ServiceContext) -> None:
+    lab = LabBus(ctx.bus)
+    s = Skills(ctx, lab)
+    bus = ctx.bus
+    bus.serve(sk.CHANGE_TOOL, s.change_tool)
+    bus.serve(sk.EXECUTE, s.execute)
+    bus.serve(sk.DISPENSE, s.dispense)
+    bus.serve(sk.STIR, s.stir)
+    bus.serve(sk.HEAT, s.heat)
+    bus.serve(sk.CLEAN, s.clean)
+    bus.serve(sk.STOP, s.stop)
+    bus.serve(sk.STATUS, s.status)
