@@ -22,8 +22,12 @@ OperatorName = Literal[
 ]
 RackAction = Literal["dock", "retreat"]
 
-PREDOCK_M = 0.10
-"""Height (m) of the pre-dock pose's flange above the coupling face of a rack slot."""
+PREDOCK_M = 0.25
+"""Height (m) of the pre-dock pose's flange above the coupling face of a rack slot. 0.25 m puts the
+tip of the longest tool (three_finger, 0.17 m) 8 cm above the parked tools, whose bodies hang below
+their coupling faces: the planner's sphere model leaves a tool's fingers out (they must open around
+a grasped object), so a move that starts beside the rack must start above it (measured: at 0.10 m
+the three-finger's fingers touched the parked suction cup on the way out)."""
 
 STIR_BAR_ID = "stir_bar"
 """The lab's one magnetic stir bar (``models/labware.json`` ``stir_bar``). It carries no tag, so a

@@ -436,9 +436,28 @@ def build_transfer(pb: Problem, goal: TransferGoal) -> None:
     add_place(pb, c, h, 0.0, "return", _table_face())
 
 
+def _equipment_top(world: Scene, cell: str) -> tuple[tuple[float, float], tuple[float, float], float] | None:
+    """(centre, half extents, top z) of the equipment standing in ``cell`` (the scale in G5, the
+    stirrer in G8), or None for a bare cell."""
+    from models import load_layout
+
+    grid = load_layout().grid
+    for e in world.equipment:
+        p = e.pose.position_m
+        if grid.cell_at(p[0], p[1]) == cell:
+            return (p[0], p[1]), (e.size_m[0] / 2, e.size_m[1] / 2), p[2] + e.size_m[2] / 2
+    return None
+
+
 def build_move(pb: Problem, goal: MoveGoal) -> None:
     o = object_by_id(pb.world, goal.object_id)
     add_pick(pb, o.id)
+    on = _equipment_top(pb.world, goal.cell)
+    if on is not None:  # onto the scale or the stirrer: rest on its top face, inside it
+        c, h, top = on
+        r = _footprint(o)
+        add_place(pb, c, (max(h[0] - r, 1e-3), max(h[1] - r, 1e-3)), top, goal.cell, (c, h))
+        return
     c, h = cell_rect(goal.cell, _footprint(o))
     add_place(pb, c, h, 0.0, goal.cell, _table_face())
 

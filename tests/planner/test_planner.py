@@ -147,3 +147,22 @@ def test_unknown_object_and_tool_are_typed_errors() -> None:
         PlanRequest(world=world, goal=MoveGoal(object_id="beaker_Z", cell="G1"), tool="spatula", q_start_rad=Q_HOME), CFG
     )
     assert isinstance(r2, Error) and r2.code == "invalid_request" and r2.field == "tool"
+
+
+def test_move_onto_the_scale_rests_the_object_on_its_top() -> None:
+    world, goal, tool = random_scene("move", 3)
+    oid = goal.object_id  # type: ignore[union-attr]
+    onto = MoveGoal(object_id=oid, cell=load_layout().equipment["scale"].cell)
+    r = plan(PlanRequest(world=world, goal=onto, tool=tool, q_start_rad=Q_HOME, seed=3), CFG)
+    assert isinstance(r, PlanReply), r
+    scene = scene_from_request(world, onto, tool)
+    arm = MjArm(tool)
+    T_tcp_obj, _ = _grasp(r, arm, scene, oid)
+    place = [s for s in r.segments if s.operator == "Place" and s.holding == oid][-1]
+    T_obj = arm.T_tcp(r.points[place.end].q_rad) @ T_tcp_obj
+    sc = load_layout().equipment["scale"]
+    cx, cy = load_layout().grid.centre(sc.cell)
+    o = object_by_id(scene, oid)
+    assert abs(T_obj[0, 3] - cx) <= sc.size_m[0] / 2 and abs(T_obj[1, 3] - cy) <= sc.size_m[1] / 2
+    assert abs(T_obj[2, 3] - (sc.size_m[2] + o.height_m / 2)) < 2e-3  # on the plate, not in it
+    assert T_obj[2, 2] > math.cos(math.radians(5.0))
