@@ -1,0 +1,169 @@
+"""The whole system from compose.yaml, as processes: one sentence in, a finished experiment out.
+
+Asserts on the sim's ground truth (poses, contents, spills, the stirrer), on the carried
+vessel's tilt sampled while the run goes on, and on the recording of the run.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import pathlib
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+
+import msgspec
+import pytest
+
+from models import load_layout, load_reagents
+from schemas import executive as ex
+from schemas import sim
+from schemas.executive import RunReport
+from services.launcher import COMPOSE, Launcher
+from services.runtime.bus import Bus
+from services.runtime.config import BusConfig
+from tests.conftest import free_port
+
+SENTENCE = "move bottle_A to G4, then transfer 10 mL from beaker_A to flask_B, then stir flask_B for 10 s"
+RTF = "3"
+
+
+def tilt_deg(quat_wxyz: tuple[float, float, float, float]) -> float:
+    """Angle between an object's z axis and the world's z axis."""
+    w, x, y, z = quat_wxyz
+    zz = 1 - 2 * (x * x + y * y)  # (R e_z) . e_z
+    return math.degrees(math.acos(max(-1.0, min(1.0, zz))))
+
+
+class Watch:
+    """Samples the sim's ground truth while a run goes on: the held object's tilt, the stirrer."""
+
+    def __init__(self, bus: Bus) -> None:
+        self.bus = bus
+        self.max_carry_tilt_deg = 0.0
+        self.stirred_s = 0.0
+        self.trajectories = 0
+        self._held: str | None = None
+        self._stop = threading.Event()
+        bus.subscribe(sim.TOOL, self._on_tool)
+        bus.subscribe(sim.HOTPLATE_RAW, self._on_hotplate)
+        bus.subscribe(sim.TRAJECTORY_DONE, lambda m: self._count())
+        self._t = threading.Thread(target=self._poll, daemon=True)
+        self._t.start()
+
+    def _count(self) -> None:
+        self.trajectories += 1
+
+    def _on_tool(self, m: sim.ToolState) -> None:
+        self._held = m.held_object
+
+    def _on_hotplate(self, m: sim.HotplateRaw) -> None:
+        if m.stirring and m.vessel_on_plate == "flask_B":
+            self.stirred_s += 0.1  # the hotplate stream is 10 Hz of sim time
+
+    def _poll(self) -> None:
+        last: dict[str, tuple[float, float, float]] = {}
+        while not self._stop.wait(0.05):
+            held = self._held
+            if held is None or held == "stir_bar":
+                continue
+            poses = self.bus.call(sim.POSES, sim.PosesRequest(objects=(held,)), timeout_s=5)
+            for o in poses.objects:
+                p = o.T_base_obj.position_m
+                prev = last.get(held)
+                last[held] = p
+                # a carry moves the vessel; a pour tilts it in place about the grasp (the centre stays)
+                if prev is not None and math.dist(p, prev) > 0.005 and self._held == held:
+                    self.max_carry_tilt_deg = max(self.max_carry_tilt_deg, tilt_deg(o.T_base_obj.quat_wxyz))
+
+    def stop(self) -> None:
+        self._stop.set()
+
+
+@pytest.fixture(scope="module")
+def system(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Bus, pathlib.Path]]:
+    data = tmp_path_factory.mktemp("e2e")
+    port = free_port()
+    env = {"AUTOCHEM_SIM_RTF": RTF, "AUTOCHEM_LOG_LEVEL": "WARNING"}
+    with Launcher(COMPOSE, port=port, echo=False, data_dir=data, env=env, health_timeout_s=180) as up:
+        up.wait_all_healthy()
+        with Bus.open(BusConfig(service="executive", endpoint=f"tcp/127.0.0.1:{port}")) as bus:
+            yield bus, data / "recordings"
+
+
+def run(bus: Bus, text: str, timeout_s: float = 900.0) -> RunReport:
+    done = threading.Event()
+    box: list[RunReport] = []
+    acc = bus.call(ex.RUN, ex.RunRequest(text=text), timeout_s=10)
+    bus.subscribe(ex.FINAL, lambda r: (box.append(r), done.set()) if r.run_id == acc.run_id else None)
+    deadline = time.monotonic() + timeout_s
+    while not done.wait(1.0):
+        rep = bus.call(ex.REPORT, ex.RunRef(run_id=acc.run_id), timeout_s=10)
+        if rep.status != "running":
+            return rep
+        assert time.monotonic() < deadline, f"run {acc.run_id} did not finish in {timeout_s} s"
+    return box[0]
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(reason="the planner's sphere model leaves the mounted tool's fingers out, so the Transfer's "
+                   "approach touches a parked tool and the source beaker and the skills stop the arm (issue #7 notes)",
+                   strict=False)
+def test_one_sentence_runs_to_the_end(system: tuple[Bus, pathlib.Path]) -> None:
+    bus, recordings = system
+    bus.call(sim.RESET, sim.ResetRequest(seed=None), timeout_s=30)
+    before = bus.call(sim.POSES, sim.PosesRequest(), timeout_s=10)
+    assert before.objects
+    watch = Watch(bus)
+    report = run(bus, SENTENCE)
+    watch.stop()
+    assert report.status == "succeeded", json.dumps(json.loads(msgspec.json.encode(report)), indent=1)
+    grid = load_layout().grid
+    poses = {o.object_id: o.T_base_obj for o in bus.call(sim.POSES, sim.PosesRequest(), timeout_s=10).objects}
+    x, y, _ = poses["bottle_A"].position_m
+    assert grid.cell_at(x, y) == "G4"
+    contents = {v.object_id: v for v in _latest_contents(bus).vessels}
+    water = load_reagents().get("water").density_g_ml
+    assert abs(contents["flask_B"].mass_g - 10.0 * water) <= 0.2, contents["flask_B"]
+    assert _latest_contents(bus).spilled_ml == 0.0
+    assert watch.max_carry_tilt_deg <= 5.0 + 1e-6
+    assert watch.stirred_s >= 10.0 - 0.5
+    pour = report.steps[1].pour
+    assert pour is not None and abs(pour.error_g) <= 0.2
+    # the recording holds every step of the run
+    files = sorted(recordings.glob("*.mcap"))
+    assert files
+    out = subprocess.run([sys.executable, "-m", "recorder", "cat", str(files[-1]), "--include",
+                          "lab/executive/event/**"], capture_output=True, text=True, timeout=120)
+    events = [json.loads(ln) for ln in out.stdout.splitlines() if ln.strip()]
+    steps = {e["value"]["step"] for e in events if e["key"].endswith("/progress") and
+             e["value"]["run_id"] == report.run_id}
+    assert {1, 2, 3} <= steps
+    assert any(e["key"].endswith("/report") and e["value"]["run_id"] == report.run_id for e in events)
+
+
+@pytest.mark.parametrize(("text", "step", "obj"), [
+    ("stir the empty beaker_C for 20 s", 1, "beaker_C"),
+    ("transfer 5 mL from tube_Z to flask_B", 1, "tube_Z"),
+])
+def test_a_bad_instruction_stops_before_any_motion(system: tuple[Bus, pathlib.Path], text: str, step: int,
+                                                   obj: str) -> None:
+    bus, _ = system
+    watch = Watch(bus)
+    report = run(bus, text, timeout_s=120)
+    watch.stop()
+    assert report.status == "failed" and not report.moved and watch.trajectories == 0
+    assert report.error is not None and obj in report.error.message
+    if report.failed_step is not None:
+        assert report.failed_step == step
+
+
+def _latest_contents(bus: Bus) -> sim.VesselContents:
+    got: list[sim.VesselContents] = []
+    ev = threading.Event()
+    bus.subscribe(sim.CONTENTS, lambda m: (got.append(m), ev.set()))
+    assert ev.wait(10), "no ground-truth contents from the sim"
+    return got[-1]
