@@ -98,7 +98,13 @@ def run(bus: Bus, text: str, timeout_s: float = 900.0) -> RunReport:
     done = threading.Event()
     box: list[RunReport] = []
     acc = bus.call(ex.RUN, ex.RunRequest(text=text), timeout_s=10)
-    bus.subscribe(ex.FINAL, lambda r: (box.append(r), done.set()) if r.run_id == acc.run_id else None)
+
+    def on_final(r: RunReport) -> None:
+        if r.run_id == acc.run_id:
+            box.append(r)
+            done.set()
+
+    bus.subscribe(ex.FINAL, on_final)
     deadline = time.monotonic() + timeout_s
     while not done.wait(1.0):
         rep = bus.call(ex.REPORT, ex.RunRef(run_id=acc.run_id), timeout_s=10)
@@ -164,6 +170,11 @@ def test_a_bad_instruction_stops_before_any_motion(system: tuple[Bus, pathlib.Pa
 def _latest_contents(bus: Bus) -> sim.VesselContents:
     got: list[sim.VesselContents] = []
     ev = threading.Event()
-    bus.subscribe(sim.CONTENTS, lambda m: (got.append(m), ev.set()))
+
+    def on_contents(m: sim.VesselContents) -> None:
+        got.append(m)
+        ev.set()
+
+    bus.subscribe(sim.CONTENTS, on_contents)
     assert ev.wait(10), "no ground-truth contents from the sim"
     return got[-1]
