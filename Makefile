@@ -24,11 +24,12 @@ lint: setup
 	$(PY) -m ruff check schemas services recorder models bench tests
 	$(PY) -m mypy schemas services recorder models bench
 
+# the venv's bin on PATH: the tests run the zenoh command-line tool as a user would
 test: setup lint
-	MUJOCO_GL=egl $(PY) -m pytest -q
+	PATH="$(abspath $(VENV))/bin:$$PATH" MUJOCO_GL=egl $(PY) -m pytest -q
 
 test-all: setup
-	MUJOCO_GL=egl $(PY) -m pytest -q -m ""
+	PATH="$(abspath $(VENV))/bin:$$PATH" MUJOCO_GL=egl $(PY) -m pytest -q -m ""
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache

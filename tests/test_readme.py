@@ -7,6 +7,7 @@ import os
 import pathlib
 import re
 import shlex
+import shutil
 import subprocess
 import sys
 import time
@@ -17,6 +18,8 @@ from services.launcher import COMPOSE, Launcher
 from tests.conftest import free_port
 
 README = pathlib.Path(__file__).resolve().parent.parent / "README.md"
+# the command-line tool is installed beside this interpreter (the venv's bin), on PATH or not
+ZENOH = shutil.which("zenoh") or shutil.which("zenoh", path=str(pathlib.Path(sys.executable).parent)) or "zenoh"
 
 
 def readme_lines(prefix: str) -> list[str]:
@@ -41,6 +44,7 @@ def test_readme_zenoh_cli_lines_work(tmp_path: pathlib.Path) -> None:
         out: list[str] = []
         for ln in lines:
             argv = shlex.split(ln)
+            argv[0] = ZENOH
             if "subscribe" in argv:
                 p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
                 time.sleep(3.0)  # the heartbeat beats at 1 Hz
@@ -59,8 +63,9 @@ def test_readme_zenoh_cli_lines_work(tmp_path: pathlib.Path) -> None:
         ps = subprocess.run([sys.executable, "-m", "services", "--port", str(port), "ps"], capture_output=True,
                             text=True, timeout=30)
         assert ps.stdout.split() == ["heartbeat"]
-        bad = subprocess.run(lines[0].replace('{"text": "hi ", "repeat": 3}', '{"text": 5}').split(" -v ")[0].split()
-                             + ["-v", '{"text": 5}', "--decoder", "json"], capture_output=True, text=True, timeout=30)
+        bad_argv = lines[0].split(" -v ")[0].split() + ["-v", '{"text": 5}', "--decoder", "json"]
+        bad_argv[0] = ZENOH
+        bad = subprocess.run(bad_argv, capture_output=True, text=True, timeout=30)
         assert '"code":"validation"' in bad.stderr and '"field":"text"' in bad.stderr
 
 

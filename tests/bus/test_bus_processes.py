@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import json
+import pathlib
 import shutil
 import subprocess
+import sys
 import threading
 import time
 from collections.abc import Iterator
@@ -118,7 +120,7 @@ def test_bad_command_is_reported_on_the_error_event(client: Bus) -> None:
     assert [s.text for s in said] == ["fine"]
 
 
-ZENOH = shutil.which("zenoh")
+ZENOH = shutil.which("zenoh") or shutil.which("zenoh", path=str(pathlib.Path(sys.executable).parent))
 
 
 @pytest.mark.skipif(ZENOH is None, reason="zenoh-cli is a dev dependency: pip install -e '.[dev]'")
