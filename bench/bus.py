@@ -33,7 +33,7 @@ from schemas.base import EchoRequest  # noqa: E402
 from schemas.keys import HEARTBEAT_ECHO  # noqa: E402
 from services.runtime.bus import Bus, RpcError  # noqa: E402
 from services.runtime.config import BusConfig, zenoh_config  # noqa: E402
-from services.runtime.local import free_port, spawn_service, start_router, stop_process  # noqa: E402
+from services.runtime.local import free_port, spawn_service, start_router, stop_process, wait_alive  # noqa: E402
 
 BENCH_KEY = "lab/bench/state/blob"
 
@@ -126,10 +126,7 @@ def main(argv: list[str] | None = None) -> int:
         server = spawn_service("services.heartbeat", router, env={"AUTOCHEM_HEARTBEAT_HZ": "1"})
         try:
             with Bus.open(BusConfig(service="executive", endpoint=router.endpoint)) as bus:
-                deadline = time.monotonic() + 20
-                while "heartbeat" not in bus.alive_services(0.5):
-                    if time.monotonic() > deadline:
-                        raise RuntimeError("the echo server did not come up")
+                wait_alive(bus, "heartbeat", server, timeout_s=20)
                 bus.call(HEARTBEAT_ECHO, EchoRequest(text="warm-up"), timeout_s=5)
                 rpc = bench_rpc(bus, args.rpc_calls)
             pubs = [bench_publish(router.endpoint, sz, n, seed) for sz, n in zip(sizes, counts, strict=True)]

@@ -33,7 +33,7 @@ import numpy as np  # noqa: E402
 from schemas.sim import CAM1, CAM2, CLOCK, JointTrajectory  # noqa: E402
 from services.runtime.bus import Bus  # noqa: E402
 from services.runtime.config import BusConfig  # noqa: E402
-from services.runtime.local import spawn_service, start_router, stop_process  # noqa: E402
+from services.runtime.local import spawn_service, start_router, stop_process, wait_alive  # noqa: E402
 from services.sim.lab import TIMESTEP_S, Lab  # noqa: E402
 
 
@@ -100,10 +100,7 @@ def run_service(seed: int, camera_hz: float, wall_s: float) -> dict[str, float]:
             bus.subscribe(CLOCK, on_clock)
             bus.subscribe(CAM1, on_frame)
             bus.subscribe(CAM2, on_frame)
-            deadline = time.monotonic() + 120
-            while "sim" not in bus.alive_services(timeout_s=0.5):
-                if svc.poll() is not None or time.monotonic() > deadline:
-                    raise RuntimeError(f"the sim service did not come up (exit code {svc.poll()})")
+            wait_alive(bus, "sim", svc, timeout_s=120)
             time.sleep(1.0)  # past the start-up transient
             with lock:
                 start = len(clocks)

@@ -12,6 +12,10 @@ import sys
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from services.runtime.bus import Bus
 
 
 def free_port() -> int:
@@ -83,3 +87,16 @@ def stop_process(proc: subprocess.Popen[bytes], timeout_s: float = 10.0) -> int:
             proc.wait()
             return -9
     return proc.returncode
+
+
+def wait_alive(bus: Bus, name: str, proc: subprocess.Popen[bytes] | None = None, timeout_s: float = 60.0) -> None:
+    """Block until service ``name`` declares its liveliness token. Raises RuntimeError when ``proc``
+    (the service's process, if given) exits first, with its output, or when ``timeout_s`` passes."""
+    deadline = time.monotonic() + timeout_s
+    while name not in bus.alive_services(timeout_s=0.5):
+        if proc is not None and proc.poll() is not None:
+            out = proc.stdout.read().decode("utf-8", "replace") if proc.stdout else ""
+            raise RuntimeError(f"{name} exited with code {proc.returncode} before it was alive:\n{out}")
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"{name} never declared its liveliness token within {timeout_s:g} s")
+        time.sleep(0.1)

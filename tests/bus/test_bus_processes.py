@@ -17,6 +17,7 @@ from schemas.base import EchoReply, EchoRequest, Error, Ping
 from schemas.keys import HEARTBEAT, HEARTBEAT_CMD, HEARTBEAT_ECHO, HEARTBEAT_SAID, error_route, ping_route
 from services.runtime.bus import Bus, RpcError
 from services.runtime.config import BusConfig
+from services.runtime.local import wait_alive
 from tests.conftest import Router, spawn, stop
 
 
@@ -30,10 +31,7 @@ def heartbeat(router: Router) -> Iterator[subprocess.Popen[bytes]]:
 @pytest.fixture
 def client(router: Router, heartbeat: subprocess.Popen[bytes]) -> Iterator[Bus]:
     with Bus.open(BusConfig(service="executive", endpoint=router.endpoint)) as bus:
-        deadline = time.monotonic() + 15
-        while "heartbeat" not in bus.alive_services(timeout_s=0.5):
-            assert time.monotonic() < deadline, "heartbeat never declared its liveliness token"
-            time.sleep(0.1)
+        wait_alive(bus, "heartbeat", heartbeat, timeout_s=15)
         yield bus
 
 

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import subprocess
-import time
 from collections.abc import Iterator
 
 import pytest
@@ -34,18 +33,14 @@ INV = (InventoryItem(id="beaker_A", kind="beaker", volume_ml=50.0), InventoryIte
 
 @pytest.fixture(scope="module")
 def client() -> Iterator[Bus]:
-    from services.runtime.local import start_router
+    from services.runtime.local import start_router, wait_alive
 
     router: Router = start_router()
     # the parser backend keeps the start-up fast; the minilm default is covered in test_llm_backends.py
     svc = spawn("services.llm", router, AUTOCHEM_LLM_BACKEND="parser")
     try:
         with Bus.open(BusConfig(service="executive", endpoint=router.endpoint)) as bus:
-            deadline = time.monotonic() + 30
-            while "llm" not in bus.alive_services(timeout_s=0.5):
-                assert svc.poll() is None, svc.stdout.read().decode() if svc.stdout else "llm exited"
-                assert time.monotonic() < deadline, "llm never declared its liveliness token"
-                time.sleep(0.1)
+            wait_alive(bus, "llm", svc, timeout_s=30)
             yield bus
     finally:
         assert stop(svc) == 0, "llm did not exit cleanly on SIGTERM"

@@ -7,7 +7,6 @@ from __future__ import annotations
 import json
 import math
 import subprocess
-import time
 from collections.abc import Iterator
 
 import msgspec
@@ -23,7 +22,7 @@ from services.planner.service import PlannerConfig
 from services.runtime import ConfigError
 from services.runtime.bus import Bus, RpcError
 from services.runtime.config import BusConfig
-from services.runtime.local import start_router
+from services.runtime.local import start_router, wait_alive
 from tests.conftest import Router, spawn, stop
 from tests.planner.mj import MjArm, T_of
 
@@ -36,11 +35,7 @@ def served() -> Iterator[tuple[Bus, subprocess.Popen[bytes]]]:
     svc = spawn("services.planner", router, **ENV)
     try:
         with Bus.open(BusConfig(service="executive", endpoint=router.endpoint)) as bus:
-            deadline = time.monotonic() + 60
-            while "planner" not in bus.alive_services(timeout_s=0.5):
-                assert svc.poll() is None, svc.stdout.read().decode() if svc.stdout else "planner exited"
-                assert time.monotonic() < deadline, "planner never declared its liveliness token"
-                time.sleep(0.1)
+            wait_alive(bus, "planner", svc, timeout_s=60)
             yield bus, svc
     finally:
         assert stop(svc) == 0, "planner did not exit cleanly on SIGTERM"

@@ -41,6 +41,7 @@ from schemas.sim import (
     StopArm,
     TrajectoryResult,
 )
+from services.runtime import local
 from services.runtime.action import ActionClient
 from services.runtime.bus import Bus, RpcError
 from services.runtime.config import BusConfig
@@ -49,11 +50,7 @@ from tests.conftest import Router, spawn, stop
 
 
 def wait_alive(bus: Bus, svc: subprocess.Popen[bytes], name: str = "sim", timeout_s: float = 60) -> None:
-    deadline = time.monotonic() + timeout_s
-    while name not in bus.alive_services(timeout_s=0.5):
-        assert svc.poll() is None, svc.stdout.read().decode() if svc.stdout else "sim exited"
-        assert time.monotonic() < deadline, "sim never declared its liveliness token"
-        time.sleep(0.1)
+    local.wait_alive(bus, name, svc, timeout_s)
 
 
 @pytest.fixture(scope="module")
