@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 import random
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal
 
@@ -288,9 +289,9 @@ def realise(steps: list[Step], rng: random.Random, split: Split) -> str:
     return text[0].upper() + text[1:]
 
 
-def xdl_pairs(seed: int, n: int, split: Split) -> list[XdlPair]:
-    """``n`` samples of ``split``, deterministic in ``seed`` (splits use disjoint seed streams)."""
-    rng = random.Random(f"xdl/{split}/{seed}")
+def draw_pairs(rng: random.Random, n: int, phrase: Callable[[list[Step], random.Random], str],
+               split: Split) -> list[XdlPair]:
+    """``n`` feasible protocols drawn from ``rng``, each worded by ``phrase`` and recorded as ``split``."""
     out: list[XdlPair] = []
     while len(out) < n:
         steps = _steps(rng)
@@ -300,8 +301,13 @@ def xdl_pairs(seed: int, n: int, split: Split) -> list[XdlPair]:
             continue
         if not _VALIDATOR.validate_steps(steps, inv).ok:
             continue
-        out.append(XdlPair(realise(steps, rng, split), inv, tuple(steps), split))
+        out.append(XdlPair(phrase(steps, rng), inv, tuple(steps), split))
     return out
+
+
+def xdl_pairs(seed: int, n: int, split: Split) -> list[XdlPair]:
+    """``n`` samples of ``split``, deterministic in ``seed`` (splits use disjoint seed streams)."""
+    return draw_pairs(random.Random(f"xdl/{split}/{seed}"), n, lambda steps, rng: realise(steps, rng, split), split)
 
 
 @dataclass(frozen=True)

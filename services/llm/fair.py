@@ -16,7 +16,7 @@ from __future__ import annotations
 import random
 
 from schemas.llm import Add, CleanVessel, HeatChill, Move, Step, Stir, Transfer
-from services.llm.datasets import _VALIDATOR, XdlPair, _Redraw, _steps, feasible_inventory
+from services.llm.datasets import XdlPair, draw_pairs
 from services.llm.units import format_number
 
 # operator -> (imperative, gerund); written for this split only
@@ -153,15 +153,4 @@ def fair_realise(steps: list[Step], rng: random.Random) -> str:
 
 def fair_pairs(seed: int, n: int) -> list[XdlPair]:
     """``n`` samples, deterministic in ``seed`` (its own seed stream). ``split`` is recorded as ``heldout``."""
-    rng = random.Random(f"xdl/fair/{seed}")
-    out: list[XdlPair] = []
-    while len(out) < n:
-        steps = _steps(rng)
-        try:
-            inv = feasible_inventory(steps, rng)
-        except _Redraw:
-            continue
-        if not _VALIDATOR.validate_steps(steps, inv).ok:
-            continue
-        out.append(XdlPair(fair_realise(steps, rng), inv, tuple(steps), "heldout"))
-    return out
+    return draw_pairs(random.Random(f"xdl/fair/{seed}"), n, fair_realise, "heldout")
