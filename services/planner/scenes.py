@@ -110,3 +110,19 @@ def random_scene(task: str, seed: int, n_distractors: int = 3) -> tuple[WorldSta
         if free:
             put(oid, free.pop(), False)
     return world_state(tuple(objs), TASK_TOOLS[task]), goal, TASK_TOOLS[task]
+
+
+def walled_cell(seed: int, cell: str, mounted_tool: str = "three_finger") -> tuple[WorldState, str]:
+    """An impossible Move: the ``seed`` Move scene with a 0.3 m box filling ``cell`` (and nothing
+    else in it), and the id of an object to move there. For the planner's failure diagnostics."""
+    from models import load_layout
+    from schemas.base import Pose
+    from schemas.perception import Primitive
+
+    world, _, _ = random_scene("move", seed)
+    x, y = load_layout().grid.centre(cell)
+    wall = ObjectState(id="box_D", kind="box", primitive=Primitive(kind="box", size_m=(0.15, 0.18, 0.3)),
+                       pose=Pose(position_m=(x, y, 0.15)), inflate_m=0.0, is_target=False, cell=cell,
+                       source="fused", cameras=("cam1",), seen_ns=0)
+    objs = tuple(o for o in world.objects if o.cell != cell)
+    return world_state((*objs, wall), mounted_tool), objs[0].id

@@ -10,12 +10,11 @@ import pytest
 import torch
 
 from models import load_labware, load_layout
-from schemas.base import Error, Pose
-from schemas.perception import ObjectState, Primitive
+from schemas.base import Error
 from schemas.planner import STIR_BAR_ID, MoveGoal, PlanReply, PlanRequest
 from services.planner.optimizer import OptimizerCfg
 from services.planner.planner import plan
-from services.planner.scenes import Q_HOME, random_scene, world_state
+from services.planner.scenes import Q_HOME, random_scene, walled_cell
 from services.planner.world import Scene, object_by_id, scene_from_request
 from tests.planner.mj import MjArm, T_of
 
@@ -106,24 +105,8 @@ def test_stir_places_the_vessel_on_the_stirrer_and_drops_the_bar_in_it() -> None
 
 
 def test_impossible_goal_fails_with_a_diagnostic() -> None:
-    world, _, _ = random_scene("move", 5)
     # a wall of boxes filling G12 leaves no room for the placement
-    x, y = load_layout().grid.centre("G12")
-    wall = ObjectState(
-        id="box_D",
-        kind="box",
-        primitive=Primitive(kind="box", size_m=(0.15, 0.18, 0.3)),
-        pose=Pose(position_m=(x, y, 0.15)),
-        inflate_m=0.0,
-        is_target=False,
-        cell="G12",
-        source="fused",
-        cameras=("cam1",),
-        seen_ns=0,
-    )
-    objs = tuple(o for o in world.objects if o.cell != "G12")
-    world = world_state(objs + (wall,), "three_finger")
-    oid = objs[0].id
+    world, oid = walled_cell(5, "G12")
     cfg = replace(CFG, particles=32, max_steps=10)
     r = plan(
         PlanRequest(world=world, goal=MoveGoal(object_id=oid, cell="G12"), tool="three_finger", q_start_rad=Q_HOME, seed=0),

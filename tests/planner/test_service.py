@@ -13,11 +13,10 @@ import msgspec
 import numpy as np
 import pytest
 
-from schemas.base import Ping, Pose
+from schemas.base import Ping
 from schemas.keys import ping_route
-from schemas.perception import ObjectState, Primitive
 from schemas.planner import PLAN, MoveGoal, PlanRequest, TransferGoal
-from services.planner.scenes import Q_HOME, random_scene, world_state
+from services.planner.scenes import Q_HOME, random_scene, walled_cell
 from services.planner.service import PlannerConfig
 from services.runtime import ConfigError
 from services.runtime.bus import Bus, RpcError
@@ -67,26 +66,10 @@ def test_transfer_round_trip_keeps_the_carry_within_5_deg(served: tuple[Bus, sub
 
 def test_an_infeasible_goal_is_planning_failed_naming_the_constraint(served: tuple[Bus, subprocess.Popen[bytes]]) -> None:
     bus, _ = served
-    world, _, _ = random_scene("move", 5)
-    from models import load_layout
-
-    x, y = load_layout().grid.centre("G12")
-    wall = ObjectState(
-        id="box_D",
-        kind="box",
-        primitive=Primitive(kind="box", size_m=(0.15, 0.18, 0.3)),
-        pose=Pose(position_m=(x, y, 0.15)),
-        inflate_m=0.0,
-        is_target=False,
-        cell="G12",
-        source="fused",
-        cameras=("cam1",),
-        seen_ns=0,
-    )
-    objs = tuple(o for o in world.objects if o.cell != "G12")
+    world, oid = walled_cell(5, "G12")
     req = PlanRequest(
-        world=world_state((*objs, wall), "three_finger"),
-        goal=MoveGoal(object_id=objs[0].id, cell="G12"),
+        world=world,
+        goal=MoveGoal(object_id=oid, cell="G12"),
         tool="three_finger",
         q_start_rad=Q_HOME,
         particles=32,
