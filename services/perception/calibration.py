@@ -33,6 +33,7 @@ import msgspec
 import numpy as np
 
 from schemas.base import Pose
+from schemas.calibration import CalibrationFile
 from services.perception.geometry import F64, R_to_quat, look_at_R_cv, pose_to_T
 
 
@@ -80,56 +81,37 @@ class Calibration(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fiel
         return self.cameras[name]
 
 
-class MatrixCameraCalibration(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
-    """One camera in the matrix form that ``services/sim`` writes today: K (3x3) and
-    T_base_cam (4x4) as nested lists, dist as a flat list, OpenCV camera axes."""
-
-    name: str
-    width_px: int
-    height_px: int
-    K: list[list[float]]
-    dist: list[float]
-    T_base_cam: list[list[float]]
-    rate_hz: float
-
-
-class MatrixCalibrationFile(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
-    """The sim's calibration file: ``{"doc": ..., "cameras": [MatrixCameraCalibration, ...]}``."""
-
-    doc: str
-    cameras: list[MatrixCameraCalibration]
-
-    def to_calibration(self) -> Calibration:
-        """The same cameras as a ``Calibration``. Raises ValueError for a non-pinhole K or a
-        T_base_cam that is not a rigid transform."""
-        cams: dict[str, CameraCalibration] = {}
-        for c in self.cameras:
-            K = np.asarray(c.K, dtype=np.float64)
-            T = np.asarray(c.T_base_cam, dtype=np.float64)
-            if K.shape != (3, 3) or abs(K[0, 1]) > 1e-9 or not np.allclose(K[2], (0, 0, 1)):
-                raise ValueError(f"camera {c.name!r}: K must be a 3x3 pinhole matrix without skew")
-            R = T[:3, :3]
-            if T.shape != (4, 4) or not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
-                raise ValueError(f"camera {c.name!r}: T_base_cam is not a rigid 4x4 transform")
-            intr = CameraIntrinsics(
-                fx=float(K[0, 0]),
-                fy=float(K[1, 1]),
-                cx=float(K[0, 2]),
-                cy=float(K[1, 2]),
-                width_px=c.width_px,
-                height_px=c.height_px,
-                dist_coeffs=() if not any(c.dist) else tuple(float(x) for x in c.dist),
-            )
-            cams[c.name] = CameraCalibration(intrinsics=intr, T_base_cam=_pose(R, T[:3, 3]))
-        return Calibration(cameras=cams)
+def from_matrix_file(f: CalibrationFile) -> Calibration:
+    """The sim's matrix-form calibration file (``schemas.calibration``) as a ``Calibration``. Raises
+    ValueError for a non-pinhole K or a T_base_cam that is not a rigid transform."""
+    cams: dict[str, CameraCalibration] = {}
+    for c in f.cameras:
+        K = np.asarray(c.K, dtype=np.float64)
+        T = np.asarray(c.T_base_cam, dtype=np.float64)
+        if K.shape != (3, 3) or abs(K[0, 1]) > 1e-9 or not np.allclose(K[2], (0, 0, 1)):
+            raise ValueError(f"camera {c.name!r}: K must be a 3x3 pinhole matrix without skew")
+        R = T[:3, :3]
+        if T.shape != (4, 4) or not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
+            raise ValueError(f"camera {c.name!r}: T_base_cam is not a rigid 4x4 transform")
+        intr = CameraIntrinsics(
+            fx=float(K[0, 0]),
+            fy=float(K[1, 1]),
+            cx=float(K[0, 2]),
+            cy=float(K[1, 2]),
+            width_px=c.width_px,
+            height_px=c.height_px,
+            dist_coeffs=() if not any(c.dist) else tuple(float(x) for x in c.dist),
+        )
+        cams[c.name] = CameraCalibration(intrinsics=intr, T_base_cam=_pose(R, T[:3, 3]))
+    return Calibration(cameras=cams)
 
 
 def load_calibration(path: str | pathlib.Path) -> Calibration:
     """Read and validate a calibration file, in this module's form or the sim's matrix form
-    (``MatrixCalibrationFile``). Raises msgspec.ValidationError naming the bad field."""
+    (``schemas.calibration.CalibrationFile``). Raises msgspec.ValidationError naming the bad field."""
     raw = pathlib.Path(path).read_bytes()
     if b'"doc"' in raw and b'"K"' in raw:
-        return msgspec.json.decode(raw, type=MatrixCalibrationFile).to_calibration()
+        return from_matrix_file(msgspec.json.decode(raw, type=CalibrationFile))
     return msgspec.json.decode(raw, type=Calibration)
 
 
@@ -208,7 +190,7 @@ def layout_calibration() -> Calibration:
 
 __all__ = [
     "CameraIntrinsics",
-    "MatrixCalibrationFile",
+    "from_matrix_file",
     "CameraCalibration",
     "Calibration",
     "load_calibration",

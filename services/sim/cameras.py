@@ -25,6 +25,7 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
 from models import load_labware  # noqa: E402
+from schemas.calibration import CalibrationFile, MatrixCameraCalibration  # noqa: E402
 from services.sim.scene import TAG_PLATE_HALF_THICK_M  # noqa: E402
 
 CV_FROM_MJ = np.diag([1.0, -1.0, -1.0])
@@ -178,23 +179,6 @@ class CameraRig:
         self._renderer.close()
 
 
-class CameraCalibration(msgspec.Struct, frozen=True, kw_only=True):
-    """One camera's calibration as written to the calibration file."""
-
-    name: str
-    width_px: int
-    height_px: int
-    K: list[list[float]]
-    dist: list[float]
-    T_base_cam: list[list[float]]
-    rate_hz: float
-
-
-class CalibrationFile(msgspec.Struct, frozen=True, kw_only=True):
-    doc: str
-    cameras: list[CameraCalibration]
-
-
 def calibration(
     m: mujoco.MjModel, d: mujoco.MjData, cams: tuple[str, ...], intr: Intrinsics, rate_hz: float
 ) -> CalibrationFile:
@@ -205,7 +189,7 @@ def calibration(
         "frame (x forward, y left, z up, origin at the arm base on the table top), metres."
     )
     out = [
-        CameraCalibration(
+        MatrixCameraCalibration(
             name=c,
             width_px=intr.width_px,
             height_px=intr.height_px,

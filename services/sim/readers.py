@@ -9,6 +9,7 @@ import mujoco
 import numpy as np
 
 from schemas.base import Header
+from schemas.calibration import CalibrationFile
 from schemas.sim import (
     FrameHeader,
     GroundTruthPoses,
@@ -138,7 +139,7 @@ class ReadersMixin(LabBase):
         h, w, _ = img.shape
         return FrameHeader(header=self._header(), camera=cam, width_px=w, height_px=h), img.tobytes()
 
-    def calibration(self) -> cameras.CalibrationFile:
+    def calibration(self) -> CalibrationFile:
         return cameras.calibration(self.m, self.d, self.scene.cameras, self.intrinsics, self.camera_rate_hz)
 
     def write_calibration(self, path: pathlib.Path) -> None:

@@ -9,8 +9,9 @@ import pytest
 
 from models import HERE, load_labware, load_tools
 from schemas.base import Message
+from schemas.calibration import CalibrationFile
 from schemas.sim import ROUTES, JointTrajectory, WristVelocity
-from services.sim.cameras import CalibrationFile, detect_tags
+from services.sim.cameras import detect_tags
 from services.sim.lab import TIMESTEP_S, Lab, SimError
 
 

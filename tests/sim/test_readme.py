@@ -11,7 +11,7 @@ import msgspec
 import numpy as np
 
 from models import HERE
-from services.sim.cameras import CalibrationFile
+from schemas.calibration import CalibrationFile
 
 ROOT = HERE.parent
 README = ROOT / "services" / "sim" / "README.md"
