@@ -19,13 +19,14 @@ from services.runtime.log import current_request_id, request_context
 
 log = logging.getLogger("autochem.action")
 
-DoneFactory = Callable[[str, Error | None, Any], Message]
+DoneFactory = Callable[[str, str, Error | None, Any], Message]
 
 
 class ActionRunner:
     """Runs goals one at a time and publishes their done events.
 
-    ``make_done(goal_id, error, result)`` builds the done message; ``result`` is what the goal's
+    ``make_done(goal_id, name, error, result)`` builds the done message (``name`` as given to
+    ``start``); ``result`` is what the goal's
     function returned (None on error).
     """
 
@@ -63,7 +64,7 @@ class ActionRunner:
             finally:
                 with self._lock:
                     self.running = None
-            self._done.put(self._make_done(goal_id, error, result), request_id=goal_id)
+            self._done.put(self._make_done(goal_id, name, error, result), request_id=goal_id)
 
 
 class ActionClient:

@@ -23,11 +23,9 @@ from services.skills.ports import SkillError
 from services.skills.toolchange import change_tool
 
 
-def _done(skill: str) -> Callable[[str, Error | None, Any], sk.SkillDone]:
-    def make(goal_id: str, error: Error | None, result: Any) -> sk.SkillDone:
-        return sk.SkillDone(goal_id=goal_id, skill=skill, ok=error is None, error=error,
-                            result=result if isinstance(result, sk.SkillResult) else sk.SkillResult())
-    return make
+def _done(goal_id: str, skill: str, error: Error | None, result: Any) -> sk.SkillDone:
+    return sk.SkillDone(goal_id=goal_id, skill=skill, ok=error is None, error=error,
+                        result=result if isinstance(result, sk.SkillResult) else sk.SkillResult())
 
 
 class Skills:
@@ -35,12 +33,7 @@ class Skills:
 
     def __init__(self, ctx: ServiceContext, lab: LabBus) -> None:
         self.ctx, self.lab = ctx, lab
-        self.runner = ActionRunner(ctx.bus, sk.DONE, self._make_done)
-        self._skill = ""
-        self._t0 = 0.0
-
-    def _make_done(self, goal_id: str, error: Error | None, result: Any) -> sk.SkillDone:
-        return _done(self._skill)(goal_id, error, result)
+        self.runner = ActionRunner(ctx.bus, sk.DONE, _done)
 
     def _start(self, skill: str, fn: Callable[[], sk.SkillResult]) -> sk.Accepted:
         def run() -> sk.SkillResult:
@@ -52,8 +45,6 @@ class Skills:
                 raise ServiceError(exc.error) from None
             return sk.SkillResult(**{**{f: getattr(res, f) for f in res.__struct_fields__},
                                      "duration_s": round(time.monotonic() - t0, 3)})
-        if self.runner.running is None:
-            self._skill = skill
         goal = self.runner.start(run, name=skill)
         return sk.Accepted(goal_id=goal, skill=skill)
 

@@ -17,8 +17,8 @@ from services.runtime.bus import Bus, RpcError, ServiceError
 from services.runtime.config import BusConfig, zenoh_config
 
 
-def done(goal_id: str, error: Error | None, result: Any) -> SkillDone:
-    return SkillDone(goal_id=goal_id, skill="stir", ok=error is None, error=error,
+def done(goal_id: str, skill: str, error: Error | None, result: Any) -> SkillDone:
+    return SkillDone(goal_id=goal_id, skill=skill, ok=error is None, error=error,
                      result=SkillResult(reached=result) if result is not None else SkillResult())
 
 
