@@ -96,6 +96,14 @@ class Heartbeat(Message, frozen=True, kw_only=True):
     wall_time_ns: int
 
 
+class Accepted(Message, frozen=True, kw_only=True):
+    """Reply of every action rpc (the skills', the sim's trajectory and dispense): the goal runs;
+    watch that service's done event for ``goal_id``. ``skill`` names the action."""
+
+    goal_id: str
+    skill: str
+
+
 class Ping(Message, frozen=True, kw_only=True):
     """Request of every service's built-in ``rpc/ping``: echoes ``payload`` back."""
 

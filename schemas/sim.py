@@ -18,10 +18,9 @@ from __future__ import annotations
 
 from typing import Literal
 
-from schemas.base import Header, Message, Pose
+from schemas.base import Accepted, Header, Message, Pose
 from schemas.keys import Route
 from schemas.llm import InventoryItem
-from schemas.skills import Accepted
 
 ToolSlot = Literal["two_finger", "three_finger", "suction"]
 WristJoint = Literal["j4", "j5", "j6"]

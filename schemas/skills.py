@@ -12,17 +12,10 @@ from __future__ import annotations
 
 import msgspec
 
-from schemas.base import Error, Header, Message
+from schemas.base import Accepted, Error, Header, Message
 from schemas.executive import PourOutcome
 from schemas.keys import Route
 from schemas.planner import PlanReply
-
-
-class Accepted(Message, frozen=True, kw_only=True):
-    """Reply of every action rpc: the goal runs; watch ``event/done`` for ``goal_id``."""
-
-    goal_id: str
-    skill: str
 
 
 class ChangeTool(Message, frozen=True, kw_only=True):

@@ -25,7 +25,7 @@ from typing import Any, Protocol, TypeVar
 
 import msgspec
 
-from schemas.base import Error, Message
+from schemas.base import Accepted, Error, Message
 from schemas.keys import Route
 from schemas.sim import (
     CAMERAS,
@@ -45,7 +45,6 @@ from schemas.sim import (
     JointTrajectory,
     ResetReply,
 )
-from schemas.skills import Accepted
 from services.sim import cameras
 from services.sim.base import SimError
 from services.sim.config import SimConfig
