@@ -24,12 +24,11 @@ lint: setup
 	$(PY) -m ruff check schemas services recorder models bench tests
 	$(PY) -m mypy schemas services recorder models bench
 
-# the venv's bin on PATH: the tests run the zenoh command-line tool as a user would
 test: setup lint
-	PATH="$(abspath $(VENV))/bin:$$PATH" MUJOCO_GL=egl $(PY) -m pytest -q
+	MUJOCO_GL=egl $(PY) -m pytest -q
 
 test-all: setup
-	PATH="$(abspath $(VENV))/bin:$$PATH" MUJOCO_GL=egl $(PY) -m pytest -q -m ""
+	MUJOCO_GL=egl $(PY) -m pytest -q -m ""
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache
