@@ -40,7 +40,7 @@ from schemas.llm import (
 from services.llm.units import format_number
 from services.llm.validator import Validator
 
-Split = Literal["train", "iid", "heldout", "novel"]
+Split = Literal["train", "iid", "heldout", "novel", "fair", "blind"]
 _VALIDATOR = Validator()
 VESSELS = ("beaker", "flask", "tube", "bottle")
 LETTERS = ("A", "B", "C", "D")

@@ -1,6 +1,7 @@
-"""The ``fair`` held-out split: verbs, sentence templates and spellings written by a second engineer (issue 6)
-without reference to the structured parser's lexicon, and kept out of every tuning step (MiniLM exemplars
-come from ``datasets.TRAIN_LEXICON`` and the parser's own lexicon only).
+"""The ``fair`` split: verbs, sentence templates and spellings written by a second engineer (issue 6)
+without reference to the structured parser's lexicon. Since session 2 it is the DEVELOPMENT split: the
+parser's slot-driven rewrite was tuned on its failures, so its figure is a tuning figure, not a test. The
+test split is ``blind`` (services/llm/blind.py), which nobody tunes on.
 
 It reuses the ground-truth step sampler and the feasible inventories of ``datasets``, so it measures
 phrasing only. What it adds over ``heldout``: new verbs, sentence shapes where the operator is not the first

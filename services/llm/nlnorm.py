@@ -15,7 +15,7 @@ _SMALL = {
 }
 _TENS = {"twenty": 20, "thirty": 30, "forty": 40, "fifty": 50, "sixty": 60, "seventy": 70, "eighty": 80, "ninety": 90}
 _NUMBER_RUN = re.compile(
-    rf"\b(?:{'|'.join(_TENS)}|{'|'.join(_SMALL)})(?:[\s-]+(?:{'|'.join(_TENS)}|{'|'.join(_SMALL)}|hundred|and))*\b"
+    rf"\b(?:{'|'.join(_TENS)}|{'|'.join(_SMALL)})(?:[\s-]+(?:{'|'.join(_TENS)}|{'|'.join(_SMALL)}|hundred|thousand|and))*\b"
 )
 
 _TIME_UNIT = r"(?:seconds?|secs?|minutes?|mins?|hours?|hrs?)"
@@ -34,6 +34,9 @@ def _words_to_number(run: str) -> str:
             current += _TENS[tok]
         elif tok == "hundred":
             current = max(current, 1) * 100
+        elif tok == "thousand":
+            total += max(current, 1) * 1000
+            current = 0
     total += current
     return str(total) + (" and" if trailing_and else "")
 
@@ -45,9 +48,10 @@ ID_KINDS: dict[str, str] = {
 """Words that name a labware kind, longest first when matched (ids are ``<kind>_<A-D>``)."""
 _KINDS_RE = "|".join(sorted(ID_KINDS, key=len, reverse=True))
 # "beaker A", "Beaker-a", "flask #B", "test tube C" -> "beaker_A" ...; a lower-case letter after a space
-# counts only where an article "a" cannot stand (before punctuation, a connective or a preposition).
+# counts only where an article "a" cannot stand (before punctuation, a connective or a preposition), so
+# "give the beaker a stir" keeps its article (the upper-case branch is case-sensitive for that reason).
 _ID = re.compile(
-    rf"\b(?P<k>{_KINDS_RE})(?:[ _-]?#?(?P<up>[A-D])\b|[_-](?P<lo>[a-dA-D])\b|\s(?P<lo2>[a-d])"
+    rf"\b(?P<k>{_KINDS_RE})(?:[ _-]?#?(?P<up>(?-i:[A-D]))\b|[_-](?P<lo>[a-dA-D])\b|\s(?P<lo2>[a-d])"
     r"(?=\s*(?:$|[,.;:!?)]|\b(?:and|then|to|into|in|onto|on|for|at|with|from|before|after|until)\b)))",
     re.IGNORECASE,
 )
@@ -56,6 +60,33 @@ _ID = re.compile(
 def _id_sub(m: re.Match[str]) -> str:
     letter = (m.group("up") or m.group("lo") or m.group("lo2")).upper()
     return f"{ID_KINDS[m.group('k').lower()]}_{letter}"
+
+
+# Unit spellings folded to one form before slot extraction: "revs per minute" -> "rpm", "degC" -> "°c".
+_UNIT_FOLDS: tuple[tuple[str, str], ...] = (
+    (r"\b(?:revs?|revolutions?|rotations?|turns?|cycles?)\s*(?:per|/|a|an|each|every)\s*(?:minute|min)\b", "rpm"),
+    (r"\br\.?\s?p\.?\s?m\b\.?|\br/min\b", "rpm"),
+    (r"(\d)\s*(?:°|º|\bdeg(?:ree)?s?\.?)\s*(?:c\b|celsius\b|centigrade\b)", r"\1 °c"),
+    (r"(\d)\s*(?:°|º|\bdeg(?:ree)?s?\.?)\s*(?:f\b|fahrenheit\b)", r"\1 °f"),
+    (r"(\d)\s*(?:celsius|centigrade)\b", r"\1 °c"),
+    (r"(\d)\s*(?:fahrenheit)\b", r"\1 °f"),
+    (r"(\d)\s*(?:kelvin)\b", r"\1 k"),
+    (r"(\d)\s*(?:°|º|\bdeg(?:ree)?s?\b\.?)(?!\s*[cf]\b)", r"\1 °c"),
+)
+
+
+_COMPOUND_TIME = re.compile(
+    r"\b(?:(?P<h>\d+(?:\.\d+)?)\s*(?:hours?|hrs?|h)\b,?\s*(?:and\s+)?)?(?:(?P<m>\d+(?:\.\d+)?)\s*(?:minutes?|mins?)\b"
+    r",?\s*(?:and\s+)?)?(?P<s>\d+(?:\.\d+)?)\s*(?:seconds?|secs?|s)\b"
+)
+
+
+def _compound_time(m: re.Match[str]) -> str:
+    """"1 min 30 s", "2 minutes and 5 seconds" -> one time in seconds; a lone "30 s" is left alone."""
+    if m.group("h") is None and m.group("m") is None:
+        return m.group(0)
+    total = float(m.group("h") or 0) * 3600 + float(m.group("m") or 0) * 60 + float(m.group("s"))
+    return f"{total:g} s"
 
 
 def normalise(text: str) -> str:
@@ -71,8 +102,14 @@ def normalise(text: str) -> str:
     t = re.sub(r"\b(?:a|an|one) (" + _TIME_UNIT + r"|" + _VOL_UNIT + r") and a half\b", r"1.5 \1", t)
     t = re.sub(r"\b(\d+) and a half (" + _TIME_UNIT + r"|" + _VOL_UNIT + r")\b", r"\1.5 \2", t)
     t = re.sub(r"\b(\d+) (" + _TIME_UNIT + r"|" + _VOL_UNIT + r") and a half\b", r"\1.5 \2", t)
+    t = re.sub(r"\ba (hundred|thousand)\b", r"1 \1", t)
+    t = re.sub(r"\b1 hundred\b", "100", t)
+    t = re.sub(r"\b1 thousand\b", "1000", t)
     t = re.sub(r"\ba couple of\b", "2", t)
     t = re.sub(r"\ba dozen\b", "12", t)
     t = re.sub(r"\b(?:a|an|one) (second|minute|hour|milliliter|millilitre|liter|litre)\b", r"1 \1", t)
     t = re.sub(r"(\d)-(" + _TIME_UNIT + r"|" + _VOL_UNIT + r")\b", r"\1 \2", t)
+    for pat, rep in _UNIT_FOLDS:
+        t = re.sub(pat, rep, t)
+    t = _COMPOUND_TIME.sub(_compound_time, t)
     return re.sub(r"[ \t]+", " ", t)

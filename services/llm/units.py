@@ -37,6 +37,9 @@ _UNITS: dict[QuantityKind, dict[str, tuple[float, float]]] = {
     },
 }
 
+UNIT_SPELLINGS: tuple[str, ...] = tuple(u for table in _UNITS.values() for u in table)
+"""Every unit spelling ``parse_quantity`` accepts (lower case)."""
+
 CANONICAL_UNIT: dict[QuantityKind, str] = {"volume": "mL", "time": "s", "speed": "RPM", "temp": "°C"}
 EXAMPLE: dict[QuantityKind, str] = {"volume": "10 mL", "time": "30 s", "speed": "300 RPM", "temp": "60 °C"}
 

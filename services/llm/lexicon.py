@@ -1,0 +1,64 @@
+"""Word lists of the structured parser: operator verbs, labware kinds, stations, corners, connectives.
+
+The verb lexicon is a hint, not the parser's main signal: the operator of a clause follows from the
+slots it has (services/llm/parser.py), and a verb only decides between operators whose slots are all
+present, or names an operator whose missing slot is then reported.
+"""
+
+from __future__ import annotations
+
+from schemas.llm import Operator
+
+
+def forms(*bases: str) -> list[str]:
+    """Inflections of each base verb ("stir" -> stirs, stirred, stirring...), longest first."""
+    out: set[str] = set()
+    for b in bases:
+        if " " in b:
+            out.add(b)
+            continue
+        out |= {b, b + "s", b + "es", b + "ed", b + "d", b + "ing", b + b[-1] + "ed", b + b[-1] + "ing"}
+        if b.endswith("e"):
+            out.add(b[:-1] + "ing")
+    return sorted(out, key=len, reverse=True)
+
+
+# Verb lexicon (base forms; VERBS adds the inflections). AMBIGUOUS verbs name more than one operator;
+# the slots decide.
+BASE_VERBS: dict[Operator, tuple[str, ...]] = {
+    "Add": ("add", "dispense", "introduce", "charge", "dose", "fill", "top up", "supplement", "inject", "deliver"),
+    "Transfer": ("pour", "decant"),
+    "Stir": ("stir", "mix", "agitate", "shake", "swirl", "blend", "homogenize", "homogenise"),
+    "HeatChill": ("heat", "warm", "cool", "chill", "incubate", "keep", "hold", "maintain"),
+    "CleanVessel": ("clean", "wash", "rinse", "scrub", "flush", "cleanse", "empty"),
+    "Move": ("relocate", "carry", "shift", "transport", "position", "park"),
+}
+VERBS: dict[Operator, list[str]] = {op: forms(*bases) for op, bases in BASE_VERBS.items()}
+AMBIGUOUS: list[str] = forms("move", "place", "bring", "transfer", "pipette") + [
+    "take", "took", "taken", "brought", "put", "set",
+]
+
+KINDS = ("beaker", "flask", "tube", "vial", "bottle", "box")
+KIND_WORDS = {"beaker": "beaker", "flask": "flask", "erlenmeyer": "flask", "test tube": "tube", "tube": "tube",
+              "vial": "vial", "bottle": "bottle", "box": "box"}
+GENERIC = ("vessel", "container", "mixture", "solution", "contents", "sample", "liquid")
+"""Nouns that refer to the focus ("the mixture"), or describe the contents of a named vessel ("the
+liquid in beaker_A")."""
+STATIONS = {"stirrer": "stirrer", "stir plate": "stirrer", "stirring plate": "stirrer", "hotplate": "stirrer",
+            "hot plate": "stirrer", "stirring station": "stirrer", "scale": "scale", "balance": "scale",
+            "weighing station": "scale"}
+CELL_NOUNS = ("grid cell", "grid square", "grid", "cell", "position", "slot", "spot", "square", "location", "site",
+              "bay", "tile", "g")
+"""Nouns that, followed by a number 1..12, name a grid cell ("cell 4", "position 4", "G4")."""
+# Row 1 (G1..G4) is nearest the arm ("front"), column 1 is at the arm's left (models/lab_layout.json).
+CORNERS = {("front", "left"): "G1", ("front", "right"): "G4", ("back", "left"): "G9", ("back", "right"): "G12"}
+ROW_WORDS = {"front": "front", "near": "front", "back": "back", "far": "back", "rear": "back"}
+
+CONNECTIVES = ("and then", "then", "after that", "after this", "after which", "afterwards", "afterward",
+               "thereafter", "subsequently", "next", "finally", "lastly", "later", "followed by", "following that",
+               "following this", "and", "also", "so", "now", "first", "firstly", "second", "secondly", "third",
+               "please", "kindly")
+"""Discourse markers that join or open clauses and carry no slot; stripped from a clause's start."""
+FUNCTION_WORDS = frozenset({"the", "a", "an", "too", "as", "well", "also", "and", "then", "likewise", "same",
+                            "again", "please", "one", "other", "another"})
+"""Words allowed around a bare object in a gapped clause ("clean beaker_A and flask_B too")."""

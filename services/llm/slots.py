@@ -1,0 +1,229 @@
+"""Clause splitting and slot extraction for the structured parser, on ``nlnorm.normalise``d text.
+
+A clause is what one step is made of. Text is cut at punctuation and at connectives ("and", "then",
+"followed by", "after which"...); a piece that carries nothing (no object, quantity, place or operator
+verb: "once that is done", "go ahead") is dropped, and a piece with only quantities or a place ("for
+20 s") joins the clause before it. Slots are found by their shape, not by the verb: a number with a
+unit is a volume, time, stir speed or temperature; a cell noun with a number 1..12, a station or a
+named corner is a place; the words after a volume are the reagent; "with/using X" is a solvent.
+
+    split_clauses("before stirring it for 20 s, add 5 ml of water to beaker_A")
+    # -> [Clause("stirring it for 20 s", order="before"), Clause("add 5 ml of water to beaker_A")]
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, field
+
+from schemas.llm import Operator
+from services.llm.lexicon import (
+    AMBIGUOUS,
+    CELL_NOUNS,
+    CONNECTIVES,
+    CORNERS,
+    GENERIC,
+    KIND_WORDS,
+    KINDS,
+    ROW_WORDS,
+    STATIONS,
+    VERBS,
+)
+from services.llm.units import UNIT_SPELLINGS, QuantityKind, parse_quantity, unit_kind
+
+
+def _alt(words: object) -> str:
+    return "|".join(re.escape(w) for w in sorted(words, key=len, reverse=True))  # type: ignore[call-overload]
+
+
+_KW = _alt(KIND_WORDS)
+_NOT_MODIFIER = _alt(list(KIND_WORDS) + list(GENERIC) + ["on", "to", "onto", "at", "in", "into", "of", "and"])
+MENTION = re.compile(
+    rf"\b(?:(?P<kind>{'|'.join(KINDS)})_(?P<up>[A-Za-z0-9]+)\b"
+    rf"|(?P<det>the same|that|this|the|same)\s+(?P<dkind>{_KW}|{'|'.join(GENERIC)})\b"
+    rf"|(?P<pron>it|there)\b)"
+)
+PLACE = re.compile(
+    rf"\b(?:(?:{_alt(CELL_NOUNS)})\s*(?:number\s*|no\.?\s*)?-?\s*#?\s*(?P<cell>\d{{1,2}})\b(?![.,]\d)"
+    # "the stirring hotplate", "the weighing scale": modifiers after an article belong to the station
+    rf"|(?:(?:the|a|an)\s+(?:(?!(?:{_NOT_MODIFIER})\b)[a-z-]+\s+){{0,2}}?)?(?P<station>{_alt(STATIONS)})\b"
+    r"|(?:the\s+)?(?P<a>front|near|back|far|rear|left|right)(?:[- ](?P<b>left|right|front|back|far|rear))?"
+    r"[- ]corner\b)"
+)
+_UNIT_WORDS = [u for u in UNIT_SPELLINGS if u != "m"] + ["degrees", "degree"]  # "5 m" is not a time
+QUANT = re.compile(rf"(?P<n>[+-]?(?:\d+(?:\.\d+)?|\.\d+))\s*(?P<u>{_alt(_UNIT_WORDS)})(?![a-z])")
+_ALL_VERBS = frozenset(w for ws in VERBS.values() for w in ws) | frozenset(AMBIGUOUS)
+_STOP_REAGENT = {"some", "fresh", "the", "of", "more", "extra", "a", "an", "pure", "clean"}
+_REAGENT = re.compile(QUANT.pattern + r"\s+(?:of\s+)?(?P<r>[a-z][a-z0-9\-]*(?:\s+[a-z][a-z0-9\-]*){0,3})")
+_REAGENT_END = frozenset({
+    "to", "into", "in", "inside", "onto", "on", "for", "and", "then", "from", "at", "over", "before", "after",
+    "until", "with", "using", "should", "must", "will", "would", "can", "could", "is", "are", "be", "was", "gets",
+    "get", "goes", "needs", "need", "it", "there", "that", "this", "which", "so", "while", "as", "out", "of",
+    "please", "now", "too", "also", "up", "down", "via", "through", "by", "per", "has", "have", "had", "been",
+    "being"})
+"""Words that end a reagent name ("5 mL of water should be added to..." -> "water")."""
+_SOLVENT = re.compile(r"\b(?:with|using)\s+(?:some\s+|fresh\s+|a\s+little\s+)?(?P<s>[a-z][a-z0-9\-]*(?:\s+[a-z]"
+                      r"[a-z0-9\-]*)?)(?![a-z0-9_\-])")
+_SUBORDINATE = r"(?:(?:you|we)\s|[a-z]+ing\b|\d|the\s|it\s|[a-z]+_[A-Z])"
+"""What follows "before"/"after" when it opens a clause of its own ("after adding", "after 5 mL of water
+has been added", "before you stir", "after the flask"), not a connective ("after that")."""
+_SPLIT = re.compile(
+    r"\s*(?:[;!?]|\.(?:\s+|$)|,|\s+\(?\d{1,2}\)(?=\s)"  # punctuation, list markers "1)", "(2)"
+    r"|\s+(?:and then|and|then|followed by|after which|after that|afterwards|subsequently|thereafter|finally"
+    r"|lastly|but)\s+|\s+(?=(?:before|after|once|when|while)\s+" + _SUBORDINATE + r"))\s*"
+)
+_LEADING = re.compile(rf"^(?:(?:{_alt(CONNECTIVES)}|(?:could|can|would) you|i (?:need|want|would like) you to"
+                      r"|go ahead and|go ahead)\b,?\s*)+")
+_ORDER = re.compile(r"^(before|prior to|after|once|when|while)\s+(?:(?:you|we)\s+(?:have\s+|'ve\s+)?|(?="
+                    + _SUBORDINATE + "))")
+_FIRST = re.compile(r"^(?:but\s+)?first(?:ly)?\b,?\s*")
+_PREP_START = re.compile(r"^(?:from|out of|into|to|onto|with|using|at|for|in|on|inside)\b")
+_FILLER = frozenset(w for c in CONNECTIVES for w in c.split()) | {
+    "that", "this", "is", "done", "once", "when", "go", "ahead", "by", "following", "followed", "which", "after",
+    "before", "finished", "complete", "completed", "ready", "over", "we", "should", "you", "can", "could", "i",
+    "has", "been", "with", "of", "course", "ok", "okay", "right", "good", "great"}
+"""Words of a piece that is only a connective ("once that is done", "following that", "go ahead")."""
+_DONE = re.compile(r"^(?:once|when|after|as soon as)\b.*\b(?:is|are|has been|have been|'s)\s+"
+                   r"(?:done|finished|complete|completed|ready|over)$")
+
+
+@dataclass
+class Mention:
+    """An object reference in a clause: character span, text, resolved id, role ("src", "dst" or "")."""
+
+    start: int
+    end: int
+    text: str
+    obj: str
+    role: str
+
+
+@dataclass
+class Clause:
+    """One step's worth of text and its slots (quantities in canonical units: mL, s, RPM, °C)."""
+
+    text: str
+    order: str = ""  # "before", "after" or ""
+    verbs: list[Operator | None] = field(default_factory=list)  # lexicon verbs in order; None: ambiguous
+    mentions: list[Mention] = field(default_factory=list)
+    quantities: dict[str, float] = field(default_factory=dict)
+    place: str | None = None
+    place_text: str = ""
+    reagent: str | None = None
+    solvent: str | None = None
+    gapped: bool = False  # only an object: the previous step again ("clean beaker_A and flask_B")
+
+
+def verbs_in(text: str) -> list[Operator | None]:
+    """The operators of the lexicon verbs in ``text``, in order of position (None for an ambiguous verb)."""
+    found: list[tuple[int, Operator | None]] = []
+    taken: list[tuple[int, int]] = []
+    cands: list[tuple[str, Operator | None]] = [(w, op) for op, ws in VERBS.items() for w in ws]
+    cands += [(w, None) for w in AMBIGUOUS]
+    for w, op in sorted(cands, key=lambda x: -len(x[0])):
+        for m in re.finditer(rf"\b{re.escape(w)}\b", text):
+            if not any(a < m.end() and m.start() < b for a, b in taken):
+                taken.append((m.start(), m.end()))
+                found.append((m.start(), op))
+    return [op for _, op in sorted(found, key=lambda x: x[0])]
+
+
+def without_place(text: str) -> str:
+    """``text`` with every place phrase blanked (same length), so that "position 4" is not a verb."""
+    return PLACE.sub(lambda m: " " * (m.end() - m.start()), text)
+
+
+def split_clauses(t: str) -> list[Clause]:
+    """Clauses of normalised text ``t``, in reading order. See the module docstring."""
+    clauses: list[Clause] = []
+    pending = ""
+    for part in (p.strip() for p in _SPLIT.split(t)):
+        # "add water to beaker_A, but first clean it": a later clause that says "first" goes before the
+        # one it follows (order "after" swaps a clause with the one before it)
+        order = "after" if clauses and _FIRST.match(part or "") else ""
+        part = _LEADING.sub("", part or "").strip()
+        if not part:
+            continue
+        m = _ORDER.match(part)
+        if m:
+            order = "before" if m.group(1) in ("before", "prior to") else "after"
+            part = part[m.end():]
+        bare = without_place(part)
+        verbs = verbs_in(bare)
+        mentions = list(MENTION.finditer(bare))
+        has_slot = QUANT.search(part) is not None or PLACE.search(part) is not None
+        if _DONE.match(part) or (not verbs and not mentions and not has_slot and set(part.split()) <= _FILLER):
+            continue  # a connective ("once that is done", "following that"): no step of its own
+        if not verbs and (not mentions or _PREP_START.match(part)):
+            # slots only ("for 20 s"), or a phrase such as "from beaker_A": part of a neighbouring clause,
+            # the one before it where there is one
+            if clauses:
+                clauses[-1].text += " " + part
+            else:
+                pending += part + " "
+            continue
+        clauses.append(Clause(text=(pending + part).strip(), order=order, verbs=verbs))
+        pending = ""
+    if pending and clauses:
+        clauses[-1].text += " " + pending.strip()
+    return clauses
+
+
+def fill_slots(c: Clause) -> str:
+    """Fill ``c``'s quantities, place, reagent and solvent; returns the text with the place blanked (for
+    mention search). Raises ValueError naming a grid cell outside G1..G12 or an ambiguous corner (the
+    parser turns it into GenerationError)."""
+    t = c.text
+    pm = PLACE.search(t)
+    if pm:
+        c.place_text = pm.group(0)
+        c.place = _place(pm)
+        t = t[: pm.start()] + " " * (pm.end() - pm.start()) + t[pm.end():]
+    for qm in QUANT.finditer(t):
+        unit = "°c" if qm.group("u") in ("degrees", "degree") else qm.group("u")
+        kind: QuantityKind | None = unit_kind(unit)
+        if kind is not None:
+            # rounded so that 122 °F is 50 °C exactly, not 50.00000000000001
+            c.quantities.setdefault(kind, round(parse_quantity(f"{qm.group('n')} {unit}", kind), 6))
+    vm = _REAGENT.search(t)
+    if vm and unit_kind(vm.group("u")) == "volume":
+        words: list[str] = []
+        for w in vm.group("r").split():
+            if w in _REAGENT_END or w in KIND_WORDS:
+                break
+            if w not in _STOP_REAGENT:
+                words.append(w)
+        if words and not any(w in GENERIC for w in words):
+            c.reagent = " ".join(words)
+    sm = _SOLVENT.search(t)
+    if sm:
+        words = []
+        for w in sm.group("s").split():
+            if w in _REAGENT_END or w in KIND_WORDS or w in _ALL_VERBS or w in ("again", "twice", "thoroughly"):
+                break
+            words.append(w)
+        if words:
+            c.solvent = " ".join(words)
+    return t
+
+
+class PlaceError(ValueError):
+    """A place phrase that names no single place ("the back corner", "cell 14")."""
+
+
+def _place(m: re.Match[str]) -> str:
+    if m.group("cell"):
+        n = int(m.group("cell"))
+        if not 1 <= n <= 12:
+            raise PlaceError(f"there is no grid cell G{n}: cells are G1..G12")
+        return f"G{n}"
+    if m.group("station"):
+        return STATIONS[m.group("station")]
+    words: list[str] = [w for w in (m.group("a"), m.group("b")) if w]
+    row = next((ROW_WORDS[w] for w in words if w in ROW_WORDS), None)
+    side = next((w for w in words if w in ("left", "right")), None)
+    if row is None or side is None:
+        cands = [c for (r, s), c in CORNERS.items() if (row is None or r == row) and (side is None or s == side)]
+        raise PlaceError(f"{m.group(0)!r} is ambiguous: it could be {' or '.join(cands)}; say front/back and "
+                         "left/right, or name the cell")
+    return CORNERS[(row, side)]
