@@ -92,7 +92,7 @@ services:
     environment:
       <<: *env
       AUTOCHEM_PERCEPTION_CALIBRATION: models/camera_calibration.json
-      AUTOCHEM_PERCEPTION_FUSION: triangulate
+      AUTOCHEM_PERCEPTION_FUSION: reprojection
       AUTOCHEM_PERCEPTION_INFLATE_M: "0.01"
       AUTOCHEM_PERCEPTION_FRAME_WAIT_S: "3"
       AUTOCHEM_PERCEPTION_CAPTURE: "1"

@@ -11,8 +11,14 @@ ground truth. Source ``synthetic`` keeps the phase-1 frames of ``services.percep
 
 For each scene the full core runs three times: on cam1's frame alone, on cam2's alone, and on
 both (fused). The error of every object in the scene is its World State pose against the
-ground truth; an object the mode does not localize is a failure, counted, not skipped. The
-``common`` rows compare the three modes on the objects that all three localized.
+ground truth; an object the mode does not localize is a failure, counted, not skipped.
+
+The summary's headline (``summary.cam1|cam2|fused``) is each mode over its own localized objects,
+with the count localized and failed. Those sets differ (fused localizes objects that only one
+camera sees, with that camera's estimate, and a single camera's set leaves out the objects it
+cannot see), so ``summary.common`` repeats the figures over the objects all three modes
+localized: the same objects for every mode. ``summary.fused_beats`` says, per set and column,
+whether fused is strictly lower than both cameras; ``summary.headline`` names the headline's set.
 """
 
 from __future__ import annotations
@@ -35,6 +41,7 @@ from services.perception.synthetic import RenderConfig, random_scene, render_vie
 from services.perception.world_state import pose_error
 
 MODES = ("cam1", "cam2", "fused")
+COLUMNS = ("pos_mm_median", "pos_mm_p95", "rot_deg_median", "rot_deg_p95")
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 SYNTHETIC_DETECTOR = DetectorConfig(refine="subpix", fallback=None)
 """Phase 1's detector, kept for the synthetic frames (blurred edges suit subpix; README)."""
@@ -112,6 +119,15 @@ def _stats(e: np.ndarray) -> dict[str, float | None]:
     }
 
 
+def fused_beats(rows: dict[str, dict[str, float | None]]) -> dict[str, bool]:
+    """{column: fused strictly below cam1 and cam2} for rows {mode: _stats(...)}."""
+    out = {}
+    for col in COLUMNS:
+        f, a, b = (rows[m][col] for m in ("fused", "cam1", "cam2"))
+        out[col] = f is not None and a is not None and b is not None and f < a and f < b
+    return out
+
+
 def run(seeds: list[int], source: str = "sim", scale: int = 1, n_objects: int = 6) -> dict[str, object]:
     if source == "sim":
         cal, scenes = sim_scenes(seeds)
@@ -153,10 +169,15 @@ def run(seeds: list[int], source: str = "sim", scale: int = 1, n_objects: int = 
             for m in MODES:
                 common[m].append(got[m][obj])
     summary: dict[str, object] = {}
+    own_rows = {m: _stats(np.array(errs[m])) for m in MODES}
     for m in MODES:
-        summary[m] = {**_stats(np.array(errs[m])), "localized": len(errs[m]), "failures": fails[m]}
-    summary["common"] = {m: _stats(np.array(common[m])) for m in MODES}
+        summary[m] = {**own_rows[m], "localized": len(errs[m]), "failures": fails[m]}
+    common_rows = {m: _stats(np.array(common[m])) for m in MODES}
+    summary["common"] = common_rows
     summary["common_objects"] = len(common["fused"])
+    summary["headline"] = "own: cam1/cam2/fused are each mode over its own localized objects; common: all three's"
+    summary["fused_beats"] = {"own": fused_beats(own_rows), "common": fused_beats(common_rows)}
+    summary["fusion"] = pcfg.fusion.method
     summary["objects"] = total
     summary["world_state_ms_median"] = float(np.median(ws_ms))
     summary["world_state_ms_p95"] = float(np.percentile(ws_ms, 95))
@@ -198,7 +219,12 @@ def table(summary: dict[str, object]) -> str:
             f"| {m}, common | {summary['common_objects']} | - | {f(c['pos_mm_median'])} | {f(c['pos_mm_p95'])} "
             f"| {f(c['rot_deg_median'])} | {f(c['rot_deg_p95'])} |"
         )
-    lines.append(f"\nfused grid cell wrong: {summary['fused_grid_cell_wrong']}")
+    lines.append(f"\nfused grid cell wrong: {summary['fused_grid_cell_wrong']}; fusion {summary['fusion']}")
+    beats = summary["fused_beats"]
+    assert isinstance(beats, dict)
+    for which, cols in beats.items():
+        lost = [c for c, ok in cols.items() if not ok]
+        lines.append(f"fused beats both cameras ({which}): {'every column' if not lost else 'not on ' + ', '.join(lost)}")
     return "\n".join(lines)
 
 

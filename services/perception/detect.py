@@ -51,6 +51,14 @@ from the projected ground truth, the other methods' corners showed no common off
 this half pixel brings the median corner error from 0.71 to 0.20 px."""
 
 
+CORNER_SIGMA_PX: dict[str, float] = {"none": 2.0, "subpix": 1.5, "contour": 1.0, "apriltag": 0.3}
+"""Corner noise (px) assumed per refinement method, the weight of a view's corners in the joint
+reprojection fit (``refine.py``). apriltag and subpix are set from the corner errors measured on
+the sim's renders (``DetectorConfig``: 0.20 px median / 0.51 px p95 against 0.89 / 7.3 px), so an
+apriltag corner counts about 25 times a subpix one; none and contour were not measured on the
+sim and are guesses between the two."""
+
+
 @dataclass(frozen=True)
 class DetectorConfig:
     """Detector settings.
@@ -93,6 +101,8 @@ class TagObservation:
     candidates: every finite PnP solution, best first (``candidates[0]`` is T_cam_tag); the
         fusion step may pick the second to resolve the planar-square ambiguity.
     side_m: the tag's black-square side.
+    refine: the corner refinement of the pass that found it; corner_sigma_px: its assumed
+        corner noise (``CORNER_SIGMA_PX``).
     """
 
     tag_id: int
@@ -104,6 +114,8 @@ class TagObservation:
     solver: Solver
     candidates: tuple[PoseCandidate, ...]
     side_m: float
+    refine: RefineName = "apriltag"
+    corner_sigma_px: float = CORNER_SIGMA_PX["apriltag"]
 
 
 @dataclass
@@ -172,19 +184,20 @@ class TagDetector:
 
     def __init__(self, config: DetectorConfig | None = None) -> None:
         self.config = config or DetectorConfig()
-        passes = [self.config.refine] + ([self.config.fallback] if self.config.fallback else [])
-        self._passes: list[tuple[str, cv2.aruco.ArucoDetector]] = []
+        passes: list[RefineName] = [self.config.refine] + ([self.config.fallback] if self.config.fallback else [])
+        self._passes: list[tuple[RefineName, cv2.aruco.ArucoDetector]] = []
         for name in passes:
             params = cv2.aruco.DetectorParameters()
             params.cornerRefinementMethod = REFINE_METHODS[name]
             det = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(TAG_DICTIONARY), params)
             self._passes.append((name, det))
 
-    def _quads(self, gray: np.ndarray, st: DetectionStats) -> dict[int, F64]:
-        """{tag id: (4, 2) corners in OpenCV's pixel convention} over the passes, first pass first.
+    def _quads(self, gray: np.ndarray, st: DetectionStats) -> dict[int, tuple[F64, RefineName]]:
+        """{tag id: ((4, 2) corners in OpenCV's pixel convention, the pass's refinement)} over the
+        passes, first pass first.
         An id decoded twice within one pass is dropped (at most one quad is the real tag and
         nothing says which), and a later pass does not bring it back."""
-        out: dict[int, F64] = {}
+        out: dict[int, tuple[F64, RefineName]] = {}
         banned: set[int] = set()
         for name, det in self._passes:
             corners, ids, _ = det.detectMarkers(gray)
@@ -202,7 +215,7 @@ class TagDetector:
                 c2 = np.asarray(c, dtype=np.float64).reshape(4, 2)
                 if name == "apriltag":
                     c2 = c2 - APRILTAG_PIXEL_CENTRE_PX
-                out[tag_id] = c2
+                out[tag_id] = (c2, name)
                 if name != self.config.refine:
                     st.fallback_ids.append(tag_id)
         return out
@@ -235,7 +248,7 @@ class TagDetector:
         t0 = time.perf_counter()
         K, D = intrinsics.K(), intrinsics.D()
         out: list[TagObservation] = []
-        for tag_id, c2 in self._quads(image, st).items():
+        for tag_id, (c2, refine) in self._quads(image, st).items():
             if tag_id not in tag_sides_m:
                 st.unregistered_ids.append(tag_id)
                 continue
@@ -261,6 +274,8 @@ class TagDetector:
                     solver=best.solver,
                     candidates=ok,
                     side_m=side,
+                    refine=refine,
+                    corner_sigma_px=CORNER_SIGMA_PX[refine],
                 )
             )
         st.found = len(out)

@@ -13,6 +13,12 @@ Fusion methods (``FUSION_METHODS``):
   and poor along it (the depth comes from the tag's apparent size, a fraction of a pixel on a
   small tag); two rays from cameras about 60 degrees apart fix the point by their precise
   directions alone. Rays closer than ``min_ray_angle_deg`` to parallel fall back to eq. 2.
+- ``reprojection`` (default): ``triangulate``'s pose as the start, then the 6-DoF tag pose that
+  minimises the joint corner reprojection error of both views, each view's corners weighted by
+  their noise (``refine.refine_pose``). SLERP's weight says nothing about which view's rotation
+  is better; the corners do: a tag seen at a grazing angle, or through the subpix fallback's
+  worse corners, pulls the fit less. The World State then fits the same error under the upright
+  support prior (``world_state.WorldStateConfig``).
 """
 
 from __future__ import annotations
@@ -27,7 +33,8 @@ import cv2
 import numpy as np
 
 from services.perception.detect import TagObservation
-from services.perception.geometry import F64, R_to_quat, make_T, quat_to_R, rot_angle_deg, slerp
+from services.perception.geometry import F64, R_to_quat, inv_T, make_T, quat_to_R, rot_angle_deg, slerp
+from services.perception.refine import ViewCorners, refine_pose
 
 EPS = 1e-6
 """The paper's regularisation constant in eq. 2 (m^-2), which keeps the weights finite."""
@@ -41,7 +48,9 @@ class ViewPose:
         (K = 1 or 2, the planar ambiguity), ``T_base_tag`` among them;
     distance_m: eq. 1's d_c; cam_position_m: (3,) optical centre in base;
     corner_rays: (4, 3) unit rays in base from the optical centre through the four corners
-        (TL, TR, BR, BL); side_m: the tag's side.
+        (TL, TR, BR, BL); side_m: the tag's side; corners: the same corners as measurements
+        for the joint reprojection refinement (``refine.py``), None when not built from a
+        detection.
     """
 
     camera: str
@@ -52,6 +61,7 @@ class ViewPose:
     candidates: F64
     corner_rays: F64
     side_m: float
+    corners: ViewCorners | None = None
 
     def with_candidate(self, k: int) -> ViewPose:
         """The same view with candidate k as its pose."""
@@ -80,6 +90,13 @@ def view_pose(obs: TagObservation, T_base_cam: F64, K: F64, D: F64) -> ViewPose:
         candidates=cands,
         corner_rays=rays,
         side_m=obs.side_m,
+        corners=ViewCorners(
+            camera=obs.camera,
+            T_cam_base=inv_T(T_base_cam),
+            corners_n=np.asarray(und, dtype=np.float64),
+            f_px=float(np.sqrt(K[0, 0] * K[1, 1])),
+            sigma_px=obs.corner_sigma_px,
+        ),
     )
 
 
@@ -148,7 +165,7 @@ def kabsch(model: F64, measured: F64) -> tuple[F64, F64]:
     return R, pc - R @ mc
 
 
-FusionMethod = Literal["eq2", "triangulate"]
+FusionMethod = Literal["eq2", "triangulate", "reprojection"]
 
 
 @dataclass(frozen=True)
@@ -167,7 +184,7 @@ class FusionConfig:
     eps: eq. 2's regulariser.
     """
 
-    method: FusionMethod = "triangulate"
+    method: FusionMethod = "reprojection"
     max_pos_disagreement_m: float = 0.015
     max_rot_disagreement_deg: float = 10.0
     upright_prior: bool = True
@@ -186,7 +203,8 @@ class FusedTag:
     ray_origin_m: (3,) the camera's optical centre for a single view (None when fused), so
     that a consumer with a prior on the tag's height can re-place it along the viewing ray;
     view_rays: per view used, (optical centre (3,), that view's PnP tag centre (3,)) in base,
-    in ``cameras`` order: the viewing rays, for the same prior with two views."""
+    in ``cameras`` order: the viewing rays, for the same prior with two views; views: each
+    view's corner measurements (``cameras`` order), for the joint reprojection refinement."""
 
     tag_id: int
     T_base_tag: F64
@@ -197,6 +215,7 @@ class FusedTag:
     method: str
     ray_origin_m: F64 | None = None
     view_rays: tuple[tuple[F64, F64], ...] = ()
+    views: tuple[ViewCorners, ...] = ()
 
 
 RejectReason = Literal["views_disagree_position", "views_disagree_rotation"]
@@ -243,8 +262,10 @@ def _fuse_triangulate(a: ViewPose, b: ViewPose, w: F64, cfg: FusionConfig) -> tu
 FUSION_METHODS: dict[str, Callable[[ViewPose, ViewPose, F64, FusionConfig], tuple[F64, float]]] = {
     "eq2": _fuse_eq2,
     "triangulate": _fuse_triangulate,
+    "reprojection": _fuse_triangulate,
 }
-"""Translation rules: (view 1, view 2, eq. 2 weights (2,), config) -> (t (3,) m, disagreement m)."""
+"""Translation rules: (view 1, view 2, eq. 2 weights (2,), config) -> (t (3,) m, disagreement m).
+``reprojection`` starts from ``triangulate``'s and refines the whole pose (``fuse_views``)."""
 
 
 def fuse_views(views: Sequence[ViewPose], cfg: FusionConfig = FusionConfig()) -> FusedTag | FusionRejected:
@@ -268,6 +289,7 @@ def fuse_views(views: Sequence[ViewPose], cfg: FusionConfig = FusionConfig()) ->
             method="single",
             ray_origin_m=v.cam_position_m.copy(),
             view_rays=((v.cam_position_m.copy(), v.T_base_tag[:3, 3].copy()),),
+            views=() if v.corners is None else (v.corners,),
         )
     a, b = resolve_pair(views[0], views[1])
     rot_gap = rot_angle_deg(a.T_base_tag[:3, :3], b.T_base_tag[:3, :3])
@@ -279,15 +301,20 @@ def fuse_views(views: Sequence[ViewPose], cfg: FusionConfig = FusionConfig()) ->
     if rot_gap > cfg.max_rot_disagreement_deg:
         return FusionRejected(a.tag_id, "views_disagree_rotation", cams, pos_gap, rot_gap)
     q = slerp(R_to_quat(a.T_base_tag[:3, :3]), R_to_quat(b.T_base_tag[:3, :3]), float(w[1]))
+    T = make_T(quat_to_R(q), t)
+    corners = tuple(v.corners for v in (a, b) if v.corners is not None)
+    if cfg.method == "reprojection" and len(corners) == 2:
+        T = refine_pose(T, a.side_m, corners)
     return FusedTag(
         tag_id=a.tag_id,
-        T_base_tag=make_T(quat_to_R(q), t),
+        T_base_tag=T,
         cameras=cams,
         weights=(float(w[0]), float(w[1])),
         pos_disagreement_m=pos_gap,
         rot_disagreement_deg=rot_gap,
         method=cfg.method,
         view_rays=tuple((v.cam_position_m.copy(), v.T_base_tag[:3, 3].copy()) for v in (a, b)),
+        views=corners,
     )
 
 

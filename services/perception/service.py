@@ -21,7 +21,7 @@ Environment (``PerceptionServiceConfig.from_env``; plus the bus variables of
 
     AUTOCHEM_PERCEPTION_CALIBRATION  calibration file (default: models/camera_calibration.json)
     AUTOCHEM_PERCEPTION_INFLATE_M    margin added to non-target objects, m (default 0.01)
-    AUTOCHEM_PERCEPTION_FUSION       triangulate (default) or eq2
+    AUTOCHEM_PERCEPTION_FUSION       reprojection (default), triangulate or eq2
     AUTOCHEM_PERCEPTION_FRAME_WAIT_S how long a world_state request waits for new frames, s (default 3)
     AUTOCHEM_PERCEPTION_CAPTURE      1 (default): ask sim/rpc/capture first; 0: only wait for frames
 """
@@ -74,7 +74,7 @@ class PerceptionServiceConfig:
 
     calibration_path: pathlib.Path = DEFAULT_CALIBRATION
     inflate_m: float = WorldStateConfig().inflate_m
-    fusion: str = "triangulate"
+    fusion: str = FusionConfig().method
     frame_wait_s: float = 3.0
     capture: bool = True
 
@@ -97,7 +97,7 @@ class PerceptionServiceConfig:
         path = pathlib.Path(env.get("AUTOCHEM_PERCEPTION_CALIBRATION", str(DEFAULT_CALIBRATION)))
         if not path.is_file():
             raise ConfigError(f"AUTOCHEM_PERCEPTION_CALIBRATION={str(path)!r}: no such file")
-        fusion = env.get("AUTOCHEM_PERCEPTION_FUSION", "triangulate")
+        fusion = env.get("AUTOCHEM_PERCEPTION_FUSION", cls.fusion)
         if fusion not in FUSION_METHODS:
             raise ConfigError(
                 f"AUTOCHEM_PERCEPTION_FUSION={fusion!r} is not a fusion method; valid: {', '.join(FUSION_METHODS)}"

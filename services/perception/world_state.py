@@ -26,8 +26,10 @@ from schemas.perception import (
     WorldState,
     WorldStateRequest,
 )
+from services.perception.detect import tag_object_points
 from services.perception.fusion import FusedTag, FusionRejected
 from services.perception.geometry import F64, T_to_pose, axis_angle_R, make_T, rot_angle_deg
+from services.perception.refine import refine_upright
 from services.perception.tags import TagRegistry
 
 SERVICE = "perception"
@@ -55,6 +57,18 @@ class WorldStateConfig:
         renders the triangulated centre was 0.35 mm median off, worse than one view on its
         plane (0.29 mm): the plane fixes the height exactly and leaves only the error across
         the rays, which two views then average.
+    refine_single: fit an upright single view's (x, y, yaw) to its four corners under the
+        support prior (``refine.refine_upright``), as fusion ``reprojection`` does with the eight
+        corners of two views. The upright snap alone takes the yaw from PnP's tag normal, the
+        worst-determined part of a small tag's pose; on the dev seeds 100-149 the fit took cam1's
+        median rotation error from 0.24 to 0.21 deg. Applied to two views only when the fusion
+        method is ``reprojection``, so ``eq2`` and ``triangulate`` keep their own rules.
+    refine_single_max_sigma_px: ... but only for a view whose corners are this precise
+        (``detect.CORNER_SIGMA_PX``: the apriltag refinement, not subpix). Four corners fix three
+        parameters only through their absolute positions, so a corner bias that widens or narrows
+        the tag becomes yaw: on the blurred synthetic frames (subpix corners, dev seeds 100-149)
+        the fit took cam1's median rotation error from 0.25 to 0.88 deg. Two views are fitted
+        whatever their corners, weighted by them: there the eight corners outvote the bias.
     """
 
     inflate_m: float = 0.01
@@ -62,6 +76,8 @@ class WorldStateConfig:
     upright_snap_deg: float = 10.0
     single_view_support_plane: bool = True
     fused_support_plane: bool = True
+    refine_single: bool = True
+    refine_single_max_sigma_px: float = 0.5
 
 
 @dataclass(frozen=True)
@@ -171,8 +187,27 @@ class ObjectTracker:
             if use_plane and res.view_rays:
                 T_tag = self._on_support_plane(info.object_id, T_tag, res.view_rays, res.weights)
             T = object_from_tag(T_tag, self.registry.T_obj_tag(info.object_id), self.config.upright_snap_deg)
+            T = self._refined(info.object_id, T, res)
             src: PoseSource = "fused" if len(res.cameras) == 2 else "single"
             self._last[info.object_id] = TrackedPose(info.object_id, T, src, res.cameras, stamp_ns)
+
+    def _refined(self, obj: str, T_base_obj: F64, res: FusedTag) -> F64:
+        """The upright object pose refined by the joint corner reprojection error of its views
+        (``refine.refine_upright``: x, y and yaw, the height kept from the support prior), for a
+        single view when ``refine_single`` and for two views fused by ``reprojection``; any other
+        pose is returned as it is (a tilted tag's fused pose already is the 6-DoF fit)."""
+        upright = float(T_base_obj[2, 2]) >= 1 - 1e-9
+        if len(res.cameras) == 1:
+            wanted = self.config.refine_single and all(
+                v.sigma_px <= self.config.refine_single_max_sigma_px for v in res.views
+            )
+        else:
+            wanted = res.method == "reprojection"
+        if not (upright and wanted and len(res.views) == len(res.cameras)):
+            return T_base_obj
+        T_obj_tag = self.registry.T_obj_tag(obj)
+        corners = tag_object_points(self.registry.by_object[obj].side_m) @ T_obj_tag[:3, :3].T + T_obj_tag[:3, 3]
+        return refine_upright(T_base_obj, corners, res.views)
 
     def _on_support_plane(
         self,

@@ -93,3 +93,8 @@ def test_bench_command_writes_the_summary(tmp_path: pathlib.Path, source: str, o
     if source == "sim":
         assert s["fused"]["localized"] > max(s["cam1"]["localized"], s["cam2"]["localized"])
     assert "| fused |" in r.stdout
+    # the headline is each mode's own localized set; the comparison flags agree with the numbers
+    assert s["headline"].startswith("own:") and s["common_objects"] > 0
+    for which, rows in (("own", s), ("common", s["common"])):
+        for col, beats in s["fused_beats"][which].items():
+            assert beats == (rows["fused"][col] < min(rows["cam1"][col], rows["cam2"][col])), (which, col)
