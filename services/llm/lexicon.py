@@ -18,6 +18,8 @@ def forms(*bases: str) -> list[str]:
             out.add(b)
             continue
         out |= {b, b + "s", b + "es", b + "ed", b + "d", b + "ing", b + b[-1] + "ed", b + b[-1] + "ing"}
+        if b.endswith("y") and b[-2] not in "aeiou":
+            out |= {b[:-1] + "ied", b[:-1] + "ies"}  # empty -> emptied
         if b.endswith("e"):
             out.add(b[:-1] + "ing")
     return sorted(out, key=len, reverse=True)
@@ -30,7 +32,8 @@ BASE_VERBS: dict[Operator, tuple[str, ...]] = {
     "Transfer": ("pour", "decant"),
     "Stir": ("stir", "mix", "agitate", "shake", "swirl", "blend", "homogenize", "homogenise"),
     "HeatChill": ("heat", "warm", "cool", "chill", "incubate", "keep", "hold", "maintain"),
-    "CleanVessel": ("clean", "wash", "rinse", "scrub", "flush", "cleanse", "empty"),
+    "CleanVessel": ("clean", "wash", "rinse", "scrub", "flush", "cleanse", "empty", "purge", "sanitize", "sanitise",
+                    "sterilize", "sterilise", "disinfect", "decontaminate", "swab", "wipe", "scour", "degrease"),
     "Move": ("relocate", "carry", "shift", "transport", "position", "park"),
 }
 VERBS: dict[Operator, list[str]] = {op: forms(*bases) for op, bases in BASE_VERBS.items()}
@@ -62,3 +65,32 @@ CONNECTIVES = ("and then", "then", "after that", "after this", "after which", "a
 FUNCTION_WORDS = frozenset({"the", "a", "an", "too", "as", "well", "also", "and", "then", "likewise", "same",
                             "again", "please", "one", "other", "another"})
 """Words allowed around a bare object in a gapped clause ("clean beaker_A and flask_B too")."""
+
+REAGENT_NAMES = {
+    "h2o": "water", "di water": "water", "etoh": "ethanol", "ethyl alcohol": "ethanol", "meoh": "methanol",
+    "methyl alcohol": "methanol", "phme": "toluene", "methylbenzene": "toluene", "me2co": "acetone",
+    "propanone": "acetone", "dimethyl ketone": "acetone", "ipa": "isopropanol", "isopropyl alcohol": "isopropanol",
+    "2-propanol": "isopropanol", "dcm": "dichloromethane", "methylene chloride": "dichloromethane",
+    "thf": "tetrahydrofuran", "etoac": "ethyl acetate", "mecn": "acetonitrile", "dmso": "dimethyl sulfoxide",
+    "dmf": "dimethylformamide", "n-hexane": "hexane", "hexanes": "hexane", "nacl solution": "brine",
+}
+"""Common abbreviations and synonyms of reagents, to the name a protocol writes ("EtOH" -> "ethanol")."""
+REAGENT_GRADES = frozenset({"deionised", "deionized", "distilled", "demineralised", "demineralized", "saturated",
+                            "anhydrous", "dry", "absolute", "pure", "fresh", "neat", "reagent-grade", "hplc-grade"})
+"""Grade and purity words before a reagent's name: the protocol names the reagent ("saturated brine" -> "brine")."""
+
+
+def canonical_reagent(words: list[str]) -> str | None:
+    """The reagent that ``words`` name, without grade words or a trailing "solution", synonyms mapped
+    (["deionised", "water"] -> "water", ["buffer", "solution"] -> "buffer"); None when nothing is left."""
+    while words and words[0] in REAGENT_GRADES:
+        words = words[1:]
+    if len(words) > 1 and words[-1] in ("solution", "soln"):
+        words = words[:-1]
+    name = " ".join(words)
+    return REAGENT_NAMES.get(name, name) or None
+
+
+SOLVENTS = frozenset(REAGENT_NAMES.values()) | {"water", "ethanol", "methanol", "acetone", "brine", "toluene",
+                                               "hexane", "buffer", "detergent", "soap", "soapy water"}
+"""Liquids a vessel is rinsed with: "<unknown verb> beaker_A with <one of these>" is read as a cleaning."""

@@ -93,6 +93,7 @@ def normalise(text: str) -> str:
     """Lower-case, ids in canonical form (``beaker_A``), digits for number words, fractions of units
     resolved, unit spellings tightened. Ids keep their upper-case letter, everything else is lower."""
     t = _ID.sub(_id_sub, text.strip())
+    t = re.sub(r",?\s*\b(?:thanks|thank you|please)\b", "", t, flags=re.IGNORECASE)  # politeness carries nothing
     t = re.sub(r"(?<![A-Za-z_])([A-Za-z]+)", lambda m: m.group(1).lower(), t)
     t = t.replace("°", " °").replace("º", " °")
     t = re.sub(r"(\d),(\d{3})\b", r"\1\2", t)

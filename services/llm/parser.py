@@ -7,8 +7,9 @@ becomes one step:
   speed Stir, a volume Add (a reagent, no source) or Transfer (a source, or two vessels), a time alone
   Stir, a place Move, an object alone CleanVessel. A lexicon verb (``lexicon.BASE_VERBS``) picks among
   the operators the slots allow; a verb whose operator the slots do not allow is obeyed, so that its
-  missing slot is reported ("Stir needs a time"). A clause that is only an object and has no known verb
-  is not guessed at: the ``chooser`` (MiniLM, services/llm/embed.py) decides, or it is refused.
+  missing slot is reported ("Stir needs a time"), unless the clause has a quantity that operator has no
+  use for ("empty 5 mL from A into B" is a pour). A clause that is only an object and an unknown verb is
+  a CleanVessel only with a ``chooser`` (MiniLM) and a named solvent or a verb it confirms; else refused.
 - objects: explicit ids ("beaker_A", "flask B"), definite descriptions ("the bottle": the most
   recently mentioned bottle, else the inventory's only bottle, else an error naming the candidates),
   "the same flask"/"that flask", pronouns ("it", "the mixture": the focus of the previous step, i.e.
@@ -43,7 +44,7 @@ from schemas.llm import (
     Transfer,
     ValidationIssue,
 )
-from services.llm.lexicon import BASE_VERBS, FUNCTION_WORDS, GENERIC, KIND_WORDS
+from services.llm.lexicon import BASE_VERBS, FUNCTION_WORDS, GENERIC, KIND_WORDS, SOLVENTS
 from services.llm.nlnorm import normalise
 from services.llm.slots import MENTION, Clause, Mention, PlaceError, fill_slots, split_clauses
 
@@ -75,6 +76,11 @@ class OperatorChooser(Protocol):
 
     def choose(self, clause: str, allowed: Sequence[Operator]) -> Operator | None:
         """The best of ``allowed`` for ``clause`` (normalised text), or None when none is close enough."""
+        ...
+
+    def confirms(self, phrase: str, op: Operator) -> bool:
+        """Whether verb phrase ``phrase`` (objects and solvent removed: "sanitize", "give a wipe-down") clearly
+        means ``op`` rather than any other operator."""
         ...
 
 
@@ -159,6 +165,8 @@ class StructuredParser:
         new = [m for m in b.mentions if m.obj not in own]
         a_ops = {v for v in a.verbs if v} | set(_candidates(a, None))
         if objects:
+            a_ops |= {"Add", "Transfer"}  # "take 3 mL out of bottle_A and add it to beaker_B": the pour's destination
+        if objects:
             bad = len(new) != 1 or new[0].role != "dst" or bool(b.quantities) or b.place is not None
         else:
             bad = bool(new) or not (b.quantities or b.place)
@@ -238,8 +246,11 @@ class StructuredParser:
             if v in cands:
                 return v
         if known:
-            # "add 5 mL from beaker_A to flask_B" names a source: the slots make it a pour
-            return cands[0] if known[0] in ("Add", "Transfer") and cands[0] in ("Add", "Transfer") else known[0]
+            # "add 5 mL from beaker_A to flask_B" names a source: the slots make it a pour; a quantity the verb's
+            # operator has no use for ("empty 5 mL from beaker_A into flask_B") means the slots are right
+            if set(c.quantities) - _USES[known[0]] or (known[0] in ("Add", "Transfer") and cands[0] in ("Add", "Transfer")):
+                return cands[0]
+            return known[0]
         if cands != ["CleanVessel"]:
             if len(cands) > 1 and self.chooser is not None:
                 return self.chooser.choose(_generic(c), cands) or cands[0]
@@ -257,9 +268,10 @@ class StructuredParser:
                 step = CleanVessel(vessel=step.vessel, solvent=c.solvent)
             return step
         if not c.verbs and self.chooser is not None:
-            op = self.chooser.choose(_generic(c), cands)
-            if op is not None:
-                return op
+            # only an object and an unknown verb: a cleaning only when a known solvent is named ("sluice beaker_A
+            # with water") or the verb itself clearly means cleaning; "paint beaker_A", "then leave it" are refused
+            if (c.solvent in SOLVENTS or self.chooser.confirms(_verb_phrase(c), "CleanVessel")):
+                return "CleanVessel"
         raise GenerationError("invalid_request", f"cannot tell which operation {c.text!r} asks for")
 
     def _step(self, c: Clause, focus: str | None, prev: Step | None) -> Step:
@@ -307,6 +319,11 @@ class StructuredParser:
         return Move(object=one(), place=c.place)
 
 
+_USES: dict[Operator, set[str]] = {"Add": {"volume"}, "Transfer": {"volume"}, "Stir": {"time", "speed"},
+                                   "HeatChill": {"temp", "time"}, "CleanVessel": set(), "Move": set()}
+"""The quantities each operator takes (``Clause.quantities`` keys)."""
+
+
 def _candidates(c: Clause, focus: str | None) -> list[Operator]:
     """The operators ``c``'s slots allow, most specific first (see the module docstring)."""
     q = c.quantities
@@ -332,10 +349,23 @@ def _candidates(c: Clause, focus: str | None) -> list[Operator]:
 
 
 def _strip_mentions(c: Clause) -> str:
-    t = c.text.replace(c.place_text, " ") if c.place_text else c.text
-    for m in c.mentions:
-        t = t.replace(m.text, " ")
-    return t
+    t = c.text
+    for m in sorted(c.mentions, key=lambda x: -x.start):  # by span: "it" inside "sanitize" is not a mention
+        t = t[: m.start] + " " + t[m.end:] if t[m.start:m.end] == m.text else t.replace(m.text, " ")
+    return t.replace(c.place_text, " ") if c.place_text else t
+
+
+_AUX = frozenset({"we", "you", "i", "should", "must", "will", "would", "can", "could", "need", "needs", "to", "be",
+                  "is", "are", "have", "has", "had", "get", "give", "let", "out", "up", "down", "off", "it", "them",
+                  "good", "quick", "thorough", "thoroughly", "now", "just"})
+
+
+def _verb_phrase(c: Clause) -> str:
+    """What is left of ``c`` without its objects, solvent, auxiliaries and function words ("we should give
+    beaker_A a quick wipe-down with water" -> "wipe-down")."""
+    t = re.sub(r"\b(?:with|using)\b.*$", " ", _strip_mentions(c))
+    words = [w for w in re.findall(r"[a-z][a-z'-]*", t) if w not in FUNCTION_WORDS | _AUX]
+    return " ".join(words)
 
 
 def _generic(c: Clause) -> str:

@@ -5,7 +5,15 @@ A clause is what one step is made of. Text is cut at punctuation and at connecti
 verb: "once that is done", "go ahead") is dropped, and a piece with only quantities or a place ("for
 20 s") joins the clause before it. Slots are found by their shape, not by the verb: a number with a
 unit is a volume, time, stir speed or temperature; a cell noun with a number 1..12, a station or a
-named corner is a place; the words after a volume are the reagent; "with/using X" is a solvent.
+named corner is a place; the words after a volume are the reagent; "with/using X" is a solvent (both
+canonical: "deionised water" -> water, "EtOH" -> ethanol).
+
+Discourse that is not one clause per step: numbered-list markers ("1)", "2.", "step 3:") are separators;
+"..., but before that, X" / "..., but first X" puts X before the clause it follows; a purpose or result phrase
+with no slot ("to dissolve the solid", "so that it can be reused") is dropped; a piece of slots only after a
+sequence marker ("then for 20 s, stir it") opens the next clause; a topic or grasp ("as for flask_B, shake it",
+"pick beaker_A up and set it down in G4") lends its object to the next clause's pronoun; a verb with no object
+or slot that repeats its neighbour's operator ("empty and rinse beaker_A") joins it.
 
     split_clauses("before stirring it for 20 s, add 5 ml of water to beaker_A")
     # -> [Clause("stirring it for 20 s", order="before"), Clause("add 5 ml of water to beaker_A")]
@@ -28,6 +36,7 @@ from services.llm.lexicon import (
     ROW_WORDS,
     STATIONS,
     VERBS,
+    canonical_reagent,
 )
 from services.llm.units import UNIT_SPELLINGS, QuantityKind, parse_quantity, unit_kind
 
@@ -59,7 +68,8 @@ _REAGENT_END = frozenset({
     "to", "into", "in", "inside", "onto", "on", "for", "and", "then", "from", "at", "over", "before", "after",
     "until", "with", "using", "should", "must", "will", "would", "can", "could", "is", "are", "be", "was", "gets",
     "get", "goes", "needs", "need", "it", "there", "that", "this", "which", "so", "while", "as", "out", "of",
-    "please", "now", "too", "also", "up", "down", "via", "through", "by", "per", "has", "have", "had", "been",
+    "please", "now", "too", "also", "up", "down", "but", "though", "thanks",
+    "via", "through", "by", "per", "has", "have", "had", "been",
     "being"})
 """Words that end a reagent name ("5 mL of water should be added to..." -> "water")."""
 _SOLVENT = re.compile(r"\b(?:with|using)\s+(?:some\s+|fresh\s+|a\s+little\s+)?(?P<s>[a-z][a-z0-9\-]*(?:\s+[a-z]"
@@ -72,11 +82,27 @@ _SPLIT = re.compile(
     r"|\s+(?:and then|and|then|followed by|after which|after that|afterwards|subsequently|thereafter|finally"
     r"|lastly|but)\s+|\s+(?=(?:before|after|once|when|while)\s+" + _SUBORDINATE + r"))\s*"
 )
-_LEADING = re.compile(rf"^(?:(?:{_alt(CONNECTIVES)}|(?:could|can|would) you|i (?:need|want|would like) you to"
+_LEADING = re.compile(rf"^(?:(?:{_alt(CONNECTIVES)}|(?:could|can|would) you|i(?: need| want| would like|'d like) you to"
                       r"|go ahead and|go ahead)\b,?\s*)+")
 _ORDER = re.compile(r"^(before|prior to|after|once|when|while)\s+(?:(?:you|we)\s+(?:have\s+|'ve\s+)?|(?="
                     + _SUBORDINATE + "))")
 _FIRST = re.compile(r"^(?:but\s+)?first(?:ly)?\b,?\s*")
+_BEFORE_THAT = re.compile(r"^(?:(?:but|though|however|and)\s+)*(?:before (?:that|this|doing (?:that|so)|then)|prior to "
+                          r"(?:that|this)|first(?:ly)?(?: of all)?(?: though)?)\b,?\s*(?:though\b,?\s*)?")
+"""A marker that the clause after it comes first: "..., but before that, add ...", "..., though first, ..."."""
+_SPLIT_KEEP = re.compile(f"({_SPLIT.pattern})")
+_STRONG = re.compile(r"[;.]|\b(?:then|next|after that|after which|afterwards|subsequently|thereafter|finally|lastly"
+                     r"|followed by)\b")
+"""Separators that end a step: a piece of slots only after one of them belongs to the next clause."""
+_LIST_MARKER = re.compile(r"(?:^|(?<=[;:,.]\s)|(?<=[;:,.]))\s*(?:step\s+)?\(?\d{1,2}\s*[.):](?=\s)|\s\(\d{1,2}\)(?=\s)"
+                          r"|\bstep\s+\d{1,2}\s*:")
+"""Numbered-list markers ("1) ", "2. ", "(3) ", "step 1:"), only where a list item can start (so "cell 3." stays)."""
+_PURPOSE = re.compile(r"(?:^|,?\s+)(?:(?:in order )?to\s+(?!be\b|the\b|a\b|an\b|it\b|go\b)[a-z]+\b(?!_)"
+                      r"|so(?: that)?\s+(?!that\b)|for (?:the|a|an) (?:workup|next step|reaction|analysis|later)\b)")
+"""Where a purpose or result phrase starts; ``_drop_purpose`` removes it when no slot follows."""
+_HELD = re.compile(r"^(?:as for|as regards|regarding|concerning|as to|pick up|pick|grab|lift|take|fetch|get hold of)"
+                   rf"\s+(?P<m>{MENTION.pattern})(?:\s+up)?$")
+"""A topic ("as for flask_B") or a grasp ("pick up beaker_A", "take beaker_A") before the clause that acts on it."""
 _PREP_START = re.compile(r"^(?:from|out of|into|to|onto|with|using|at|for|in|on|inside)\b")
 _FILLER = frozenset(w for c in CONNECTIVES for w in c.split()) | {
     "that", "this", "is", "done", "once", "when", "go", "ahead", "by", "following", "followed", "which", "after",
@@ -133,15 +159,43 @@ def without_place(text: str) -> str:
     return PLACE.sub(lambda m: " " * (m.end() - m.start()), text)
 
 
+def _ops(text: str) -> set[Operator]:
+    return {v for v in verbs_in(without_place(text)) if v is not None}
+
+
+def _explicit(text: str) -> bool:
+    """Whether ``text`` names an object by id or kind, a quantity or a place (pronouns do not count)."""
+    return (QUANT.search(text) is not None or PLACE.search(text) is not None
+            or any(m.group("kind") or (m.group("dkind") and m.group("dkind") not in GENERIC)
+                   for m in MENTION.finditer(text)))
+
+
+def _drop_purpose(part: str) -> str:
+    """``part`` without a purpose or result phrase that carries no slot ("to dissolve the solid", "so that it can
+    be reused", "for the workup"): it says why, not what, and its verb must not choose the operator."""
+    cut = next((m.start() for m in _PURPOSE.finditer(part) if not _explicit(part[m.start():])), len(part))
+    return part[:cut].rstrip(" ,")
+
+
 def split_clauses(t: str) -> list[Clause]:
     """Clauses of normalised text ``t``, in reading order. See the module docstring."""
     clauses: list[Clause] = []
-    pending = ""
-    for part in (p.strip() for p in _SPLIT.split(t)):
-        # "add water to beaker_A, but first clean it": a later clause that says "first" goes before the
-        # one it follows (order "after" swaps a clause with the one before it)
-        order = "after" if clauses and _FIRST.match(part or "") else ""
-        part = _LEADING.sub("", part or "").strip()
+    pending, pending_order, strong = "", "", True
+    tokens = _SPLIT_KEEP.split(_LIST_MARKER.sub(" ; ", t))
+    for k in range(0, len(tokens), 2):
+        # a piece of slots only after a sequence marker (also one in a dropped piece: "; after that, for 8 s,")
+        # opens the next step
+        strong = strong or (k > 0 and _STRONG.search(tokens[k - 1]) is not None)
+        part = tokens[k].strip()
+        lead = _LEADING.match(part)
+        strong = strong or (lead is not None and _STRONG.search(" " + lead.group(0) + " ") is not None)
+        # "add water to beaker_A, but first clean it" / "..., but before that, clean it": a later clause that
+        # says so goes before the one it follows (order "after" swaps a clause with the one before it)
+        bm = _BEFORE_THAT.match(part)
+        if bm and clauses:
+            pending_order, part, strong = "after", part[bm.end():], True
+        order = "after" if clauses and _FIRST.match(part) else pending_order
+        part = _drop_purpose(_LEADING.sub("", part).strip())
         if not part:
             continue
         m = _ORDER.match(part)
@@ -153,20 +207,55 @@ def split_clauses(t: str) -> list[Clause]:
         mentions = list(MENTION.finditer(bare))
         has_slot = QUANT.search(part) is not None or PLACE.search(part) is not None
         if _DONE.match(part) or (not verbs and not mentions and not has_slot and set(part.split()) <= _FILLER):
+            strong = strong or _STRONG.search(part) is not None
             continue  # a connective ("once that is done", "following that"): no step of its own
         if not verbs and (not mentions or _PREP_START.match(part)):
-            # slots only ("for 20 s"), or a phrase such as "from beaker_A": part of a neighbouring clause,
-            # the one before it where there is one
-            if clauses:
+            # slots only ("for 20 s"), or a phrase such as "from beaker_A": part of a neighbouring clause, the
+            # one before it, unless a sequence marker ("then for 20 s, stir it") sends it to the next one
+            if clauses and not strong:
                 clauses[-1].text += " " + part
             else:
                 pending += part + " "
+            strong = False
             continue
         clauses.append(Clause(text=(pending + part).strip(), order=order, verbs=verbs))
-        pending = ""
+        pending, pending_order, strong = "", "", False
     if pending and clauses:
         clauses[-1].text += " " + pending.strip()
-    return clauses
+    return _join_fragments(clauses)
+
+
+def _join_fragments(clauses: list[Clause]) -> list[Clause]:
+    """Pieces that are not steps of their own, joined to their neighbour:
+    - a topic or a grasp ("as for flask_B, shake it ...", "pick beaker_A up and set it down in G4"): the
+      object replaces the pronoun of the next clause (or goes before it);
+    - a verb without object or slot that repeats its neighbour's operator ("empty and rinse beaker_A",
+      "have beaker_A emptied and rinsed with water"): one step."""
+    out: list[Clause] = []
+    held: Clause | None = None
+    for c in clauses:
+        if held is not None:
+            obj = _HELD.match(held.text).group("m")  # type: ignore[union-attr]
+            it = re.search(r"\bit\b", c.text)
+            text = c.text[: it.start()] + obj + c.text[it.end():] if it else f"{obj} {c.text}"
+            c, held = Clause(text=text, order=held.order or c.order, verbs=c.verbs), None
+        if _HELD.match(c.text):
+            held = c
+            continue
+        if out and _bare_verb(c) and not c.order and _ops(c.text) <= _ops(out[-1].text):
+            out[-1].text += " and " + c.text
+            out[-1].verbs += c.verbs
+            continue
+        if out and _bare_verb(out[-1]) and not out[-1].order and _ops(out[-1].text) & _ops(c.text):
+            prev = out.pop()
+            c = Clause(text=f"{prev.text} and {c.text}", order=c.order, verbs=prev.verbs + c.verbs)
+        out.append(c)
+    return out + ([held] if held is not None else [])
+
+
+def _bare_verb(c: Clause) -> bool:
+    """A clause that is only an operator verb (no object, quantity or place: "rinse", "emptied")."""
+    return bool(_ops(c.text)) and not _explicit(c.text) and MENTION.search(c.text) is None
 
 
 def fill_slots(c: Clause) -> str:
@@ -193,8 +282,10 @@ def fill_slots(c: Clause) -> str:
                 break
             if w not in _STOP_REAGENT:
                 words.append(w)
+        if words and words[-1] in ("solution", "soln") and len(words) > 1:
+            words = words[:-1]  # "buffer solution": the reagent, not a reference to the focus
         if words and not any(w in GENERIC for w in words):
-            c.reagent = " ".join(words)
+            c.reagent = canonical_reagent(words)
     sm = _SOLVENT.search(t)
     if sm:
         words = []
@@ -203,7 +294,7 @@ def fill_slots(c: Clause) -> str:
                 break
             words.append(w)
         if words:
-            c.solvent = " ".join(words)
+            c.solvent = canonical_reagent(words)
     return t
 
 

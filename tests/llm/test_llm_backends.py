@@ -42,6 +42,22 @@ def test_chooser_takes_the_nearest_allowed_exemplar_above_the_threshold() -> Non
     assert ch.choose("c", ["CleanVessel", "Stir"]) is None and ch.choose("a", []) is None
 
 
+def test_a_bare_verb_is_a_cleaning_only_with_a_clear_lead() -> None:
+    table = {"wash": unit(1, 0, 0), "spin": unit(0, 1, 0), "carry": unit(0, 0, 1),
+             "sanitize": unit(0.9, 0.3, 0), "paint": unit(0.5, 0.45, 0.3), "leave": unit(0.2, 0.3, 0.9)}
+
+    def enc(texts: list[str]) -> np.ndarray:
+        return np.stack([table[t.removesuffix(" the vessel")] for t in texts])
+
+    ch = EmbeddingChooser(enc, examples=[("CleanVessel", "wash")],
+                          verbs=[("CleanVessel", "wash"), ("Stir", "spin"), ("Move", "carry")])
+    s = ch.verb_scores("paint")
+    assert s["CleanVessel"] == pytest.approx(0.5 / np.linalg.norm([0.5, 0.45, 0.3]))
+    # sanitize: cosine 0.95 to wash, 0.32 to spin: a clear lead; paint: 0.70 vs 0.63, under the 0.1 margin
+    assert ch.confirms("sanitize", "CleanVessel") and not ch.confirms("paint", "CleanVessel")
+    assert not ch.confirms("leave", "CleanVessel") and ch.confirms("leave", "Move")
+
+
 @pytest.fixture(scope="module")
 def minilm() -> StructuredParser:
     pytest.importorskip("sentence_transformers")
@@ -58,9 +74,24 @@ def test_minilm_picks_an_operator_the_lexicon_lacks(minilm: StructuredParser) ->
     with pytest.raises(GenerationError, match="cannot tell which operation 'sluice beaker_A with water' asks for"):
         StructuredParser().generate("sluice beaker_A with water", INV)
     assert minilm.generate("sluice beaker_A with water", INV) == [CleanVessel(vessel="beaker_A", solvent="water")]
-    assert minilm.generate("whisk beaker_A for 20 s, then sluice it", INV) == [
+    assert minilm.generate("whisk beaker_A for 20 s, then sluice it with water", INV) == [
+        Stir(vessel="beaker_A", time_s=20.0), CleanVessel(vessel="beaker_A", solvent="water")]
+    assert minilm.generate("whisk beaker_A for 20 s, then sanitise it", INV) == [
         Stir(vessel="beaker_A", time_s=20.0), CleanVessel(vessel="beaker_A")]
     assert minilm.name == "minilm"
+
+
+@pytest.mark.parametrize(("text", "clause"), [
+    ("paint beaker_A", "paint beaker_A"), ("stir beaker_A for 20 s, then leave it", "leave it"),
+    ("inspect flask_B", "inspect flask_B"), ("paint beaker_A with acrylic", "paint beaker_A with acrylic"),
+    # a real cleaning verb that MiniLM does not know, with no solvent to go by: refused, not guessed
+    ("whisk beaker_A for 20 s, then sluice it", "sluice it"),
+])
+def test_minilm_refuses_an_object_with_a_verb_that_is_not_a_cleaning(minilm: StructuredParser, text: str,
+                                                                     clause: str) -> None:
+    with pytest.raises(GenerationError) as e:
+        minilm.generate(text, INV)
+    assert e.value.message == f"cannot tell which operation {clause!r} asks for"
 
 
 def test_minilm_on_novel_verbs_of_an_untuned_seed(minilm: StructuredParser) -> None:

@@ -1,0 +1,71 @@
+"""The ``dev2`` development split: seeded, feasible, every object named, and the phrasings it promises occur."""
+
+from __future__ import annotations
+
+import random
+import re
+
+from schemas.llm import Add, CleanVessel, Move, Step, Stir, Transfer
+from services.llm.datasets import HELDOUT_LEXICON, NOVEL_LEXICON, TRAIN_LEXICON
+from services.llm.dev2 import DEV2_VERBS, dev2_pairs, dev2_realise, number_words
+from services.llm.fair import FAIR_VERBS
+from services.llm.validator import Validator
+
+
+def _ids(steps: tuple[Step, ...]) -> set[str]:
+    out: set[str] = set()
+    for s in steps:
+        for a in ("vessel", "from_vessel", "to_vessel", "object"):
+            if isinstance(v := getattr(s, a, None), str):
+                out.add(v)
+    return out
+
+
+def test_dev2_is_seeded_and_feasible() -> None:
+    a, b = dev2_pairs(2, 50), dev2_pairs(2, 50)
+    assert a == b and a != dev2_pairs(3, 50)
+    v = Validator()
+    assert all(v.validate_steps(p.steps, p.inventory).ok for p in a)
+    assert [len(p.steps) for p in dev2_pairs(0, 300)].count(2) > 80  # the 30/40/30 mix of datasets._steps
+
+
+def test_every_object_is_named_by_its_id() -> None:
+    for p in dev2_pairs(0, 300):
+        for oid in _ids(p.steps):
+            kind, letter = oid.rsplit("_", 1)
+            assert re.search(rf"\b{kind}[_ ]{letter}\b", p.text, re.IGNORECASE), (oid, p.text)
+
+
+def test_the_promised_phrasings_occur() -> None:
+    texts = " ".join(p.text for p in dev2_pairs(0, 600))
+    for needle in ("but before that", "1) ", "(2) ", "Step 1: ", " it ", "the same ", "is to be", "as for ",
+                   "µL", " cc", "deg C", "degrees Celsius", "rev/min", "half a minute", " sec", "EtOH",
+                   "the balance", "the stirrer plate", "cell 9", "slot G", "so that", "run the stirrer under"):
+        assert needle in texts, needle
+    assert re.search(r"\b(?:twenty|thirty|fifteen)\b", texts)
+
+
+def test_pronouns_only_mean_the_object_of_the_clause_before() -> None:
+    # Transfer then Stir of the target: "it" would be ambiguous after a two-vessel clause, so never "it" there
+    steps: list[Step] = [Transfer(from_vessel="flask_B", to_vessel="beaker_A", volume_ml=5.0),
+                         Stir(vessel="beaker_A", time_s=20.0)]
+    texts = {dev2_realise(steps, random.Random(k)) for k in range(60)}
+    assert not any(re.search(r"\b(?:shake|blend|homogenise|rock) it\b", t) and "as for" not in t.lower() for t in texts)
+    steps = [Add(vessel="beaker_A", reagent="water", volume_ml=5.0), CleanVessel(vessel="beaker_A")]
+    texts = {dev2_realise(steps, random.Random(k)) for k in range(60)}
+    assert any(" it" in t for t in texts) and all("beaker" in t.lower() for t in texts)
+
+
+def test_verbs_are_its_own() -> None:
+    own = {v for vs in DEV2_VERBS.values() for pair in vs for v in pair}
+    others = {w for lex in (TRAIN_LEXICON, HELDOUT_LEXICON, NOVEL_LEXICON, FAIR_VERBS) for vs in lex.values()
+              for pair in vs for w in pair}
+    assert not own & others
+    assert all(len(vs) >= 4 for vs in DEV2_VERBS.values())
+
+
+def test_number_words() -> None:
+    assert [number_words(n) for n in (0, 7, 13, 40, 45, 300, 250)] == [
+        "zero", "seven", "thirteen", "forty", "forty-five", "three hundred", "two hundred and fifty"]
+    moved = {dev2_realise([Move(object="box_A", place="G9")], random.Random(k)) for k in range(30)}
+    assert all(re.search(r"\b(?:9|nine|G9)\b", t) for t in moved) and any("nine" in t for t in moved)
