@@ -32,7 +32,7 @@ BASE_VERBS: dict[Operator, tuple[str, ...]] = {
     "Transfer": ("pour", "decant"),
     "Stir": ("stir", "mix", "agitate", "shake", "swirl", "blend", "homogenize", "homogenise"),
     "HeatChill": ("heat", "warm", "cool", "chill", "incubate", "keep", "hold", "maintain"),
-    "CleanVessel": ("clean", "wash", "rinse", "scrub", "flush", "cleanse", "empty", "purge", "sanitize", "sanitise",
+    "CleanVessel": ("clean", "wash", "rinse", "swill", "scrub", "flush", "cleanse", "empty", "purge", "sanitize", "sanitise",
                     "sterilize", "sterilise", "disinfect", "decontaminate", "swab", "wipe", "scour", "degrease"),
     "Move": ("relocate", "carry", "shift", "transport", "position", "park"),
 }
@@ -48,7 +48,7 @@ GENERIC = ("vessel", "container", "mixture", "solution", "contents", "sample", "
 """Nouns that refer to the focus ("the mixture"), or describe the contents of a named vessel ("the
 liquid in beaker_A")."""
 STATIONS = {"stirrer": "stirrer", "stir plate": "stirrer", "stirring plate": "stirrer", "hotplate": "stirrer",
-            "hot plate": "stirrer", "stirring station": "stirrer", "scale": "scale", "balance": "scale",
+            "hot plate": "stirrer", "stirring station": "stirrer", "scale": "scale", "scales": "scale", "balance": "scale",
             "weighing station": "scale"}
 CELL_NOUNS = ("grid cell", "grid square", "grid", "cell", "position", "slot", "spot", "square", "location", "site",
               "bay", "tile", "g")

@@ -19,7 +19,7 @@ _NUMBER_RUN = re.compile(
 )
 
 _TIME_UNIT = r"(?:seconds?|secs?|minutes?|mins?|hours?|hrs?)"
-_VOL_UNIT = r"(?:milliliters?|millilitres?|mls?|ml|cc|liters?|litres?)"
+_VOL_UNIT = r"(?:milliliters?|millilitres?|mls?|ml|cc|cm3|cm³|liters?|litres?|microlit(?:er|re)s?|[uµμ]l)"
 
 
 def _words_to_number(run: str) -> str:
@@ -89,13 +89,38 @@ def _compound_time(m: re.Match[str]) -> str:
     return f"{total:g} s"
 
 
+_POLITE = re.compile(r",?\s*\b(?:(?:many )?thanks(?: a lot| very much| so much| in advance)?|thank you(?: very much)?"
+                     r"|cheers|please)\b[!]*|(?:^|(?<=[\s.!]))ta[.!]*\s*$", re.IGNORECASE)
+"""Politeness and sign-offs ("Thanks a lot.", "Cheers.", a final "Ta."): they carry nothing."""
+_LINE = re.compile(r"\s*(?:\n|^)\s*(?:[-*•·–]\s+)?")
+"""A line break, with a bullet ("- ", "* ", "• ") after it: one list item per line, a separator like ";"."""
+_HAS_CONTENT = re.compile(rf"\d\s*[a-zµμ°]|_[A-D]\b|\b(?:{_KINDS_RE}|it|them)\b")
+_PREFIX = re.compile(r"(^|[.;!?]\s*)([^.;!?:]*):(?!\d)")
+"""A heading before a colon ("Quick one:", "For today's run:"): dropped when it names nothing (no quantity,
+object or pronoun); "flask_B: 5 mL water" and "6 mL: beaker_A -> flask_B" keep theirs."""
+
+
+def _heading(m: re.Match[str]) -> str:
+    return m.group(0) if _HAS_CONTENT.search(m.group(2)) else m.group(1) + " ; "
+
+
 def normalise(text: str) -> str:
     """Lower-case, ids in canonical form (``beaker_A``), digits for number words, fractions of units
-    resolved, unit spellings tightened. Ids keep their upper-case letter, everything else is lower."""
-    t = _ID.sub(_id_sub, text.strip())
-    t = re.sub(r",?\s*\b(?:thanks|thank you|please)\b", "", t, flags=re.IGNORECASE)  # politeness carries nothing
+    resolved, unit spellings tightened. Ids keep their upper-case letter, everything else is lower. Line
+    breaks (and their bullets) become ";", arrows words ("beaker_A -> flask_B": "to"; "flask_B <- 5 mL
+    water": "receives"), a heading that names nothing before a colon is dropped."""
+    t = re.sub(r"\s*(?:->|→|=>|⟶)\s*", " to ", text.strip())
+    t = re.sub(r"\s*(?:<-|←)\s*", " receives ", t)
+    t = _LINE.sub(lambda m: " ; " if m.start() > 0 else "", t)
+    t = _ID.sub(_id_sub, t)
+    t = _POLITE.sub("", t)
     t = re.sub(r"(?<![A-Za-z_])([A-Za-z]+)", lambda m: m.group(1).lower(), t)
-    t = t.replace("°", " °").replace("º", " °")
+    t = re.sub(r"\b(should|must|shall|will|would|can|could|is|are|gets?|needs? to|has to|have to) then\b", r"\1", t)
+    t = re.sub(r"(\d)\s*([½¼¾])", lambda m: m.group(1) + {"½": ".5", "¼": ".25", "¾": ".75"}[m.group(2)], t)
+    t = t.replace("½", "0.5").replace("¼", "0.25").replace("¾", "0.75")
+    t = re.sub(r"\bsat(?:d)?\.(?=\s)", "saturated", t)
+    t = re.sub(r"\bno\.\s*(?=\d)", "number ", t)  # "cell no. 9"  # "sat. brine": an abbreviation, not a sentence end
+    t = t.replace("℃", " °c").replace("°", " °").replace("º", " °")
     t = re.sub(r"(\d),(\d{3})\b", r"\1\2", t)
     t = _NUMBER_RUN.sub(lambda m: _words_to_number(m.group(0)), t)
     t = re.sub(r"\bhalf (?:a|an) (" + _TIME_UNIT + r"|" + _VOL_UNIT + r")\b", r"0.5 \1", t)
@@ -113,4 +138,5 @@ def normalise(text: str) -> str:
     for pat, rep in _UNIT_FOLDS:
         t = re.sub(pat, rep, t)
     t = _COMPOUND_TIME.sub(_compound_time, t)
+    t = _PREFIX.sub(_heading, t)
     return re.sub(r"[ \t]+", " ", t)

@@ -17,7 +17,8 @@ becomes one step:
   "before stirring it, add 5 mL of water to beaker_A"), "the liquid in beaker_A" (a source);
 - a clause that lacks a required slot takes it from the next clause when that one only adds slots
   about the same object ("bring beaker_A to 40 °C and hold it there for 20 s");
-- order: "before stirring X, add Y" puts the Add first; "stir X after adding Y" likewise.
+- order: "before stirring X, add Y" opening a sentence puts the Add first; "stir X after adding Y" likewise,
+  while "After adding Y, stir X" is already in order.
 
 Every id it outputs is in the inventory; anything it cannot resolve raises GenerationError naming
 the words and the candidates. It never produces coordinates.
@@ -125,7 +126,7 @@ class StructuredParser:
             except _MissingSlot as e:
                 if i + 1 >= len(clauses):
                     raise
-                merged = self._complement(c, clauses[i + 1], ids, history, ahead, e.objects)
+                merged = self._complement(c, clauses[i + 1], ids, history, ahead, e.objects, focus)
                 if merged is None:
                     raise
                 step = self._step(merged, focus, prev)
@@ -138,31 +139,32 @@ class StructuredParser:
             focus = _focus_of(step)
             ordered.append((c, step))
             i += 1
-        # reorder "before ..." / "... after ..." clauses (resolution above ran in reading order)
+        # reorder (resolution above ran in reading order): "Before X, Y" opening a sentence puts Y first;
+        # "Y after X" inside one puts X first ("After X, Y" opening a sentence is already in order)
         i = 0
         while i < len(ordered):
             c = ordered[i][0]
-            if c.order == "before" and i == 0 and len(ordered) > 1:
-                ordered[0], ordered[1] = ordered[1], ordered[0]
+            if c.order == "before" and (c.initial or i == 0) and i + 1 < len(ordered):
+                ordered[i], ordered[i + 1] = ordered[i + 1], ordered[i]
                 i += 2
                 continue
-            if c.order == "after" and i > 0:
+            if c.order == "after" and i > 0 and not (c.initial and i + 1 < len(ordered)):
                 ordered[i - 1], ordered[i] = ordered[i], ordered[i - 1]
             i += 1
         return [s for _, s in ordered]
 
     def _complement(self, a: Clause, b: Clause, ids: list[str], history: list[str], ahead: str,
-                    objects: bool) -> Clause | None:
-        """``a`` and ``b`` as one clause when ``b`` only adds what ``a`` lacks, with no verb of another
-        operator: slots about ``a``'s object ("... and hold it there for 20 s"), or, where ``objects``, the
-        destination ("take 3 mL out of bottle_A and put it in beaker_B"); else None."""
+                    objects: bool, focus: str | None) -> Clause | None:
+        """``a`` and ``b`` as one clause when ``b`` only adds what ``a`` lacks, with no verb of another operator:
+        slots about ``a``'s object ("... and hold it there for 20 s"), or, where ``objects``, the destination ("take
+        3 mL out of bottle_A and put it in beaker_B"; "... from bottle_A and into it": ``focus``); else None."""
         if not a.mentions:
             return None
         mark = len(history)
         b = Clause(text=b.text, order=b.order, verbs=list(b.verbs))  # a copy: on refusal ``b`` is read again
-        self._slots(b, ids, history, a.mentions[0].obj, ahead)
-        own = {m.obj for m in a.mentions}
-        new = [m for m in b.mentions if m.obj not in own]
+        self._slots(b, ids, history, focus if objects and focus else a.mentions[0].obj, ahead)
+        own = {m.obj for m in a.mentions}  # where a destination is missing, "put it in X": "it" is the liquid
+        new = [m for m in b.mentions if m.obj not in own and (not objects or m.role == "dst" or m.text != "it")]
         a_ops = {v for v in a.verbs if v} | set(_candidates(a, None))
         if objects:
             a_ops |= {"Add", "Transfer"}  # "take 3 mL out of bottle_A and add it to beaker_B": the pour's destination
@@ -175,7 +177,7 @@ class StructuredParser:
             del history[mark:]
             return None
         shift = len(a.text) + 5
-        return Clause(text=f"{a.text} and {b.text}", order=a.order, verbs=a.verbs + b.verbs,
+        return Clause(text=f"{a.text} and {b.text}", order=a.order, initial=a.initial, verbs=a.verbs + b.verbs,
                       mentions=a.mentions + [Mention(m.start + shift, m.end + shift, m.text, m.obj, m.role)
                                              for m in b.mentions],
                       quantities={**a.quantities, **b.quantities}, place=a.place or b.place,
@@ -211,6 +213,11 @@ class StructuredParser:
                 raise GenerationError("unknown_object", f"{oid} is not in the inventory (present: "
                                       f"{', '.join(ids) or 'nothing'})", object_id=oid)
             return oid
+        if m.group("fl"):  # "the latter": the object named last; "the former": the one named before it
+            named, k = list(dict.fromkeys(reversed(history))), int(m.group("fl").endswith("former"))
+            if len(named) <= k:
+                raise GenerationError("invalid_request", f"cannot tell what {m.group(0)!r} refers to: name the object")
+            return named[k]
         if m.group("pron") or m.group("dkind") in GENERIC:
             if focus is None and history:
                 return history[-1]  # "stir beaker_B after adding water to it": named earlier in the sentence
@@ -256,6 +263,8 @@ class StructuredParser:
                 return self.chooser.choose(_generic(c), cands) or cands[0]
             return cands[0]
         objs = [m.obj for m in c.mentions]
+        if not objs and not c.verbs and isinstance(prev, CleanVessel) and c.solvent is not None:
+            return CleanVessel(vessel=prev.vessel, solvent=c.solvent)  # "wash X with acetone, then with water"
         rest = set(re.sub(r"[^a-z ]", " ", _strip_mentions(c)).split())
         if c.solvent is not None:
             rest -= {"with", "using", *c.solvent.split()}

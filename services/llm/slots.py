@@ -8,7 +8,10 @@ unit is a volume, time, stir speed or temperature; a cell noun with a number 1..
 named corner is a place; the words after a volume are the reagent; "with/using X" is a solvent (both
 canonical: "deionised water" -> water, "EtOH" -> ethanol).
 
-Discourse that is not one clause per step: numbered-list markers ("1)", "2.", "step 3:") are separators;
+Discourse that is not one clause per step: numbered-list markers ("1)", "2.", "step 3:") and line breaks
+(``nlnorm``) are separators; a parenthesis that names no slot ("(it is the one with the blue tag)") is an aside
+and dropped, one that names a solvent ("rinse it (acetone)") means "with" it; a piece with nothing in it ("ok -",
+"as per the sop") is dropped; a device setting ("set the stirrer to 300 rpm") lends its quantities to its step;
 "..., but before that, X" / "..., but first X" puts X before the clause it follows; a purpose or result phrase
 with no slot ("to dissolve the solid", "so that it can be reused") is dropped; a piece of slots only after a
 sequence marker ("then for 20 s, stir it") opens the next clause; a topic or grasp ("as for flask_B, shake it",
@@ -33,7 +36,9 @@ from services.llm.lexicon import (
     GENERIC,
     KIND_WORDS,
     KINDS,
+    REAGENT_NAMES,
     ROW_WORDS,
+    SOLVENTS,
     STATIONS,
     VERBS,
     canonical_reagent,
@@ -48,7 +53,7 @@ def _alt(words: object) -> str:
 _KW = _alt(KIND_WORDS)
 _NOT_MODIFIER = _alt(list(KIND_WORDS) + list(GENERIC) + ["on", "to", "onto", "at", "in", "into", "of", "and"])
 MENTION = re.compile(
-    rf"\b(?:(?P<kind>{'|'.join(KINDS)})_(?P<up>[A-Za-z0-9]+)\b"
+    rf"\b(?:(?P<fl>the (?:former|latter))\b|(?P<kind>{'|'.join(KINDS)})_(?P<up>[A-Za-z0-9]+)\b"
     rf"|(?P<det>the same|that|this|the|same)\s+(?P<dkind>{_KW}|{'|'.join(GENERIC)})\b"
     rf"|(?P<pron>it|there)\b)"
 )
@@ -103,6 +108,9 @@ _PURPOSE = re.compile(r"(?:^|,?\s+)(?:(?:in order )?to\s+(?!be\b|the\b|a\b|an\b|
 _HELD = re.compile(r"^(?:as for|as regards|regarding|concerning|as to|pick up|pick|grab|lift|take|fetch|get hold of)"
                    rf"\s+(?P<m>{MENTION.pattern})(?:\s+up)?$")
 """A topic ("as for flask_B") or a grasp ("pick up beaker_A", "take beaker_A") before the clause that acts on it."""
+_SETTING = re.compile(rf"^(?:set|turn|adjust|switch|dial|program|preset)\b.*?(?:{_alt(STATIONS)})\b")
+"""A device setting ("set the stirrer to 300 rpm", "turn the hotplate up to 60 °c"): its quantities belong to the
+step that uses the device, the next one (or the one before, at the end)."""
 _PREP_START = re.compile(r"^(?:from|out of|into|to|onto|with|using|at|for|in|on|inside)\b")
 _FILLER = frozenset(w for c in CONNECTIVES for w in c.split()) | {
     "that", "this", "is", "done", "once", "when", "go", "ahead", "by", "following", "followed", "which", "after",
@@ -138,16 +146,22 @@ class Clause:
     reagent: str | None = None
     solvent: str | None = None
     gapped: bool = False  # only an object: the previous step again ("clean beaker_A and flask_B")
+    initial: bool = False  # opens a sentence or list item ("After adding X, stir Y": already in order)
+
+
+_VERB_PATTERNS: list[tuple[re.Pattern[str], Operator | None]] = [
+    (re.compile(rf"\b{re.escape(w)}\b"), op)
+    for w, op in sorted([(w, op) for op, ws in VERBS.items() for w in ws] + [(w, None) for w in AMBIGUOUS],
+                        key=lambda x: -len(x[0]))]
+"""One compiled pattern per verb form, longest first (compiled once: there are more than re's cache holds)."""
 
 
 def verbs_in(text: str) -> list[Operator | None]:
     """The operators of the lexicon verbs in ``text``, in order of position (None for an ambiguous verb)."""
     found: list[tuple[int, Operator | None]] = []
     taken: list[tuple[int, int]] = []
-    cands: list[tuple[str, Operator | None]] = [(w, op) for op, ws in VERBS.items() for w in ws]
-    cands += [(w, None) for w in AMBIGUOUS]
-    for w, op in sorted(cands, key=lambda x: -len(x[0])):
-        for m in re.finditer(rf"\b{re.escape(w)}\b", text):
+    for pat, op in _VERB_PATTERNS:
+        for m in pat.finditer(text):
             if not any(a < m.end() and m.start() < b for a, b in taken):
                 taken.append((m.start(), m.end()))
                 found.append((m.start(), op))
@@ -177,15 +191,28 @@ def _drop_purpose(part: str) -> str:
     return part[:cut].rstrip(" ,")
 
 
+_PAREN = re.compile(r"\s*\(([^()]*)\)")
+
+
+def _aside(m: re.Match[str]) -> str:
+    """A parenthesis: a solvent ("rinse beaker_A (acetone)") is "with" it; one that names no quantity, place
+    or object ("(it is the one with the blue tag)", "(batch 7)") is an aside and dropped; else kept."""
+    inner = m.group(1).strip()
+    if canonical_reagent(inner.split()) in SOLVENTS:
+        return f" with {inner}"
+    return m.group(0) if _explicit(inner) else ""
+
+
 def split_clauses(t: str) -> list[Clause]:
     """Clauses of normalised text ``t``, in reading order. See the module docstring."""
     clauses: list[Clause] = []
-    pending, pending_order, strong = "", "", True
-    tokens = _SPLIT_KEEP.split(_LIST_MARKER.sub(" ; ", t))
+    pending, pending_order, strong, initial, pending_strong = "", "", True, True, False
+    tokens = _SPLIT_KEEP.split(_LIST_MARKER.sub(" ; ", _PAREN.sub(_aside, t)))
     for k in range(0, len(tokens), 2):
         # a piece of slots only after a sequence marker (also one in a dropped piece: "; after that, for 8 s,")
         # opens the next step
         strong = strong or (k > 0 and _STRONG.search(tokens[k - 1]) is not None)
+        initial = initial or (k > 0 and re.search(r"[.;!?]", tokens[k - 1]) is not None)
         part = tokens[k].strip()
         lead = _LEADING.match(part)
         strong = strong or (lead is not None and _STRONG.search(" " + lead.group(0) + " ") is not None)
@@ -206,23 +233,43 @@ def split_clauses(t: str) -> list[Clause]:
         verbs = verbs_in(bare)
         mentions = list(MENTION.finditer(bare))
         has_slot = QUANT.search(part) is not None or PLACE.search(part) is not None
-        if _DONE.match(part) or (not verbs and not mentions and not has_slot and set(part.split()) <= _FILLER):
-            strong = strong or _STRONG.search(part) is not None
-            continue  # a connective ("once that is done", "following that"): no step of its own
+        if _DONE.match(part) or (not verbs and not mentions and not has_slot and (
+                set(part.split()) <= _FILLER or not _PREP_START.match(part))):
+            # a connective ("once that is done", "following that") or a remark with nothing in it ("ok -",
+            # "morning", "as per the sop"): no step of its own
+            strong = strong or _STRONG.search(part) is not None or _DONE.match(part) is not None
+            continue
         if not verbs and (not mentions or _PREP_START.match(part)):
             # slots only ("for 20 s"), or a phrase such as "from beaker_A": part of a neighbouring clause, the
             # one before it, unless a sequence marker ("then for 20 s, stir it") sends it to the next one
             if clauses and not strong:
                 clauses[-1].text += " " + part
             else:
-                pending += part + " "
-            strong = False
+                pending, pending_strong = pending + part + " ", bool(clauses)
+            strong = initial = False
             continue
-        clauses.append(Clause(text=(pending + part).strip(), order=order, verbs=verbs))
-        pending, pending_order, strong = "", "", False
-    if pending and clauses:
+        clauses.append(Clause(text=(pending + part).strip(), order=order, verbs=verbs, initial=initial))
+        pending, pending_order, strong, initial, pending_strong = "", "", False, False, False
+    if pending and clauses and pending_strong and _own_step(pending, clauses[-1].text):
+        clauses.append(Clause(text=pending.strip()))
+    elif pending and clauses:
         clauses[-1].text += " " + pending.strip()
+    elif pending:  # only slot phrases ("to beaker_A: 5 ml etoh"): one clause
+        clauses.append(Clause(text=pending.strip(), initial=True))
     return _join_fragments(clauses)
+
+
+def _kinds(text: str) -> set[str]:
+    return {k for m in QUANT.finditer(text) if (k := unit_kind(m.group("u")) or "temp")}
+
+
+def _own_step(piece: str, last: str) -> bool:
+    """Whether slots after a sequence marker at the end ("stir it for 10 s, then to G2", "wash it with acetone,
+    then with water") are a step of their own on the focus: they repeat a slot of the clause before, or are a
+    place after a clause with quantities; else ("...; do this at 500 rpm") they complete that clause."""
+    return (bool(_kinds(piece) & _kinds(last)) or (_SOLVENT.search(piece) is not None and _SOLVENT.search(last)
+            is not None) or (PLACE.search(piece) is not None and (PLACE.search(last) is not None
+                                                                  or QUANT.search(last) is not None)))
 
 
 def _join_fragments(clauses: list[Clause]) -> list[Clause]:
@@ -233,12 +280,18 @@ def _join_fragments(clauses: list[Clause]) -> list[Clause]:
       "have beaker_A emptied and rinsed with water"): one step."""
     out: list[Clause] = []
     held: Clause | None = None
+    setting: Clause | None = None
     for c in clauses:
+        if _SETTING.match(c.text) and MENTION.search(c.text) is None and QUANT.search(c.text):
+            setting = c  # "set the stirrer to 300 rpm and stir flask_B for 10 s": the speed is the stir's
+            continue
+        if setting is not None:
+            c.text, setting = f"{c.text} {without_place(setting.text).strip()}", None
         if held is not None:
             obj = _HELD.match(held.text).group("m")  # type: ignore[union-attr]
             it = re.search(r"\bit\b", c.text)
             text = c.text[: it.start()] + obj + c.text[it.end():] if it else f"{obj} {c.text}"
-            c, held = Clause(text=text, order=held.order or c.order, verbs=c.verbs), None
+            c, held = Clause(text=text, order=held.order or c.order, verbs=c.verbs, initial=held.initial), None
         if _HELD.match(c.text):
             held = c
             continue
@@ -248,8 +301,10 @@ def _join_fragments(clauses: list[Clause]) -> list[Clause]:
             continue
         if out and _bare_verb(out[-1]) and not out[-1].order and _ops(out[-1].text) & _ops(c.text):
             prev = out.pop()
-            c = Clause(text=f"{prev.text} and {c.text}", order=c.order, verbs=prev.verbs + c.verbs)
+            c = Clause(text=f"{prev.text} and {c.text}", order=c.order, verbs=prev.verbs + c.verbs, initial=prev.initial)
         out.append(c)
+    if setting is not None and out:
+        out[-1].text += " " + without_place(setting.text).strip()
     return out + ([held] if held is not None else [])
 
 
@@ -286,6 +341,10 @@ def fill_slots(c: Clause) -> str:
             words = words[:-1]  # "buffer solution": the reagent, not a reference to the focus
         if words and not any(w in GENERIC for w in words):
             c.reagent = canonical_reagent(words)
+    if c.reagent is None and "volume" in c.quantities:
+        # "add ethanol (5 ml) to flask_B", "flask_B: etoh, 5 ml": a known reagent named away from its volume
+        named = _KNOWN_REAGENT.search(t)
+        c.reagent = canonical_reagent([named.group(0)]) if named else None
     sm = _SOLVENT.search(t)
     if sm:
         words = []
@@ -296,6 +355,9 @@ def fill_slots(c: Clause) -> str:
         if words:
             c.solvent = canonical_reagent(words)
     return t
+
+
+_KNOWN_REAGENT = re.compile(rf"\b(?:{_alt(SOLVENTS | set(REAGENT_NAMES))})(?![\w-])")
 
 
 class PlaceError(ValueError):

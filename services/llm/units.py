@@ -17,7 +17,8 @@ QuantityKind = Literal["volume", "time", "speed", "temp"]
 # Lower-cased unit spelling -> (scale, offset): canonical = value * scale + offset.
 _UNITS: dict[QuantityKind, dict[str, tuple[float, float]]] = {
     "volume": {
-        **dict.fromkeys(["ml", "mls", "milliliter", "milliliters", "millilitre", "millilitres", "cc", "cm3"], (1.0, 0.0)),
+        **dict.fromkeys(["ml", "mls", "milliliter", "milliliters", "millilitre", "millilitres", "cc", "cm3", "cm³"],
+                        (1.0, 0.0)),
         **dict.fromkeys(["l", "liter", "liters", "litre", "litres"], (1000.0, 0.0)),
         **dict.fromkeys(["ul", "µl", "μl", "microliter", "microliters", "microlitre", "microlitres"], (1e-3, 0.0)),
     },
