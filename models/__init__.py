@@ -10,6 +10,7 @@ capacities), so no two services can disagree about the lab.
 from __future__ import annotations
 
 import functools
+import math
 import pathlib
 from typing import Literal
 
@@ -116,11 +117,24 @@ class Equipment(_Doc, frozen=True, kw_only=True):
 class Layout(_Doc, frozen=True, kw_only=True):
     table: dict[str, object]
     arm_base_m: tuple[float, float, float]
+    park_q_rad: tuple[float, float, float, float, float, float]
     grid: Grid
     equipment: dict[str, Equipment]
     tool_rack: dict[str, object]
     storage: dict[str, object]
     cameras: dict[str, object]
+
+    def yaw_facing_cameras(self, x: float, y: float) -> float:
+        """Yaw (rad) that turns an object's tag (its +x) at (x, y) to the bisector of the two
+        cameras' bearings, so that both see it."""
+        vx = vy = 0.0
+        for name in ("cam1", "cam2"):
+            c = self.cameras[name]
+            assert isinstance(c, dict)
+            wx, wy = c["position_m"][0] - x, c["position_m"][1] - y
+            n = math.hypot(wx, wy)
+            vx, vy = vx + wx / n, vy + wy / n
+        return math.atan2(vy, vx)
 
     def rack_slot(self, tool: str) -> tuple[float, float, float]:
         slots = self.tool_rack["slots"]

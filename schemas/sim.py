@@ -194,6 +194,18 @@ class WristVelocity(Message, frozen=True, kw_only=True):
     duration_s: float = 0.1
 
 
+class PathVelocity(Message, frozen=True, kw_only=True):
+    """Move the arm along ``path_rad`` (joint configurations, rad, joined by straight lines) at
+    ``rate_per_s`` path points per second (negative: backwards) for ``duration_s`` of sim time,
+    starting from the point of the path nearest the current joint targets, and stopping at its
+    ends. The closed-loop pour tilts the held vessel about its lip this way, along the plan's Pour
+    segment. Refused while a trajectory runs."""
+
+    path_rad: tuple[tuple[float, float, float, float, float, float], ...]
+    rate_per_s: float
+    duration_s: float = 0.1
+
+
 class StopArm(Message, frozen=True, kw_only=True):
     """Halt the arm where it is now (ends a running trajectory with ``completed=False``)."""
 
@@ -331,6 +343,7 @@ TRAJECTORY = Route("sim", "rpc", "trajectory", JointTrajectory, Accepted, doc="a
 TRAJECTORY_DONE = Route("sim", "event", "trajectory_done", TrajectoryResult, doc="one per trajectory goal")
 STOP = Route("sim", "rpc", "stop", StopArm, ArmStopped, doc="halt the arm where it is")
 WRIST_VELOCITY = Route("sim", "cmd", "wrist_velocity", WristVelocity, doc="wrist joint velocity for pouring")
+PATH_VELOCITY = Route("sim", "cmd", "path_velocity", PathVelocity, doc="move along a joint path (pouring)")
 GRIPPER = Route("sim", "rpc", "gripper", GripperCommand, ToolState, doc="open or close the mounted gripper")
 SUCTION = Route("sim", "rpc", "suction", SuctionCommand, ToolState, doc="vacuum on or off")
 TOOL_CHANGE = Route("sim", "rpc", "tool", ToolCommand, ToolState, doc="couple or release a tool at the rack")
@@ -345,6 +358,6 @@ MANIFEST = Route("sim", "rpc", "manifest", ManifestRequest, Manifest, doc="inven
 
 ROUTES: tuple[Route, ...] = (
     CLOCK, JOINTS, TOOL, SCALE_RAW, HOTPLATE_RAW, CAM1, CAM2, CONTENTS,
-    RESET, TRAJECTORY, TRAJECTORY_DONE, STOP, WRIST_VELOCITY, GRIPPER, SUCTION, TOOL_CHANGE, HOTPLATE,
+    RESET, TRAJECTORY, TRAJECTORY_DONE, STOP, WRIST_VELOCITY, PATH_VELOCITY, GRIPPER, SUCTION, TOOL_CHANGE, HOTPLATE,
     POSES, CAPTURE, DISPENSE, DISPENSE_DONE, DISPENSE_STOP, DRAIN, MANIFEST,
 )

@@ -86,7 +86,10 @@ class LabBase:
     _eq: dict[str, int]
     _body: dict[str, int]
     _geom_obj: dict[int, str]
+    _obj_geom: dict[str, int]
+    _conaffinity0: np.ndarray
     _pads: dict[str, set[int]]
+    _finger_pads: dict[str, list[int]]
     _finger_act: dict[str, list[int]]
     _finger_q: dict[str, list[int]]
     _tool_body: dict[str, int]

@@ -17,6 +17,7 @@ import numpy as np
 
 from models import TOOL_NAMES, ToolName, load_layout
 from services.sim.base import LabBase, SimError
+from services.sim.tools import PAD_CONTYPE
 
 DOCK_TOL_M = 0.005
 DOCK_TOL_DEG = 3.0
@@ -31,12 +32,14 @@ class EffectorsMixin(LabBase):
         d = self.d
         pads = self._pads[self.mounted]
         touching: dict[str, set[int]] = {}
-        g1, g2 = d.contact.geom1[: d.ncon], d.contact.geom2[: d.ncon]
-        for a, b in zip(g1, g2, strict=True):
+        depth: dict[int, float] = {}  # pad geom -> its deepest penetration (m)
+        g1, g2, dist = d.contact.geom1[: d.ncon], d.contact.geom2[: d.ncon], d.contact.dist[: d.ncon]
+        for a, b, dd in zip(g1, g2, dist, strict=True):
             a, b = int(a), int(b)
             for pad, other in ((a, b), (b, a)):
                 if pad in pads and other in self._geom_obj:
                     touching.setdefault(self._geom_obj[other], set()).add(pad)
+                    depth[pad] = max(depth.get(pad, 0.0), -float(dd))
         need = self.scene.tools[self.mounted].min_pads_touching
         for obj, ps in touching.items():
             if len(ps) >= need:
@@ -46,10 +49,17 @@ class EffectorsMixin(LabBase):
                 self._attach_here(f"grasp_{obj}")
                 self.held = obj
                 self._compensate(self._body[obj], True)
-                # Hold the fingers where they touched: the weld carries the load, and squeezing
-                # on through stiff pad contacts against a welded body makes the solver diverge.
-                for act, qa in zip(self._finger_act[self.mounted], self._finger_q[self.mounted], strict=True):
-                    self.d.ctrl[act] = self.d.qpos[qa]
+                self._pad_contacts(obj, False)
+                # Hold the fingers where they touch the surface: the weld carries the load, and
+                # squeezing on through stiff pad contacts against a welded body makes the solver
+                # diverge. With the pad contacts off (above) each finger is backed out of the
+                # object by its penetration and stopped there, not left to coast.
+                fingers = zip(self._finger_act[self.mounted], self._finger_q[self.mounted], self._finger_pads[self.mounted],
+                              strict=True)
+                for act, qa, pad in fingers:
+                    q = float(self.d.qpos[qa]) + depth.get(pad, 0.0)
+                    self.d.qpos[qa] = self.d.ctrl[act] = q
+                    self.d.qvel[self.m.jnt_dofadr[self.m.actuator_trnid[act, 0]]] = 0.0
                 return
 
     def _lock_in_rack(self, tool: str) -> None:
@@ -113,7 +123,17 @@ class EffectorsMixin(LabBase):
         if self.held is not None:
             self.d.eq_active[self._eq[f"grasp_{self.held}"]] = 0
             self._compensate(self._body[self.held], False)
+            self._pad_contacts(self.held, True)
             self.held = None
+
+    def _pad_contacts(self, obj: str, on: bool) -> None:
+        """Switch the pads' contacts with ``obj`` on or off. While it is held the weld carries it:
+        stiff pad contacts squeezing a welded body spike (80 N within one step when the arm turns
+        the vessel at pouring speed) and diverge, so they are off until the release."""
+        g = self._obj_geom[obj]
+        bit = int(PAD_CONTYPE)
+        a = int(self.m.geom_conaffinity[g])
+        self.m.geom_conaffinity[g] = (a | bit) if on else (a & ~bit)
 
     def _dock_error(self, tool: str) -> tuple[float, float]:
         """Distance (m) and axis angle (deg) between the flange frame and the tool's coupling face."""

@@ -28,7 +28,7 @@ from services.sim.contacts import ContactWatch  # noqa: E402
 from services.sim.devices import DevicesMixin  # noqa: E402
 from services.sim.effectors import EffectorsMixin  # noqa: E402
 from services.sim.hotplate import HotplateModel  # noqa: E402
-from services.sim.liquid import Contents, LiquidState, VesselFrame, VesselShape, reagent_names  # noqa: E402
+from services.sim.liquid import CARRY_SPEED_M_S, Contents, LiquidState, VesselFrame, VesselShape, reagent_names  # noqa: E402
 from services.sim.motion import MotionMixin  # noqa: E402
 from services.sim.placement import ScenePlan, default_plan, load_stir_bar, random_plan  # noqa: E402
 from services.sim.readers import ReadersMixin  # noqa: E402
@@ -58,7 +58,11 @@ class Lab(MotionMixin, EffectorsMixin, DevicesMixin, ReadersMixin):
         self._body = {o: m.body(o).id for o in (*self.scene.objects, "stir_bar")}
         self._geom_obj = {m.geom(f"{o}_geom").id: o for o in self.scene.objects}
         self._geom_obj[m.geom("stir_bar_geom").id] = "stir_bar"
+        self._obj_geom = {o: g for g, o in self._geom_obj.items()}
+        self._conaffinity0 = m.geom_conaffinity.copy()
         self._pads = {t: {m.geom(g).id for g in p.pad_geoms} for t, p in self.scene.tools.items()}
+        tool_parts = self.scene.tools.items()
+        self._finger_pads = {t: [m.geom(g).id for g in p.pad_geoms][: len(p.finger_actuators)] for t, p in tool_parts}
         self._finger_act = {t: [m.actuator(a).id for a in p.finger_actuators] for t, p in self.scene.tools.items()}
         self._finger_q = {t: [m.jnt_qposadr[m.actuator_trnid[a, 0]] for a in self._finger_act[t]] for t in self.scene.tools}
         self._tool_body: dict[str, int] = {t: m.body(f"tool_{t}").id for t in TOOL_NAMES}
@@ -141,6 +145,7 @@ v: VesselShape.of_kind(self._spec[v]) for v in self.scene.vessels
         mujoco.mj_resetData(m, d)
         d.eq_active[:] = 0
         m.body_gravcomp[:] = self._gravcomp0
+        m.geom_conaffinity[:] = self._conaffinity0  # pad contacts switched off for a held object come back
         for p in plan.placements:
             a = m.jnt_qposadr[m.joint(f"{p.object_id}_free").id]
             d.qpos[a : a + 3] = (p.x_m, p.y_m, self._spec[p.object_id].full_height_m / 2)
@@ -167,6 +172,7 @@ v: VesselShape.of_kind(self._spec[v]) for v in self.scene.vessels
         self.bar_in: str | None = None
         self._traj = None
         self._wrist_cmd = None
+        self._path_cmd = None
         self._dose = None
         self.liquid = LiquidState(contents=self._initial_contents(plan, rng, seed), shapes=dict(self._shapes))
         self._declare()
@@ -243,8 +249,13 @@ v: VesselShape.of_kind(self._spec[v]) for v in self.scene.vessels
         for k, v in enumerate(self.scene.vessels):
             carried = False
             if self.held == v:
-                a = self.m.jnt_dofadr[self.m.body_jntadr[ids[k]]]
-                carried = float(np.linalg.norm(d.qvel[a : a + 3])) > 0.01
+                # carried = both its centre and its lip move: a transport, which sloshes when
+                # tilted. Turning it about its lip (a pour) or about its own middle (the wrist) is
+                # not a transport and sloshes nothing.
+                vel = np.zeros(6)
+                mujoco.mj_objectVelocity(self.m, d, mujoco.mjtObj.mjOBJ_BODY, int(ids[k]), vel, 0)
+                v_lip = vel[3:] + np.cross(vel[:3], lip[k] - d.xpos[ids[k]])
+                carried = min(float(np.linalg.norm(v_lip)), float(np.linalg.norm(vel[3:]))) > CARRY_SPEED_M_S
             out[v] = VesselFrame(float(tilt[k]), _xyz(lip[k]), _xyz(top[k]), carried)
         return out
 

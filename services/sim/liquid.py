@@ -15,8 +15,9 @@ the lip like a broad-crested weir, ``Q = C b sqrt(2 g) dh^1.5 / (1 + (mu/mu0)^0.
 the excess volume spread over the free surface and ``b`` the lip width; viscosity slows it
 (water 1 cP drains ~4x faster than 80 % glycerol at 60 cP).
 
-Transport slosh: a vessel that is held and moving faster than ``CARRY_SPEED_M_S`` while tilted
-more than ``SAFE_TILT_DEG`` (the project's 5° upright rule) loses
+Transport slosh: a vessel that is held and carried (its centre and its lip both moving faster than
+``CARRY_SPEED_M_S``; a pour turns it about its lip, the wrist about its middle) while tilted more
+than ``SAFE_TILT_DEG`` (the project's 5° upright rule) loses
 ``SLOSH_RATE_PER_S_RAD * (theta - 5°) * V`` ml/s over the rim, on top of any weir outflow.
 
 Everything that leaves a vessel goes either into the target whose opening lies under the lip,
@@ -37,7 +38,7 @@ G_M_S2 = 9.81
 WEIR_C = 0.6
 MU0_CP = 5.0
 SAFE_TILT_DEG = 5.0
-CARRY_SPEED_M_S = 0.01
+CARRY_SPEED_M_S = 0.03  # of both centre and lip: a transport (0.1-1 m/s), not a vessel turned about its lip or middle
 SLOSH_RATE_PER_S_RAD = 0.5
 
 

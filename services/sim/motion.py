@@ -15,7 +15,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from models import ARM_JOINTS
-from schemas.sim import JointTrajectory, TrajectoryResult, UnexpectedContact, WristVelocity
+from models.paths import nearest_on_path
+from schemas.sim import JointTrajectory, PathVelocity, TrajectoryResult, UnexpectedContact, WristVelocity
 from services.sim.base import LabBase, SimError
 from services.sim.contacts import ContactWatch
 from services.sim.scene import TIMESTEP_S
@@ -53,6 +54,7 @@ def _hermite(tr: _Trajectory, t: float) -> np.ndarray:
 class MotionMixin(LabBase):
     _traj: _Trajectory | None
     _wrist_cmd: tuple[int, float, float] | None
+    _path_cmd: tuple[np.ndarray, float, float, float] | None  # path (n, 6), s, rate (points/s), end time
     _q_target: np.ndarray
     _watch: ContactWatch
 
@@ -72,6 +74,15 @@ class MotionMixin(LabBase):
                 tr.reached = t - tr.t0 >= tr.t[-1]
             elif err <= GOAL_TOL_RAD or t - tr.t0 >= tr.t[-1] + SETTLE_MAX_S:
                 tr.result = self._trajectory_outcome(tr, True)
+        if self._path_cmd is not None:
+            path, s, rate, t_end = self._path_cmd
+            if t < t_end:
+                s = float(np.clip(s + rate * TIMESTEP_S, 0.0, len(path) - 1))
+                k = min(int(s), len(path) - 2)
+                self._q_target = path[k] + (s - k) * (path[k + 1] - path[k])
+                self._path_cmd = (path, s, rate, t_end)
+            else:
+                self._path_cmd = None
         if self._wrist_cmd is not None:
             j, vel, t_end = self._wrist_cmd
             if t < t_end:
@@ -146,6 +157,7 @@ class MotionMixin(LabBase):
         v = np.gradient(q, t, axis=0)
         v[0] = v[-1] = 0.0
         self._wrist_cmd = None
+        self._path_cmd = None
         self._traj = _Trajectory(self.d.time, t, q, v, frozenset(traj.allowed_contacts))
 
     def run_trajectory(self, traj: JointTrajectory, settle_s: float = 0.3) -> TrajectoryResult:
@@ -168,6 +180,7 @@ class MotionMixin(LabBase):
     def stop_arm(self, detail: str = "stopped") -> TrajectoryResult | None:
         """Halt the arm where it is now; ends a running trajectory (its result, ``completed=False``)."""
         self._wrist_cmd = None
+        self._path_cmd = None
         self._q_target = self.d.qpos[self._arm_qadr].copy()
         tr = self._traj
         if tr is None or tr.result is not None:
@@ -182,4 +195,22 @@ class MotionMixin(LabBase):
             raise SimError("invalid_request", f"wrist velocity needs duration_s >= 0 and a finite velocity, got {cmd}")
         if self.trajectory_running():
             raise SimError("invalid_request", "wrist_velocity: a trajectory is running; stop it or wait for it")
+        self._path_cmd = None
         self._wrist_cmd = (ARM_JOINTS.index(cmd.joint), cmd.velocity_rad_s, self.d.time + cmd.duration_s)
+
+    def path_velocity(self, cmd: PathVelocity) -> None:
+        """Drive the arm's targets along a joint path at a rate (``PathVelocity``). Raises SimError
+        while a trajectory runs, for a path of fewer than 2 points of 6 joints, or bad numbers."""
+        path = np.asarray(cmd.path_rad, float)
+        if path.ndim != 2 or path.shape[0] < 2 or path.shape[1] != 6 or not np.all(np.isfinite(path)):
+            raise SimError("invalid_request", f"path_velocity needs >= 2 finite 6-joint waypoints, got {path.shape}")
+        if cmd.duration_s < 0 or not np.isfinite(cmd.rate_per_s):
+            raise SimError("invalid_request", f"path_velocity needs duration_s >= 0 and a finite rate, got {cmd.rate_per_s}")
+        if self.trajectory_running():
+            raise SimError("invalid_request", "path_velocity: a trajectory is running; stop it or wait for it")
+        lo, hi = self.m.jnt_range[:6, 0], self.m.jnt_range[:6, 1]
+        if np.any(path < lo - 1e-9) or np.any(path > hi + 1e-9):
+            raise SimError("invalid_request", "path_velocity: a waypoint is outside the joint limits")
+        self._wrist_cmd = None
+        self._path_cmd = (path, nearest_on_path(path, self._q_target), cmd.rate_per_s, self.d.time + cmd.duration_s)
+

@@ -18,7 +18,7 @@ import numpy as np
 from models import CELLS, HERE, load_labware, load_layout
 
 GAP_M = 0.012
-HOME_Q = (0.536, -0.795, -1.972, -1.946, 1.571, -0.298)
+HOME_Q = load_layout().park_q_rad  # the park configuration (models/lab_layout.json)
 """Flange 0.5 m above the arm's front (x 0.2, y 0), pointing down: clear of the grid and the views."""
 ARM_JITTER_RAD = 0.15
 YAW_JITTER_RAD = math.radians(15)
@@ -89,14 +89,7 @@ def _yaw_across(x: float, y: float) -> float:
 
 def _yaw_between_cameras(x: float, y: float) -> float:
     """Yaw that turns the tag to the bisector of the two cameras' bearings, so both see it."""
-    cams = load_layout().cameras
-    v = np.zeros(2)
-    for name in ("cam1", "cam2"):
-        c = cams[name]
-        assert isinstance(c, dict)
-        w = np.array([c["position_m"][0] - x, c["position_m"][1] - y])
-        v += w / np.linalg.norm(w)
-    return math.atan2(v[1], v[0])
+    return load_layout().yaw_facing_cameras(x, y)
 
 
 DEFAULT_LAYOUT: dict[str, tuple[float, float]] = {
@@ -116,7 +109,7 @@ DEFAULT_LAYOUT: dict[str, tuple[float, float]] = {
     "beaker_C": (0.61, -0.47),
     "flask_C": (0.51, -0.47),
     "tube_B": (0.41, -0.47),
-    "box_D": (0.20, 0.495),
+    "box_D": (0.27, 0.495),
     "bottle_D": (0.52, 0.655),
     "flask_D": (0.405, 0.67),
     "beaker_D": (0.61, 0.47),
@@ -183,9 +176,12 @@ STORAGE_SLOTS_RIGHT: tuple[tuple[float, float, SlotKind], ...] = (
     (0.51, -0.47, "front"),
     (0.41, -0.47, "front"),
 )
+RACK_CLEAR_X_M = 0.27
+"""On the left strip a box stands no nearer the arm than this (x, m): at the right strip's 0.20 its
+0.12 m footprint would reach under the suction tool hanging in the rack at x 0.14."""
 STORAGE_SLOTS: tuple[tuple[float, float, SlotKind], ...] = STORAGE_SLOTS_RIGHT + tuple(
-    # The left strip mirrors the right one about y = 0 (cam1 mirrors cam2, roughly).
-    (x, -y, k)
+    # The left strip mirrors the right one about y = 0 (cam1 mirrors cam2, roughly), boxes kept clear of the rack.
+    (max(x, RACK_CLEAR_X_M) if k == "box" else x, -y, k)
     for x, y, k in STORAGE_SLOTS_RIGHT
 )
 SLOT_JITTER_M = 0.008

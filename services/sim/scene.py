@@ -242,6 +242,10 @@ def _cameras() -> tuple[str, tuple[str, ...]]:
 
 
 WELD_SOLREF = "0.005 1"
+INTEGRATOR = "implicit"
+"""Not ``implicitfast``: it drops the Coriolis terms' derivatives, and a held vessel turned about a
+horizontal axis faster than ~15 deg/s (the pour about the lip) then shakes its weld apart within
+20 ms (80 N from 0.1 N). ``implicit`` holds at 40 deg/s (0.3 N) for 15 % fewer steps per second."""
 """Weld stiffness: MuJoCo's default (0.02 s) lets a 0.6 kg tool sag ~5 mm off the flange; 0.005 s
 (2.5 physics steps) keeps it to ~0.5 mm and was stable in every test (2 x timestep is the floor)."""
 
@@ -274,7 +278,7 @@ def build_scene() -> SceneModel:
     bar = load_stir_bar()
     xml = f"""<mujoco model="autochem_lab">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="{TIMESTEP_S}" integrator="implicitfast"/>
+  <option timestep="{TIMESTEP_S}" integrator="{INTEGRATOR}"/>
   <visual>
     <global offwidth="{width}" offheight="{height}"/>
     <quality offsamples="0" shadowsize="0"/>

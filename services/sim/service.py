@@ -26,6 +26,7 @@ from schemas.sim import (
     GRIPPER,
     HOTPLATE,
     MANIFEST,
+    PATH_VELOCITY,
     POSES,
     RESET,
     ROUTES,
@@ -42,6 +43,7 @@ from schemas.sim import (
     GripperCommand,
     HotplateSetpoint,
     JointTrajectory,
+    PathVelocity,
     PosesRequest,
     ResetRequest,
     StopArm,
@@ -133,6 +135,7 @@ class SimService:
         for route, handler in handlers.items():
             bus.serve(route, handler)
         bus.subscribe(WRIST_VELOCITY, lambda m: self.wrist(bus, m))
+        bus.subscribe(PATH_VELOCITY, lambda m: self.path(bus, m))
 
     def trajectory(self, req: JointTrajectory) -> Message:
         goal = _goal_id()
@@ -154,6 +157,12 @@ class SimService:
     def wrist(self, bus: Bus, cmd: WristVelocity) -> None:
         try:
             self.loop.call(lambda lab: lab.wrist_velocity(cmd), CALL_TIMEOUT_S)
+        except SimError as exc:
+            bus.report_error(to_error(exc))
+
+    def path(self, bus: Bus, cmd: PathVelocity) -> None:
+        try:
+            self.loop.call(lambda lab: lab.path_velocity(cmd), CALL_TIMEOUT_S)
         except SimError as exc:
             bus.report_error(to_error(exc))
 
