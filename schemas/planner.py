@@ -75,7 +75,12 @@ class RackGoal(Message, frozen=True, kw_only=True, tag="rack"):
     action: RackAction
 
 
-Goal = TransferGoal | MoveGoal | StirGoal | RackGoal
+class ParkGoal(Message, frozen=True, kw_only=True, tag="park"):
+    """A collision-free MoveFree to the park configuration (``models/lab_layout.json``
+    ``park_q_rad``), where the arm blocks neither camera's view of the grid; nothing is held."""
+
+
+Goal = TransferGoal | MoveGoal | StirGoal | RackGoal | ParkGoal
 
 
 class PlanRequest(Message, frozen=True, kw_only=True):
@@ -112,6 +117,10 @@ class Segment(Message, frozen=True, kw_only=True):
     end: int
     object_id: str = ""
     holding: str = ""
+    tilt_deg: float = 0.0
+    """Pour segments only: the held vessel's tilt (deg) about its lip at the segment's end. A Pour
+    segment's points are evenly spaced in tilt about the lip, which stays over the target's opening:
+    the first tilts from upright to ``tilt_deg``, the second back to upright."""
 
 
 class PlanStats(Message, frozen=True, kw_only=True):

@@ -2,7 +2,9 @@
 
 Sphere frames are indexed 0..5 = link1..link6 (the frames ``ArmKinematics.link_poses`` returns),
 6 = the flange, 7 = the TCP. Radii are the FR5 figures (shoulder 0.087, upper arm 7 spheres
-0.059-0.088, forearm 7 spheres 0.053-0.076, wrists 0.065 and 0.053) inflated by ``INFLATE_M``.
+0.059-0.088, forearm 7 spheres 0.053-0.076, wrists 0.065 and 0.053) inflated by ``INFLATE_M``, with
+the upper arm's middle ones at 0.063 and five more spheres so that the model covers every geom of
+the sim's arm and tools, fingers included (``tests/planner/test_coverage.py``).
 
 Signed distances are negative inside. Box and cylinder frames are ``T_base_obj`` (..., 4, 4); a
 cylinder's axis is its local z with the origin at its geometric centre (as in models/labware.json).
@@ -21,9 +23,14 @@ from models import load_tools
 INFLATE_M = 0.005
 FRAME_FLANGE, FRAME_TCP = 6, 7
 
-# group ids name the rigid bodies: self-collision is checked between groups, never inside one
-G_SHOULDER, G_UPPER, G_FORE, G_WRIST1, G_WRIST2, G_WRIST3, G_TOOL, G_HELD = range(8)
-GROUP_NAMES = ("shoulder", "upper_arm", "forearm", "wrist1", "wrist2", "wrist3", "tool", "held_object")
+# group ids name the rigid bodies: self-collision is checked between groups, never inside one.
+# G_GRIP is the part of a tool that touches what it grasps (finger links and pads at their open
+# width, the suction cup): the planner lets it reach around or onto the grasp target, and nothing else.
+# G_TIP are points at the corners of each finger: the grip spheres overshoot the pads by ~1 cm past
+# their tips, too much to pick a stir bar off the table, so against the table top (a plane, which
+# a box meets first with a corner) the fingers are measured by these points instead.
+G_SHOULDER, G_UPPER, G_FORE, G_WRIST1, G_WRIST2, G_WRIST3, G_TOOL, G_HELD, G_GRIP, G_TIP = range(10)
+GROUP_NAMES = ("shoulder", "upper_arm", "forearm", "wrist1", "wrist2", "wrist3", "tool", "held_object", "grip", "tip")
 
 
 @dataclass(frozen=True)
@@ -67,45 +74,102 @@ def _make(rows: list[tuple[int, float, float, float, float, int]], dtype: torch.
 
 
 def arm_spheres(dtype: torch.dtype = torch.float32, inflate_m: float = INFLATE_M) -> Spheres:
-    """The arm's 18 spheres, inflated by ``inflate_m``."""
-    rows: list[tuple[int, float, float, float, float, int]] = [(0, 0.0, 0.0, 0.12, 0.087, G_SHOULDER)]
+    """The arm's 23 spheres, inflated by ``inflate_m``: the FR5 figures, plus five that cover the
+    joint housings of ``models/fr5.xml`` (the shoulder's along the j2 axis, the ends of the wrist
+    capsules and link 6's flange edge; ``tests/planner/test_coverage.py`` checks the cover)."""
+    rows: list[tuple[int, float, float, float, float, int]] = [
+        (0, 0.0, 0.0, 0.12, 0.087, G_SHOULDER),
+        (0, 0.0, 0.0, 0.19, 0.065, G_SHOULDER),
+    ]
     # upper arm: link 2 runs along its -x to the elbow (0.425 m), offset 0.138 along the j2 axis
-    upper_r = (0.088, 0.070, 0.059, 0.059, 0.059, 0.065, 0.075)
+    upper_r = (0.088, 0.070, 0.063, 0.063, 0.063, 0.065, 0.075)
     for i, r in enumerate(upper_r):
         rows.append((1, -0.425 * i / 6, 0.0, 0.138, r, G_UPPER))
+    rows += [(1, 0.0, 0.0, 0.07, 0.065, G_UPPER), (1, 0.0, 0.0, 0.2, 0.065, G_UPPER)]  # shoulder housing on j2
     fore_r = (0.076, 0.060, 0.053, 0.053, 0.053, 0.053, 0.060)
     for i, r in enumerate(fore_r):
         rows.append((2, -0.39501 * i / 6, 0.0, 0.02, r, G_FORE))
     rows.append((3, 0.0, 0.0, 0.07, 0.065, G_WRIST1))
+    rows.append((3, 0.0, 0.0, 0.13, 0.045, G_WRIST1))
     rows.append((4, 0.0, 0.0, 0.06, 0.065, G_WRIST2))
+    rows.append((4, 0.0, 0.0, 0.09, 0.045, G_WRIST2))
     rows.append((5, 0.0, 0.0, 0.05, 0.053, G_WRIST3))
+    rows.append((5, 0.0, 0.0, 0.085, 0.045, G_WRIST3))
     s = _make(rows, dtype)
     return Spheres(s.frame, s.center, s.radius + inflate_m, s.group)
 
 
-# The tools' bodies as the planner models them (flange frame, along +z). The fingers themselves are
-# not modelled: they open around the grasped object, and the last FINGER_LEN_M before the TCP is free.
-FINGER_LEN_M = {"two_finger": 0.05, "three_finger": 0.06, "suction": 0.01}
-TOOL_BODY_RADIUS_M = {"two_finger": 0.045, "three_finger": 0.05, "suction": 0.025}
+# The tools as the planner models them, in the flange frame (the tool points along +z), matching
+# the bodies the sim builds (services/sim/tools.py; tests/planner/test_coverage.py checks the cover).
+TOOL_HOUSING: dict[str, tuple[tuple[float, float, float, float], ...]] = {
+    # a 0.11 x 0.05 x 0.075 m box from z 0.015 (its long side along the fingers' x)
+    "two_finger": tuple((x, 0.0, z, 0.038) for x in (-0.035, 0.0, 0.035) for z in (0.035, 0.07)),
+    # a cylinder of r 0.05 from z 0.015 to 0.09
+    "three_finger": ((0.0, 0.0, 0.035, 0.054), (0.0, 0.0, 0.07, 0.054)),
+    # a 12 mm shaft
+    "suction": ((0.0, 0.0, 0.025, 0.025), (0.0, 0.0, 0.055, 0.025), (0.0, 0.0, 0.085, 0.025)),
+}
+FINGER_ANGLES_RAD = {"two_finger": (0.0, math.pi), "three_finger": (0.0, 2 * math.pi / 3, 4 * math.pi / 3)}
+PALM_BOTTOM_M = 0.09
+"""Where the finger links leave the housing (flange z, m)."""
+PAD_THICKNESS_M = 0.016
+PAD_HALF_WIDTH_M = 0.012
+PAD_BELOW_TCP_M = 0.025
+"""A pad reaches this far past the TCP along the tool axis."""
+FINGER_SPHERE_R = 0.022
+TIP_INFLATE_M = 0.002
+SUCTION_CUP = (0.0, 0.0, 0.11, 0.02)
+
+
+def grip_rows(tool: str) -> list[tuple[float, float, float, float]]:
+    """(x, y, z, r) in the flange frame of the spheres of a tool's gripping part: each finger
+    (link and pad, opened to the tool's widest grip) as a column of spheres, or the suction cup."""
+    tools = load_tools().tools
+    if tool == "suction":
+        return [SUCTION_CUP]
+    t = tools[tool]
+    rho = t.max_grip_width_m / 2 + PAD_THICKNESS_M / 2  # the pad's middle, fingers open
+    z0, z1 = PALM_BOTTOM_M + 0.01, t.flange_to_tcp_m + PAD_BELOW_TCP_M - 0.015
+    n = math.ceil((z1 - z0) / 0.025) + 1
+    zs = [z0 + (z1 - z0) * i / (n - 1) for i in range(n)]
+    return [(rho * math.cos(a), rho * math.sin(a), z, FINGER_SPHERE_R) for a in FINGER_ANGLES_RAD[tool] for z in zs]
+
+
+def finger_corners(tool: str) -> list[tuple[float, float, float]]:
+    """The 8 corners of each finger's bounding box (link and pad, fingers open), flange frame."""
+    if tool not in FINGER_ANGLES_RAD:
+        return []
+    t = load_tools().tools[tool]
+    rho, hw = t.max_grip_width_m / 2, PAD_HALF_WIDTH_M
+    out = []
+    for a in FINGER_ANGLES_RAD[tool]:
+        c, s = math.cos(a), math.sin(a)
+        for x in (rho, rho + PAD_THICKNESS_M):
+            for y in (-hw, hw):
+                for z in (PALM_BOTTOM_M, t.flange_to_tcp_m + PAD_BELOW_TCP_M):
+                    out.append((c * x - s * y, s * x + c * y, z))
+    return out
 
 
 def tool_spheres(tool: str, dtype: torch.dtype = torch.float32, inflate_m: float = INFLATE_M) -> Spheres:
-    """Spheres of a mounted tool's body in the flange frame ("" = bare flange: none). Raises
-    ValueError listing the tools."""
+    """Spheres of a mounted tool in the flange frame ("" = bare flange: none): the housing
+    (``G_TOOL``), the gripping part (``G_GRIP``) and its corner points (``G_TIP``, radius 0 before
+    inflation). Raises ValueError listing the tools."""
     if tool == "":
         none = torch.zeros(0, dtype=torch.long)
         return Spheres(none, torch.zeros(0, 3, dtype=dtype), torch.zeros(0, dtype=dtype), none)
-    tools = load_tools().tools
-    if tool not in tools:
-        raise ValueError(f"unknown tool {tool!r}; tools: {', '.join(sorted(tools))}")
-    r = TOOL_BODY_RADIUS_M[tool]
-    z_end = tools[tool].flange_to_tcp_m - FINGER_LEN_M[tool]
-    # centres from r to z_end - r, spaced at most r apart so that the body has no gaps
-    z0, z1 = r, max(r, z_end - r)
-    n = max(2, math.ceil((z1 - z0) / r) + 1)
-    rows = [(FRAME_FLANGE, 0.0, 0.0, z0 + (z1 - z0) * i / (n - 1), r, G_TOOL) for i in range(n)]
+    if tool not in TOOL_HOUSING:
+        raise ValueError(f"unknown tool {tool!r}; tools: {', '.join(sorted(TOOL_HOUSING))}")
+    rows = [(FRAME_FLANGE, x, y, z, r, G_TOOL) for x, y, z, r in TOOL_HOUSING[tool]]
+    rows += [(FRAME_FLANGE, x, y, z, r, G_GRIP) for x, y, z, r in grip_rows(tool)]
     s = _make(rows, dtype)
-    return Spheres(s.frame, s.center, s.radius + inflate_m, s.group)
+    body = Spheres(s.frame, s.center, s.radius + inflate_m, s.group)
+    corners = finger_corners(tool)
+    if not corners:
+        return body
+    # exact points of the model's own geometry: only the tracking error to allow for
+    tips = _make([(FRAME_FLANGE, x, y, z, TIP_INFLATE_M, G_TIP) for x, y, z in corners], dtype)
+    return body.cat(tips)
 
 
 def sphere_centers(frames: Tensor, spheres: Spheres) -> Tensor:
@@ -185,10 +249,9 @@ def self_collision_pairs(spheres: Spheres, always_colliding: Tensor | None = Non
     ok = (gi < gj) & ~(arm & ((gj - gi) < 3))
     # likewise the forearm's wrist end (its last two spheres) against the wrist-2/3 bodies and tool
     near_wrist = (spheres.frame == 2) & (spheres.center[:, 0] < -0.3)
-    ok &= ~(near_wrist[:, None] & (gj >= G_WRIST2) & (gj <= G_TOOL))
-    attached = (gi >= G_WRIST2) & (gj >= G_TOOL)  # wrist2/wrist3/tool vs tool/held
+    ok &= ~(near_wrist[:, None] & (gj >= G_WRIST2))
+    attached = (gi >= G_WRIST2) & (gj >= G_TOOL)  # wrist2/wrist3/tool/held vs tool/held/grip
     ok &= ~attached
-    ok &= ~((gi == G_TOOL) & (gj == G_HELD))
     if always_colliding is not None:
         ok &= ~always_colliding
     return ok.nonzero()

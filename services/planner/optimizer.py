@@ -21,7 +21,7 @@ import torch
 from torch import Tensor
 
 from services.planner.costs import make_cost, upright_threshold
-from services.planner.geometry import G_WRIST1
+from services.planner.geometry import G_WRIST1, G_WRIST3
 from services.planner.ik import ik_all
 from services.planner.problem import Dynamic, Params, Problem, SegmentSpec, batch_of
 from services.planner.robot import RobotModel
@@ -121,6 +121,8 @@ class Evaluator:
         self.thr = upright_threshold(cfg.max_tilt_deg)
         self.c = {name: make_cost(name) for name in cfg.weights}
         self.arm_mask = robot.spheres.group <= G_WRIST1
+        self.rigid_mask = ~robot.grip_mask
+        self.arm_only_mask = robot.spheres.group <= G_WRIST3
 
     def targets(self, P: Params) -> Tensor:
         """(B, K, 4, 4) T_base_tcp of every keyframe."""
@@ -158,10 +160,15 @@ class Evaluator:
         dyn = dynamic_world(s.dynamic, P, X.dtype)
         out: dict[str, tuple[Tensor, Tensor]] = {}
         rw = self.c["robot_world"]
-        cost, worst = rw.terms(C, rad, self.static)
+        cost, worst = rw.terms(C, rad, self.static, r.floor_radii)
         if dyn is not None:
             c2, w2 = rw.dense_terms(C, rad, dyn)
             cost, worst = cost + c2, torch.maximum(worst, w2)
+        reach = dynamic_world(s.reach, P, X.dtype)
+        if reach is not None:  # the gripping part may reach around these; the rest keeps clear
+            keep = self.arm_only_mask if s.reach_tool else self.rigid_mask
+            c3, w3 = rw.dense_terms(C[..., keep, :], rad[keep], reach)
+            cost, worst = cost + c3, torch.maximum(worst, w3)
         out["robot_world"] = (cost, worst)
         out["self_collision"] = self.c["self_collision"].terms(C, rad, r.pairs)
         if s.held is not None:
@@ -253,7 +260,9 @@ def seed_keyframes(ev: Evaluator, P: Params, gen: torch.Generator, prefer_clear:
     among those that clear the table where there are any. -> (Q (B, K, 6), ok (B,))."""
     qs, valid = ik_all(ev.kin, ev.targets(P))  # (B, K, 8, 6)
     B, K = qs.shape[:2]
-    if ev.pb.seed_from_start:
+    if ev.pb.seed_near is not None:
+        score = -(qs[:, 0] - ev.pb.seed_near).abs().sum(-1)
+    elif ev.pb.seed_from_start:
         score = -(qs[:, 0] - ev.q_start).abs().sum(-1)
     else:
         score = torch.rand(B, 8, generator=gen, dtype=qs.dtype).to(qs.device)
@@ -283,7 +292,7 @@ def table_clear(ev: Evaluator, q: Tensor) -> Tensor:
     with torch.no_grad():
         c = ev.robot.centers(ev.robot.frames(q))
         floor = ev.static.floor_z if ev.static.floor_z is not None else -math.inf
-        return ((c[..., 2] - ev.robot.radii).amin(-1) >= floor).to(q.dtype)
+        return ((c[..., 2] - ev.robot.floor_radii).amin(-1) >= floor).to(q.dtype)
 
 
 def recombine_blocks(ev: Evaluator, P: Params, Q: Tensor, ok: Tensor, gen: torch.Generator) -> tuple[Params, int]:

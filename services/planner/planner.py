@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import msgspec
@@ -19,7 +20,7 @@ from schemas.planner import PlanReply, PlanRequest, PlanStats, RackGoal, Segment
 from services.planner.ik import ik_all
 from services.planner.kinematics import ArmKinematics
 from services.planner.optimizer import CONSTRAINTS, Evaluator, OptimizerCfg, Result, optimise
-from services.planner.problem import Problem
+from services.planner.problem import POUR_STEP_DEG, Problem
 from services.planner.rack import START_TOL_DEG, START_TOL_M, dock_error
 from services.planner.robot import RobotModel
 from services.planner.se3 import axis_angle, make_T, rotation_angle
@@ -79,21 +80,49 @@ def cartesian_path(kin: ArmKinematics, qa: torch.Tensor, qb: torch.Tensor) -> tu
         R = Ra @ axis_angle((w / w.norm()).expand(n + 1, 3), s * ang)
     else:
         R = Ra.expand(n + 1, 3, 3)
-    qs, valid = ik_all(kin, make_T(R, p).to(kin.dtype))  # (n + 1, 8, 6)
+    path, why = _follow(kin, qa, qb, make_T(R, p), lambda i: f"{i * dist / n * 1000:.0f} mm along the line")
+    return (_dense(path), None) if why is None else (path, why)
+
+
+def pivot_path(kin: ArmKinematics, qa: torch.Tensor, qb: torch.Tensor, pivot: tuple[float, float, float]
+               ) -> tuple[torch.Tensor, str | None]:
+    """Joint configurations (n, 6) that turn the TCP about the fixed point ``pivot`` (the pour lip)
+    from FK(qa) to FK(qb) at a constant rate, ``POUR_STEP_DEG`` apart (so the points are evenly
+    spaced in the tilt), each the IK branch nearest the previous. Returns (path, None) or (the
+    joint-linear chord, reason)."""
+    Ta, Tb = kin.tcp_pose(qa).double(), kin.tcp_pose(qb).double()
+    Ra, Rb = Ta[:3, :3], Tb[:3, :3]
+    ang = float(rotation_angle(Ra, Rb))
+    n = max(1, math.ceil(math.degrees(ang) / POUR_STEP_DEG - 1e-9))
+    s = torch.linspace(0, 1, n + 1, dtype=torch.float64, device=qa.device)
+    Rw = Rb @ Ra.T  # the rotation in the base frame
+    w = torch.stack([Rw[2, 1] - Rw[1, 2], Rw[0, 2] - Rw[2, 0], Rw[1, 0] - Rw[0, 1]])
+    Rs = axis_angle((w / w.norm().clamp_min(1e-12)).expand(n + 1, 3), s * ang)  # (n + 1, 3, 3)
+    c = torch.tensor(pivot, dtype=torch.float64, device=qa.device)
+    p = c + (Rs @ (Ta[:3, 3] - c)[:, None])[..., 0]
+    return _follow(kin, qa, qb, make_T(Rs @ Ra, p), lambda i: f"{math.degrees(ang) * i / n:.0f} deg into the pour")
+
+
+def _follow(kin: ArmKinematics, qa: torch.Tensor, qb: torch.Tensor, T: torch.Tensor, where: Callable[[int], str]
+            ) -> tuple[torch.Tensor, str | None]:
+    """IK along TCP poses T (n + 1, 4, 4) from qa to qb, each the branch nearest the previous;
+    (path, None), or (the joint-linear chord, reason) on a missing solution or a branch switch."""
+    n = T.shape[0] - 1
+    qs, valid = ik_all(kin, T.to(kin.dtype))  # (n + 1, 8, 6)
     out = [qa]
     for i in range(1, n):
         d = (qs[i] - out[-1]).abs().amax(-1)
         d = torch.where(valid[i], d, torch.full_like(d, math.inf))
         j = int(d.argmin())
         if not math.isfinite(float(d[j])):
-            return _dense(torch.stack([qa, qb])), f"no IK solution {i * dist / n * 1000:.0f} mm along the line"
+            return _dense(torch.stack([qa, qb])), f"no IK solution {where(i)}"
         if float(d[j]) > MAX_IK_JUMP_RAD:
-            return _dense(torch.stack([qa, qb])), f"IK branch switch {i * dist / n * 1000:.0f} mm along the line"
+            return _dense(torch.stack([qa, qb])), f"IK branch switch {where(i)}"
         out.append(qs[i, j])
     if float((qb - out[-1]).abs().max()) > MAX_IK_JUMP_RAD:
-        return _dense(torch.stack([qa, qb])), "the line's end is on another IK branch"
+        return _dense(torch.stack([qa, qb])), "the path's end is on another IK branch"
     out.append(qb)
-    return _dense(torch.stack(out)), None
+    return torch.stack(out), None
 
 
 def build_trajectory(ev: Evaluator, res: Result, goal_is_stir: str) -> Trajectory:
@@ -109,11 +138,14 @@ def build_trajectory(ev: Evaluator, res: Result, goal_is_stir: str) -> Trajector
     tilt = 0.0
     violation: str | None = None
     for s in pb.segments:
-        if s.cartesian:
+        if s.cartesian or s.pivot is not None:
             k = ev.knots(s, Q, V)[0]
-            X, why = cartesian_path(ev.kin, k[0], k[-1])
+            if s.pivot is not None:
+                X, why = pivot_path(ev.kin, k[0], k[-1], s.pivot)
+            else:
+                X, why = cartesian_path(ev.kin, k[0], k[-1])
             if why is not None and violation is None:
-                violation = f"{s.operator} (straight line: {why})"
+                violation = f"{s.operator} ({'about the lip' if s.pivot else 'straight line'}: {why})"
         else:
             X = _dense(ev.knots(s, Q, V)[0])
         with torch.no_grad():
@@ -134,7 +166,11 @@ def build_trajectory(ev: Evaluator, res: Result, goal_is_stir: str) -> Trajector
         body = X if not qs else X[1:]
         qs.append(body)
         slow += [s.cartesian] * len(body)
-        wps += [Waypoint(q.double().cpu().numpy(), held, poses, s.absent) for q in X]
+        reach = {d.obj.id: d.T_base_obj(P)[0].detach().double().cpu().numpy() for d in s.reach}
+        wps += [
+            Waypoint(q.double().cpu().numpy(), held, {**poses, **reach}, s.absent, frozenset(reach), s.reach_tool)
+            for q in X
+        ]
         segs.append(
             Segment(
                 operator=s.operator,
@@ -142,6 +178,7 @@ def build_trajectory(ev: Evaluator, res: Result, goal_is_stir: str) -> Trajector
                 end=start + len(X) - 1,
                 object_id=s.object_id,
                 holding=s.held.object_id if s.held else "",
+                tilt_deg=s.tilt_deg,
             )
         )
     qt = torch.cat(qs)

@@ -21,7 +21,9 @@ from dataclasses import dataclass, field
 import torch
 from torch import Tensor
 
+from models import load_layout
 from schemas.planner import MoveGoal, OperatorName, StirGoal, TransferGoal
+from services.planner.geometry import PAD_BELOW_TCP_M
 from services.planner.se3 import axis_angle, make_T, rot_x, rot_z, trans
 from services.planner.world import Body, Scene, object_by_id, pose_to_T
 
@@ -31,11 +33,15 @@ PoseFn = Callable[[Params], Tensor]
 SIDE_YAWS = (-math.pi / 2, -math.pi / 2.5, math.pi / 2.5, math.pi / 2)  # paper eq. 5
 SIDE_GRASP_DEPTH_M = 0.015  # TCP this far inside the vessel wall: the fingers embrace it
 TOP_GRASP_DEPTH_M = 0.03
+SUCTION_PRESS_M = 0.001  # the cup pressed this far onto the top face so that it touches (2 mm push a bottle into the table)
 APPROACH_M = 0.08
 LIFT_M = 0.10
 POUR_CLEARANCE_M = 0.02
 POUR_TILT_DEG = 75.0
+POUR_STEP_DEG = 1.0
 DROP_CLEARANCE_M = 0.02
+TIP_CLEARANCE_M = 0.003
+TAG_YAW_SLACK_RAD = math.radians(20.0)
 GRASP_MODE = {"two_finger": "side", "three_finger": "top", "suction": "suction"}
 
 
@@ -91,6 +97,15 @@ class SegmentSpec:
     cartesian: bool = False
     # objects that are not there during this motion (the tool being coupled at the coupling face)
     absent: frozenset[str] = frozenset()
+    # obstacles the tool's gripping part may reach around (the grasp target on the approach, the
+    # released object on the retreat): every other robot sphere keeps clear of them
+    reach: list[Dynamic] = field(default_factory=list)
+    # the whole mounted tool, housing included, may reach around ``reach`` (a slot's neighbours)
+    reach_tool: bool = False
+    # a rotation about this fixed point (the pour lip over the target's opening, base frame): the
+    # final trajectory follows it through IK in POUR_STEP_DEG steps; the optimiser sees the chord
+    pivot: tuple[float, float, float] | None = None
+    tilt_deg: float = 0.0  # the tilt about the pivot at the segment's end
 
 
 @dataclass
@@ -144,6 +159,8 @@ class Problem:
     # the first keyframe takes the IK branch nearest the start configuration (a straight move
     # out of the start pose) instead of a random one
     seed_from_start: bool = False
+    # or the IK branch nearest this configuration (6,) (the park goal names one)
+    seed_near: Tensor | None = None
     params: Params = field(default_factory=dict)
     bounds: dict[str, tuple[float, float]] = field(default_factory=dict)
     keyframes: list[tuple[str, PoseFn]] = field(default_factory=list)
@@ -154,6 +171,7 @@ class Problem:
     poses: dict[str, PoseFn] = field(default_factory=dict)
     held: Held | None = None
     blocks: list[Block] = field(default_factory=list)
+    cursor: int | None = None
 
     def begin_block(self, name: str) -> Block:
         b = Block(name, len(self.params), len(self.keyframes), len(self.segments), len(self.regions), len(self.supports))
@@ -189,11 +207,14 @@ class Problem:
         return [Dynamic(object_by_id(self.world, o), self.pose_of(o)) for o in sorted(self.moved) if o != exclude]
 
     def add_keyframe(self, name: str, fn: PoseFn) -> int:
+        self.cursor = None
         self.keyframes.append((name, fn))
         return len(self.keyframes)  # index 0 is the start configuration
 
     def last(self) -> int:
-        return len(self.keyframes)
+        """The keyframe the next block starts from: the newest one, unless a block ended back at an
+        earlier one (a pour returns to its pre-pour pose)."""
+        return self.cursor if self.cursor is not None else len(self.keyframes)
 
 
 def batch_of(P: Params) -> int:
@@ -220,7 +241,9 @@ def add_pick(pb: Problem, object_id: str) -> None:
         pb.uniform(key + "tz", -h / 3, h / 3)  # eq. 6
         pb.choice(key + "yaw", SIDE_YAWS)
         rho = obj.radius_m - SIDE_GRASP_DEPTH_M
-        R_base = torch.tensor([[0.0, 0.0, -1.0], [1.0, 0.0, 0.0], [0.0, -1.0, 0.0]], dtype=dt, device=pb.device)
+        # TCP z toward the axis; at yaw +-pi/2 the fingers (tool x) close horizontally around the
+        # vessel, at +-pi/2.5 they are tilted 18 degrees from it
+        R_base = torch.tensor([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]], dtype=dt, device=pb.device)
 
         def T_obj_tcp(P: Params) -> Tensor:
             a, tz, y = P[key + "alpha"], P[key + "tz"], P["fixed:" + key + "yaw"]
@@ -230,13 +253,16 @@ def add_pick(pb: Problem, object_id: str) -> None:
         op: OperatorName = "SidePick"
     else:
         pb.uniform(key + "theta", 0.0, 2 * math.pi, bounded=False)
-        depth = 0.0 if mode == "suction" else min(TOP_GRASP_DEPTH_M, h / 3)
+        depth = SUCTION_PRESS_M if mode == "suction" else min(TOP_GRASP_DEPTH_M, h / 3)
+        # the pads reach PAD_BELOW_TCP_M past the TCP: a low object (the stir bar) is held by the
+        # pads' lower ends, with the TCP high enough that the tips clear the surface it lies on
+        z_tcp = h / 2 - depth if mode == "suction" else max(h / 2 - depth, PAD_BELOW_TCP_M + TIP_CLEARANCE_M - h / 2)
         flip = rot_x(torch.tensor(math.pi, dtype=dt, device=pb.device))
 
         def T_obj_tcp(P: Params) -> Tensor:
             th = P[key + "theta"]
             p = torch.zeros(th.shape[0], 3, dtype=dt, device=th.device)
-            p[:, 2] = h / 2 - depth
+            p[:, 2] = z_tcp
             return make_T(rot_z(th) @ flip, p)
 
         op = "Pick"
@@ -251,8 +277,9 @@ def add_pick(pb: Problem, object_id: str) -> None:
     centers, r = object_spheres(obj, dt, pb.device)
     held = Held(object_id, radius, h, lambda P: _inv(T_obj_tcp(P)), centers, r)
     dyn = pb.dynamic_obstacles()
-    pb.segments.append(SegmentSpec("MoveFree", start, k_pre, None, False, 1, dyn))
-    pb.segments.append(SegmentSpec(op, k_pre, k_grasp, None, False, 0, dyn, object_id))
+    target = Dynamic(obj, T0)
+    pb.segments.append(SegmentSpec("MoveFree", start, k_pre, None, False, 1, [*dyn, target]))
+    pb.segments.append(SegmentSpec(op, k_pre, k_grasp, None, False, 0, dyn, object_id, reach=[target]))
     pb.moved.add(object_id)
     pb.segments.append(SegmentSpec(op, k_grasp, k_lift, held, True, 0, pb.dynamic_obstacles(object_id), object_id))
     pb.held = held
@@ -305,11 +332,14 @@ def add_pour(pb: Problem, target_id: str) -> None:
     start = pb.last()
     k_pre = pb.add_keyframe(key + "prepour", lambda P: T_pre(P) @ _inv(T_tcp_obj(P)))
     k_pour = pb.add_keyframe(key + "pour", lambda P: T_pour(P) @ _inv(T_tcp_obj(P)))
-    k_back = pb.add_keyframe(key + "unpour", lambda P: T_pre(P) @ _inv(T_tcp_obj(P)))
     dyn = pb.dynamic_obstacles(held.object_id)
+    lip = (bx, by, zc + A.height_m / 2)
     pb.segments.append(SegmentSpec("MoveHolding", start, k_pre, held, True, 1, dyn, held.object_id))
-    pb.segments.append(SegmentSpec("Pour", k_pre, k_pour, held, False, 0, dyn, target_id))
-    pb.segments.append(SegmentSpec("Pour", k_pour, k_back, held, False, 0, dyn, target_id))
+    pb.segments.append(SegmentSpec("Pour", k_pre, k_pour, held, False, 0, dyn, target_id, pivot=lip,
+                                   tilt_deg=POUR_TILT_DEG))
+    # back to upright along the same arc, ending at the pre-pour configuration itself
+    pb.segments.append(SegmentSpec("Pour", k_pour, k_pre, held, False, 0, dyn, target_id, pivot=lip))
+    pb.cursor = k_pre
     pb.end_block(blk)
 
 
@@ -329,7 +359,10 @@ def add_place(
     key = f"{held.object_id}@{label}:"
     pb.uniform(key + "x", center[0] - half[0], center[0] + half[0], bounded=False)
     pb.uniform(key + "y", center[1] - half[1], center[1] + half[1], bounded=False)
-    pb.uniform(key + "psi", 0.0, 2 * math.pi, bounded=False)
+    # the tag (the object's +x) faces both cameras, as the lab sets objects out: the next World
+    # State must see what this plan put down
+    facing = load_layout().yaw_facing_cameras(*center)
+    pb.uniform(key + "psi", facing - TAG_YAW_SLACK_RAD, facing + TAG_YAW_SLACK_RAD)
     zc = top_z + held.height_m / 2
     dt = pb.dtype
 
@@ -350,7 +383,10 @@ def add_place(
     pb.poses[held.object_id] = T_place
     pb.regions.append(RegionTerm(key + "region", lambda P: _vec(P, P[key + "x"], P[key + "y"]), center, half))
     pb.supports.append(SupportTerm(k_place, support[0], support[1], top_z, held.radius_m, held))
-    pb.segments.append(SegmentSpec("Place", k_place, k_ret, None, False, 0, pb.dynamic_obstacles(), held.object_id))
+    placed = Dynamic(object_by_id(pb.world, held.object_id), T_place)
+    pb.segments.append(
+        SegmentSpec("Place", k_place, k_ret, None, False, 0, dyn, held.object_id, reach=[placed])
+    )
     pb.held = None
     pb.end_block(blk)
 
@@ -398,7 +434,6 @@ def add_drop(pb: Problem, vessel_id: str) -> None:
 
 def cell_rect(cell: str, footprint_r: float) -> tuple[tuple[float, float], tuple[float, float]]:
     """Grid cell centre and half extents shrunk by the object's footprint radius (m)."""
-    from models import load_layout
 
     g = load_layout().grid
     cx, cy = g.centre(cell)
@@ -407,7 +442,6 @@ def cell_rect(cell: str, footprint_r: float) -> tuple[tuple[float, float], tuple
 
 
 def _table_face() -> tuple[tuple[float, float], tuple[float, float]]:
-    from models import load_layout
 
     t = load_layout().table
     xr, yr = t["x_range_m"], t["y_range_m"]
@@ -420,7 +454,6 @@ def _footprint(o: Body) -> float:
 
 
 def _cell_of(o: Body) -> str:
-    from models import load_layout
 
     cell = load_layout().grid.cell_at(o.pose.position_m[0], o.pose.position_m[1])
     if cell is None:
@@ -439,7 +472,6 @@ def build_transfer(pb: Problem, goal: TransferGoal) -> None:
 def _equipment_top(world: Scene, cell: str) -> tuple[tuple[float, float], tuple[float, float], float] | None:
     """(centre, half extents, top z) of the equipment standing in ``cell`` (the scale in G5, the
     stirrer in G8), or None for a bare cell."""
-    from models import load_layout
 
     grid = load_layout().grid
     for e in world.equipment:

@@ -1,5 +1,5 @@
-"""Tool-rack skeletons: dock (MoveFree to the pre-dock pose, then a straight descent onto the
-coupling face) and retreat (a straight ascent back to the pre-dock pose).
+"""Arm-only skeletons: the tool rack's dock (MoveFree to the pre-dock pose, then a straight descent
+onto the coupling face) and retreat (a straight ascent back to the pre-dock pose), and park.
 
 Frames: a rack slot's position (``models/lab_layout.json`` ``tool_rack.slots``) is where the
 tool's coupling face sits; a tool hangs with its +z pointing down (the sim welds it at
@@ -16,8 +16,8 @@ import torch
 from torch import Tensor
 
 from models import TOOL_NAMES, load_layout
-from schemas.planner import PREDOCK_M, RackGoal
-from services.planner.kinematics import tcp_offset_of
+from schemas.planner import PREDOCK_M, ParkGoal, RackGoal
+from services.planner.kinematics import ArmKinematics, tcp_offset_of
 from services.planner.problem import Dynamic, Problem, SegmentSpec
 from services.planner.se3 import make_T, rotation_angle, trans
 from services.planner.world import RACK_SUFFIX, pose_to_T
@@ -64,21 +64,42 @@ def build_rack(pb: Problem, goal: RackGoal) -> None:
         # the tool in the target slot is an obstacle on the way to the pre-dock pose and is
         # not one at the coupling face (the flange meets it there, or leaves it there)
         pb.moved.add(slot_id)
+    # The neighbouring hanging tools: their bounding cylinders are coarse (open fingers all round),
+    # and on the straight vertical line in and out of a slot, at the slot's orientation, the
+    # mounted tool passes within their radius by design (the tool spheres overshoot its housing and
+    # fingers by 1-2 cm). The arm keeps clear of them; the tool is checked against the sim's exact
+    # geometry (test_rack.py: a whole tool-change cycle with no contact).
+    neighbours = [o for o in pb.world.objects if o.id.endswith(RACK_SUFFIX) and o.id != slot_id]
+    pb.moved.update(o.id for o in neighbours)
+    beside = [Dynamic(o, pb.const(pose_to_T(o.pose, dt, dv))) for o in neighbours]
     if goal.action == "dock":
         start = pb.last()
         k_pre = pb.add_keyframe(key + "predock", pb.const(T_pre @ T_ft))
         k_dock = pb.add_keyframe(key + "dock", pb.const(T_face @ T_ft))
         dyn = [Dynamic(o, pb.const(pose_to_T(o.pose, dt, dv))) for o in in_slot]
-        pb.segments.append(SegmentSpec("MoveFree", start, k_pre, None, False, 1, dyn))
+        pb.segments.append(SegmentSpec("MoveFree", start, k_pre, None, False, 1, dyn + beside))
         pb.segments.append(
-            SegmentSpec("Dock", k_pre, k_dock, None, False, 0, [], goal.tool, cartesian=True, absent=absent)
+            SegmentSpec("Dock", k_pre, k_dock, None, False, 0, [], goal.tool, cartesian=True, absent=absent,
+                        reach=beside, reach_tool=True)
         )
     elif goal.action == "retreat":
         pb.seed_from_start = True
         start = pb.last()
         k_pre = pb.add_keyframe(key + "predock", pb.const(T_pre @ T_ft))
         pb.segments.append(
-            SegmentSpec("Retreat", start, k_pre, None, False, 0, [], goal.tool, cartesian=True, absent=absent)
+            SegmentSpec("Retreat", start, k_pre, None, False, 0, [], goal.tool, cartesian=True, absent=absent,
+                        reach=beside, reach_tool=True)
         )
     else:
         raise ValueError(f"unknown rack action {goal.action!r}; actions: dock, retreat")
+
+
+def build_park(pb: Problem, goal: ParkGoal) -> None:
+    """MoveFree to the park configuration: its TCP pose, on the IK branch of the configuration itself."""
+    q = torch.tensor(load_layout().park_q_rad, dtype=pb.dtype, device=pb.device)
+    kin = ArmKinematics.for_tool(pb.tool or None, dtype=pb.dtype, device=pb.device)
+    pb.params["fixed:park"] = torch.zeros(pb.B, dtype=pb.dtype, device=pb.device)  # carries the particle count
+    pb.seed_near = q
+    start = pb.last()
+    k = pb.add_keyframe("park", pb.const(kin.tcp_pose(q)))
+    pb.segments.append(SegmentSpec("MoveFree", start, k, None, False, 1, []))

@@ -6,6 +6,8 @@ import torch
 from torch import Tensor
 
 from services.planner.geometry import (
+    G_GRIP,
+    G_TIP,
     Spheres,
     arm_spheres,
     frames_from_links,
@@ -58,3 +60,14 @@ class RobotModel:
     def radii(self) -> Tensor:
         """(N,) m, inflated."""
         return self.spheres.radius
+
+    @property
+    def floor_radii(self) -> Tensor:
+        """(N,) m: the radii that count against the table top. The grip spheres do not (their
+        finger corner points, ``G_TIP``, stand in for them there; see ``geometry``)."""
+        return torch.where(self.spheres.group == G_GRIP, -1.0, self.spheres.radius)
+
+    @property
+    def grip_mask(self) -> Tensor:
+        """(N,) bool: the spheres and points of the tool's gripping part."""
+        return (self.spheres.group == G_GRIP) | (self.spheres.group == G_TIP)

@@ -10,9 +10,9 @@ from collections.abc import Callable
 import torch
 
 from models import TOOL_NAMES
-from schemas.planner import Goal, MoveGoal, RackGoal, StirGoal, TransferGoal
+from schemas.planner import Goal, MoveGoal, ParkGoal, RackGoal, StirGoal, TransferGoal
 from services.planner.problem import GRASP_MODE, Problem, build_move, build_stir, build_transfer
-from services.planner.rack import build_rack
+from services.planner.rack import build_park, build_rack
 from services.planner.world import Scene
 
 SKELETONS: dict[type, Callable[[Problem, Goal], None]] = {
@@ -20,12 +20,13 @@ SKELETONS: dict[type, Callable[[Problem, Goal], None]] = {
     MoveGoal: build_move,  # type: ignore[dict-item]
     StirGoal: build_stir,  # type: ignore[dict-item]
     RackGoal: build_rack,  # type: ignore[dict-item]
+    ParkGoal: build_park,  # type: ignore[dict-item]
 }
 
 
 def tools_for(goal: Goal) -> tuple[str, ...]:
     """The mounted tools a goal can be planned with ("" = bare flange)."""
-    if isinstance(goal, RackGoal):
+    if isinstance(goal, RackGoal | ParkGoal):
         return ("", *TOOL_NAMES)
     return tuple(GRASP_MODE)
 

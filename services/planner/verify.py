@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import fcl
 import numpy as np
 
-from services.planner.geometry import INFLATE_M
+from services.planner.geometry import G_GRIP, G_TIP, G_TOOL, GROUP_NAMES, INFLATE_M
 from services.planner.robot import RobotModel
 from services.planner.world import Body, Scene, pose_to_T, table_box
 
@@ -23,12 +23,16 @@ from services.planner.world import Body, Scene, pose_to_T, table_box
 class Waypoint:
     """One configuration to check. q: (6,) rad; held: the held object and T_tcp_obj (4, 4), or None;
     poses: current T_base_obj of objects the plan has moved (others stay where the World State says);
-    absent: objects that are not obstacles at this waypoint (a tool being coupled)."""
+    absent: objects that are not obstacles at this waypoint (a tool being coupled); reach: objects
+    the tool's gripping part may touch here (the grasp target on the approach), which the rest of
+    the robot must still clear."""
 
     q: np.ndarray
     held: tuple[Body, np.ndarray] | None
     poses: dict[str, np.ndarray]
     absent: frozenset[str] = frozenset()
+    reach: frozenset[str] = frozenset()
+    reach_tool: bool = False  # the housing too may reach around ``reach`` (a rack slot's neighbours)
 
 
 def _geom(o: Body, shrink_z: float = 0.0) -> fcl.CollisionGeometry:
@@ -70,44 +74,59 @@ def first_collision(robot: RobotModel, world: Scene, path: list[Waypoint], touch
     sph = robot.spheres
     radii = (sph.radius.double() - INFLATE_M).clamp_min(1e-3).tolist()
     eye = np.eye(4)
-    spheres = [_obj(fcl.Sphere(r), eye, f"robot sphere {j}") for j, r in enumerate(radii)]
+    spheres = [_obj(fcl.Sphere(r), eye, f"robot {GROUP_NAMES[int(g)]} sphere {j}") for j, (r, g) in
+               enumerate(zip(radii, sph.group.tolist(), strict=True))]
+    # body spheres meet everything; the grip's spheres and corner points skip what the grip may
+    # reach around, and the spheres skip the table too (their corner points stand in for them there)
+    kinds = {G_GRIP: "grip", G_TIP: "tip", G_TOOL: "tool"}
+    kind = [kinds.get(g, "body") for g in sph.group.tolist()]
     env_key: tuple[object, ...] | None = None
-    env = fcl.DynamicAABBTreeCollisionManager()
+    envs: dict[str, fcl.DynamicAABBTreeCollisionManager] = {}
     held_obj: fcl.CollisionObject | None = None
     for i, wp in enumerate(path):
         held_id = wp.held[0].id if wp.held else ""
-        key = (held_id, wp.absent, tuple(sorted((k, v.tobytes()) for k, v in wp.poses.items())))
+        key = (held_id, wp.absent, wp.reach, wp.reach_tool, tuple(sorted((k, v.tobytes()) for k, v in wp.poses.items())))
         if key != env_key:
             env_key = key
-            env = fcl.DynamicAABBTreeCollisionManager()
             obstacles = list(static)
             for oid, o in objs.items():
                 if oid == held_id or oid in wp.absent:
                     continue
                 T = wp.poses.get(oid, pose_to_T(o.pose, torch.float64).numpy())
                 obstacles.append((oid, _obj(_geom(o), T, oid)))
-            env.registerObjects([ob for _, ob in obstacles])
-            env.setup()
+            envs = {
+                "body": _manager([ob for _, ob in obstacles]),
+                "tool": _manager([ob for oid, ob in obstacles if not (wp.reach_tool and oid in wp.reach)]),
+                "tip": _manager([ob for oid, ob in obstacles if oid not in wp.reach]),
+                "grip": _manager([ob for oid, ob in obstacles if oid not in wp.reach and oid != "table"]),
+            }
             held_obj = None
             if wp.held is not None:
                 held_obj = _obj(_geom(wp.held[0], touch_tol_m), eye, wp.held[0].id)
         frames = robot.frames(torch.as_tensor(wp.q, dtype=robot.kin.dtype, device=robot.device)).double().cpu()
         centers = robot.centers(frames).numpy()
-        bodies = []
-        for o, c in zip(spheres, centers, strict=True):
+        parts: dict[str, list[fcl.CollisionObject]] = {"body": [], "tool": [], "tip": [], "grip": []}
+        for o, c, k in zip(spheres, centers, kind, strict=True):
             o.setTranslation(c)
-            bodies.append(o)
+            parts[k].append(o)
         if held_obj is not None and wp.held is not None:
             T_obj = frames[7].numpy() @ wp.held[1]
             held_obj.setTransform(fcl.Transform(T_obj[:3, :3], T_obj[:3, 3]))
-            bodies.append(held_obj)
-        rob = fcl.DynamicAABBTreeCollisionManager()
-        rob.registerObjects(bodies)
-        rob.setup()
-        cd = fcl.CollisionData(request=fcl.CollisionRequest(num_max_contacts=1, enable_contact=True))
-        rob.collide(env, cd, fcl.defaultCollisionCallback)
-        if cd.result.is_collision:
-            c = cd.result.contacts[0]
-            a, b = _name(c.o1), _name(c.o2)
-            return f"waypoint {i}: {a} hits {b}"
+            parts["body"].append(held_obj)
+        for k, group in parts.items():
+            if not group:
+                continue
+            world_env = envs[k]
+            cd = fcl.CollisionData(request=fcl.CollisionRequest(num_max_contacts=1, enable_contact=True))
+            _manager(group).collide(world_env, cd, fcl.defaultCollisionCallback)
+            if cd.result.is_collision:
+                c = cd.result.contacts[0]
+                return f"waypoint {i}: {_name(c.o1)} hits {_name(c.o2)}"
     return None
+
+
+def _manager(objects: list[fcl.CollisionObject]) -> fcl.DynamicAABBTreeCollisionManager:
+    m = fcl.DynamicAABBTreeCollisionManager()
+    m.registerObjects(objects)
+    m.setup()
+    return m

@@ -20,21 +20,18 @@ from torch import Tensor
 from models import TOOL_NAMES, load_labware, load_layout, load_tools
 from schemas.base import Error, Pose
 from schemas.perception import ObjectState, WorldState
-from schemas.planner import STIR_BAR_ID, Goal, MoveGoal, RackGoal, StirGoal, TransferGoal
-from services.planner.geometry import sdf_box, sdf_cylinder
+from schemas.planner import STIR_BAR_ID, Goal, MoveGoal, ParkGoal, RackGoal, StirGoal, TransferGoal
+from services.planner.geometry import PAD_BELOW_TCP_M, PAD_HALF_WIDTH_M, PAD_THICKNESS_M, sdf_box, sdf_cylinder
 from services.planner.se3 import make_T, quat_to_R
 
 TABLE_ID = "table"
 RACK_SUFFIX = "@rack"
 # A hanging tool's outline, as the sim builds it (services/sim/tools.py; tools.json has no
 # geometry): the coupling disc, the housing (the two-finger's is a 0.11 x 0.05 m box, so its
-# corners reach hypot(0.055, 0.025)), and the open finger pads (0.016 m thick beyond half the
-# grip width, 0.012 m half wide, reaching 0.025 m below the TCP). tests/planner/test_rack.py
-# checks that the sim's tool geoms fit inside.
+# corners reach hypot(0.055, 0.025)), and the open finger pads (geometry.py's pad figures).
+# tests/planner/test_rack.py checks that the sim's tool geoms fit inside.
 COUPLING_RADIUS_M = 0.04
 HOUSING_RADIUS_M = {"two_finger": math.hypot(0.055, 0.025), "three_finger": 0.05, "suction": 0.012}
-FINGER_PAD_M = (0.016, 0.012)
-PAD_BELOW_TCP_M = 0.025
 
 PrimitiveName = Literal["box", "cylinder"]
 
@@ -113,7 +110,7 @@ def hanging_tool(tool: str) -> Body:
     cylinder that bounds its body and open fingers."""
     spec = load_tools().tools[tool]
     x, y, z = load_layout().rack_slot(tool)
-    pads = math.hypot(spec.max_grip_width_m / 2 + FINGER_PAD_M[0], FINGER_PAD_M[1]) if spec.max_grip_width_m > 0 else 0.0
+    pads = math.hypot(spec.max_grip_width_m / 2 + PAD_THICKNESS_M, PAD_HALF_WIDTH_M) if spec.max_grip_width_m > 0 else 0.0
     r = max(COUPLING_RADIUS_M, HOUSING_RADIUS_M[tool], pads)
     h = spec.flange_to_tcp_m + PAD_BELOW_TCP_M
     pose = Pose(position_m=(x, y, z - h / 2))
@@ -128,7 +125,7 @@ def goal_objects(goal: Goal) -> tuple[tuple[str, str], ...]:
         return (("goal.object_id", goal.object_id),)
     if isinstance(goal, StirGoal):
         return (("goal.vessel", goal.vessel),) + ((("goal.stir_bar", goal.stir_bar),) if goal.stir_bar else ())
-    if isinstance(goal, RackGoal):
+    if isinstance(goal, RackGoal | ParkGoal):
         return ()
     raise TypeError(f"unknown goal type {type(goal).__name__}")
 

@@ -8,7 +8,9 @@ import torch
 
 from services.planner.geometry import (
     G_FORE,
+    G_GRIP,
     G_SHOULDER,
+    G_TOOL,
     G_UPPER,
     G_WRIST1,
     G_WRIST3,
@@ -99,20 +101,29 @@ def test_sdf_batched_shapes() -> None:
 
 
 def test_sphere_model_matches_the_fr5_figures() -> None:
+    """The FR5 figures along each link (shoulder 0.087, upper arm 7 spheres, forearm 7 of 0.053-0.076,
+    wrists 0.065 and 0.053); the upper arm's middle spheres are 0.063 rather than 0.059 so that they
+    cover the sim's link-2 capsule (r 0.058) between centres 71 mm apart (test_coverage.py)."""
     s = arm_spheres(D)
     r = s.radius - INFLATE_M
     g = s.group
-    assert torch.allclose(r[g == G_SHOULDER], torch.tensor([0.087], dtype=D))
-    up, fo = r[g == G_UPPER], r[g == G_FORE]
-    assert len(up) == 7 and abs(float(up.min()) - 0.059) < 1e-12 and abs(float(up.max()) - 0.088) < 1e-12
+    assert abs(float(r[g == G_SHOULDER][0]) - 0.087) < 1e-12
+    along = (g == G_UPPER) & (s.center[:, 2] == 0.138)
+    up, fo = r[along], r[g == G_FORE]
+    assert len(up) == 7 and abs(float(up.min()) - 0.063) < 1e-12 and abs(float(up.max()) - 0.088) < 1e-12
     assert len(fo) == 7 and abs(float(fo.min()) - 0.053) < 1e-12 and abs(float(fo.max()) - 0.076) < 1e-12
     assert abs(float(r[g == G_WRIST1][0]) - 0.065) < 1e-12 and abs(float(r[g == G_WRIST3][0]) - 0.053) < 1e-12
 
 
-def test_tool_spheres_stop_short_of_the_tcp() -> None:
-    t = tool_spheres("two_finger", D)
-    tip = t.center[:, 2] + t.radius - INFLATE_M
-    assert float(tip.max()) <= 0.150 - 0.05 + 1e-12  # the last 5 cm before the TCP are the fingers
+def test_tool_housing_stops_short_of_the_tcp_and_the_fingers_reach_past_the_tcp() -> None:
+    for tool, tcp in (("two_finger", 0.150), ("three_finger", 0.170)):
+        t = tool_spheres(tool, D)
+        r = t.radius - INFLATE_M
+        house, grip = t.group == G_TOOL, t.group == G_GRIP
+        assert float((t.center[house, 2] + r[house]).max()) <= tcp - 0.04  # well short of the TCP
+        assert float((t.center[grip, 2] + r[grip]).max()) >= tcp + 0.025  # the pads' tips
+        # the fingers stand open: nothing of the grip within the tool's widest grip of the axis
+        assert float((t.center[grip, :2].norm(dim=-1) - r[grip]).min()) > 0.02
 
 
 def test_self_collision_pairs_skip_a_body_and_its_neighbours() -> None:

@@ -11,7 +11,7 @@ import torch
 
 from models import load_labware, load_layout
 from schemas.base import Error
-from schemas.planner import STIR_BAR_ID, MoveGoal, PlanReply, PlanRequest
+from schemas.planner import STIR_BAR_ID, MoveGoal, ParkGoal, PlanReply, PlanRequest
 from services.planner.optimizer import OptimizerCfg
 from services.planner.planner import plan
 from services.planner.scenes import Q_HOME, random_scene, walled_cell
@@ -60,6 +60,35 @@ def test_transfer_keeps_the_vessel_within_5_deg_during_every_carry() -> None:
     assert abs(pour_tilt - 75.0) < 0.5  # the Pour keyframe really tilts (75 deg by design)
     assert abs(r.stats.max_tilt_deg - worst) < 0.05  # the planner's own report agrees
     assert all(b.t_s > a.t_s for a, b in zip(r.points[:-1], r.points[1:], strict=True))
+
+
+def test_pour_turns_the_vessel_about_its_lip_over_the_target_opening() -> None:
+    """The Pour segments (checked through MuJoCo's FK): evenly spaced in tilt, 1 deg apart, the lip
+    (the rim point on the tilt side) fixed over the target's opening, and back at the very
+    configuration the pour started from."""
+    r, world, tool = _plan("transfer", 3)
+    arm = MjArm(tool)
+    T_tcp_obj, _ = _grasp(r, arm, world, "beaker_A")
+    kind = load_labware().kinds["beaker"]
+    target = object_by_id(world, r.segments[4].object_id)
+    up, down = r.segments[4], r.segments[5]
+    assert up.operator == down.operator == "Pour" and up.tilt_deg == 75.0 and down.tilt_deg == 0.0
+    tilts, lips = [], []
+    for p in r.points[up.start : up.end + 1]:
+        T = arm.T_tcp(p.q_rad) @ T_tcp_obj
+        axis = T[:3, 2]
+        tilts.append(math.degrees(math.acos(max(-1.0, min(1.0, axis[2])))))
+        top = T[:3, 3] + axis * kind.height_m / 2
+        downhill = np.array([0.0, 0.0, -1.0]) + axis * axis[2]
+        if np.linalg.norm(downhill) > 1e-6:
+            lips.append(top + downhill / np.linalg.norm(downhill) * kind.opening_radius_m)
+    assert len(tilts) == 76 and abs(tilts[0]) < 0.05 and abs(tilts[-1] - 75.0) < 0.05
+    assert np.allclose(np.diff(tilts), 1.0, atol=0.02)
+    lips_a = np.array(lips)
+    centre = np.array(target.pose.position_m[:2])
+    assert np.linalg.norm(lips_a[:, :2] - centre, axis=1).max() < 1e-3  # over the opening's centre
+    assert np.ptp(lips_a[:, 2]) < 1e-3 and lips_a[:, 2].min() > target.pose.position_m[2] + target.height_m / 2
+    assert r.points[down.end].q_rad == r.points[up.start].q_rad
 
 
 def test_move_puts_the_object_upright_inside_the_target_cell() -> None:
@@ -149,3 +178,12 @@ def test_move_onto_the_scale_rests_the_object_on_its_top() -> None:
     assert abs(T_obj[0, 3] - cx) <= sc.size_m[0] / 2 and abs(T_obj[1, 3] - cy) <= sc.size_m[1] / 2
     assert abs(T_obj[2, 3] - (sc.size_m[2] + o.height_m / 2)) < 2e-3  # on the plate, not in it
     assert T_obj[2, 2] > math.cos(math.radians(5.0))
+
+
+def test_park_ends_at_the_park_configuration() -> None:
+    world, _, tool = random_scene("transfer", 2)
+    r = plan(PlanRequest(world=world, goal=ParkGoal(), tool=tool, q_start_rad=Q_HOME, seed=0), CFG)
+    assert isinstance(r, PlanReply), r
+    assert [s.operator for s in r.segments] == ["MoveFree"]
+    assert np.allclose(r.points[-1].q_rad, load_layout().park_q_rad, atol=1e-6)
+    assert np.allclose(r.points[0].q_rad, Q_HOME, atol=1e-9)

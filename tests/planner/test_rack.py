@@ -110,6 +110,7 @@ def test_a_tool_change_cycle_runs_in_the_sim(lab: Lab) -> None:
     def run(r: PlanReply) -> None:
         res = lab.run_trajectory(JointTrajectory(t_s=tuple(p.t_s for p in r.points), q_rad=tuple(p.q_rad for p in r.points)))
         assert res.final_error_rad < 1e-3
+        assert res.contacts == (), res.contacts  # the sim's exact geometry: nothing touched
 
     def q() -> tuple[float, ...]:
         return tuple(float(v) for v in lab.d.qpos[lab._arm_qadr])

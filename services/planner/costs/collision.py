@@ -82,13 +82,17 @@ class WorldCollision:
     active_m: float = 0.02
     cyl_margin_m: float = 0.0  # extra clearance from cylinders (labware), see HeldObjectWorld
 
-    def terms(self, centers: Tensor, radii: Tensor, world: WorldTensors) -> tuple[Tensor, Tensor]:
+    def terms(
+        self, centers: Tensor, radii: Tensor, world: WorldTensors, floor_radii: Tensor | None = None
+    ) -> tuple[Tensor, Tensor]:
+        """``floor_radii`` (N,), when given, replaces ``radii`` against the table top (floor_z)."""
         B = centers.shape[0]
         r = radii.expand(centers.shape[:-1])
         cost = centers.new_zeros(B)
         worst = centers.new_full((B,), -self.active_m)
         if world.floor_z is not None:
-            dz = centers[..., 2] - r - world.floor_z
+            rz = r if floor_radii is None else floor_radii.expand(centers.shape[:-1])
+            dz = centers[..., 2] - rz - world.floor_z
             cost = cost + ((self.margin_m - dz).clamp_min(0) ** 2).flatten(1).sum(1)
             worst = torch.maximum(worst, (self.margin_m - dz).detach().flatten(1).amax(1))
         ob, oc = world.box_half.shape[0], world.cyl_radius.shape[0]
