@@ -1,18 +1,27 @@
-"""Trajectory execution with monitoring, and the closed-loop pour spliced into a planned Transfer.
+"""Trajectory execution with monitoring, grasps and releases, and the closed-loop pour spliced
+into a planned Transfer.
 
-A plan's points run on the sim as one joint trajectory, except the Pour segments: the arm runs
-to the first Pour point (the vessel upright over the target), then ``PourController`` tilts the
-wrist on the filtered scale weight until the target mass is reached and brings it back upright,
-and the rest of the plan runs from there. The run aborts with an Error when the tracking error
-exceeds ``TRACKING_LIMIT_RAD`` or the sim reports a contact the plan did not expect.
+A plan runs as phases (``phases``): its points as monitored sim trajectories, cut where a segment
+starts or stops holding an object (the gripper closes or opens there, or the vacuum switches, and
+the sim's tool state must confirm it), and at the Pour segments: the arm runs to the first Pour
+point (the vessel upright, its lip over the target's opening), then ``PourController`` tilts the
+vessel about the lip, along the planned Pour segment, on the filtered scale weight until the
+target mass is reached and brings it back upright, and the rest of the plan runs from there. A
+run aborts with an Error when the tracking error exceeds ``TRACKING_LIMIT_RAD`` or the sim
+reports a contact the plan did not expect.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Literal
 
-from models import load_labware, load_reagents
+import numpy as np
+
+from models import load_labware, load_reagents, load_tools
+from models.paths import nearest_on_path
 from models.vessels import interior_radius_m, onset_tilt_rad
 from schemas.executive import PourOutcome
 from schemas.planner import PlanReply, Segment, TrajectoryPoint
@@ -29,9 +38,10 @@ JOIN_TOL_RAD = 1e-3
 POUR_OPERATOR = "Pour"
 
 
-def trajectory(points: Sequence[TrajectoryPoint], q_now: Joints) -> JointTrajectory:
+def trajectory(points: Sequence[TrajectoryPoint], q_now: Joints, allowed: tuple[str, ...] = ()) -> JointTrajectory:
     """Points as a sim trajectory starting at t = 0 from ``q_now`` (prepended when the first point
-    is elsewhere, with the time the fastest joint needs at 1 rad/s)."""
+    is elsewhere, with the time the fastest joint needs at 1 rad/s). ``allowed``: objects the sim
+    may see the tool touch on the way (the object just grasped or released)."""
     if not points:
         raise fail("invalid_request", "an empty trajectory")
     t0 = points[0].t_s
@@ -42,24 +52,117 @@ def trajectory(points: Sequence[TrajectoryPoint], q_now: Joints) -> JointTraject
         lead = max(gap / 1.0, 0.2)
         ts = [0.0] + [t + lead for t in ts]
         qs = [tuple(q_now), *qs]
-    return JointTrajectory(t_s=tuple(ts), q_rad=tuple(qs))
+    return JointTrajectory(t_s=tuple(ts), q_rad=tuple(qs), allowed_contacts=allowed)
 
 
-def split_at_pour(plan: PlanReply) -> tuple[list[TrajectoryPoint], list[Segment], list[TrajectoryPoint]]:
-    """(points up to the first Pour point, the Pour segments, points from after the last one)."""
-    pours = [s for s in plan.segments if s.operator == POUR_OPERATOR]
-    pts = list(plan.points)
-    if not pours:
-        return pts, [], []
-    first, last = min(s.start for s in pours), max(s.end for s in pours)
-    return pts[: first + 1], pours, pts[last:]
+@dataclass(frozen=True)
+class Phase:
+    """One step of running a plan: a stretch of its points, a grasp or release of ``object_id``,
+    or the closed-loop pour (``pours``: the plan's Pour segments it replaces)."""
+
+    kind: Literal["run", "grasp", "release", "pour"]
+    points: tuple[TrajectoryPoint, ...] = ()
+    object_id: str = ""
+    allowed: tuple[str, ...] = ()
+    pours: tuple[Segment, ...] = ()
 
 
-def run_checked(arm: Arm, points: Sequence[TrajectoryPoint], what: str) -> float:
+def phases(plan: PlanReply) -> list[Phase]:
+    """Cut a plan where the gripper acts and where it pours: a grasp where a segment starts holding
+    an object, a release where one stops, one pour for each run of Pour segments, and the points
+    in between as runs. A run may touch the object that its grasp or release concerns (the fingers
+    close on it at the end, or open beside it at the start); anything else is an unexpected contact."""
+    pts, segs = plan.points, plan.segments
+    out: list[Phase] = []
+    cur, held = 0, ""
+    allowed: set[str] = set()
+
+    def run_to(end: int) -> None:
+        nonlocal cur, allowed
+        if end > cur:
+            out.append(Phase("run", tuple(pts[cur : end + 1]), allowed=tuple(sorted(allowed))))
+        cur, allowed = end, set()
+
+    i = 0
+    while i < len(segs):
+        s = segs[i]
+        if s.operator == POUR_OPERATOR:
+            j = i
+            while j < len(segs) and segs[j].operator == POUR_OPERATOR:
+                j += 1
+            run_to(s.start)
+            out.append(Phase("pour", object_id=held, pours=tuple(segs[i:j])))
+            cur, i = segs[j - 1].end, j
+            continue
+        if s.holding != held:
+            if held:
+                run_to(s.start)
+                out.append(Phase("release", object_id=held))
+                allowed = {held}
+            if s.holding:
+                allowed.add(s.holding)
+                run_to(s.start)
+                out.append(Phase("grasp", object_id=s.holding))
+            held = s.holding
+        i += 1
+    run_to(len(pts) - 1)
+    return out
+
+
+GRIP_TIMEOUT_S = 2.0
+"""Sim seconds a grasp may take to hold its object, or a release to let go and open."""
+GRIP_SETTLE_S = 0.2
+
+
+def grasp(arm: Arm, clock: Clock, obj: str) -> None:
+    """Close the fingers (or switch the vacuum on) and wait until the sim's tool state holds ``obj``."""
+    st = arm.tool_state()
+    if st.mounted is None:
+        raise fail("execution_failed", f"grasp of {obj}: no tool is mounted", object_id=obj)
+    tool = st.mounted
+    st = arm.suction(True) if tool == "suction" else arm.grip(True)
+    t_end = clock.now_s() + GRIP_TIMEOUT_S
+    while st.held_object != obj:
+        if clock.now_s() > t_end:
+            arm.stop()
+            raise fail("execution_failed", f"grasp of {obj} with the {tool}: not held after {GRIP_TIMEOUT_S:g} s "
+                       f"(holding {st.held_object or 'nothing'}); the arm is stopped", object_id=obj)
+        clock.sleep_s(0.05)
+        st = arm.tool_state()
+    clock.sleep_s(GRIP_SETTLE_S)  # a grasp that slips at once (pushed too hard) shows here, not mid-carry
+    if arm.tool_state().held_object != obj:
+        arm.stop()
+        raise fail("execution_failed", f"grasp of {obj} with the {tool}: it slipped out right after the grasp",
+                   object_id=obj)
+
+
+def release(arm: Arm, clock: Clock, obj: str) -> None:
+    """Open the fingers (or switch the vacuum off) and wait until ``obj`` is let go and the fingers are open."""
+    st = arm.tool_state()
+    tool = st.mounted
+    if tool is None:
+        raise fail("execution_failed", f"release of {obj}: no tool is mounted", object_id=obj)
+    st = arm.suction(False) if tool == "suction" else arm.grip(False)
+    wide = 0.0 if tool == "suction" else load_tools().tools[tool].max_grip_width_m - OPEN_TOL_M
+    t_end = clock.now_s() + GRIP_TIMEOUT_S
+    while st.held_object is not None or st.opening_m < wide:
+        if clock.now_s() > t_end:
+            arm.stop()
+            raise fail("execution_failed", f"release of {obj} with the {tool}: still holding "
+                       f"{st.held_object or 'nothing'}, open {st.opening_m * 1e3:.0f} mm after {GRIP_TIMEOUT_S:g} s",
+                       object_id=obj)
+        clock.sleep_s(0.05)
+        st = arm.tool_state()
+
+
+OPEN_TOL_M = 0.004
+
+
+def run_checked(arm: Arm, points: Sequence[TrajectoryPoint], what: str, allowed: tuple[str, ...] = ()) -> float:
     """Run ``points`` from the arm's current joints; returns the max tracking error (rad)."""
     if not points:
         return 0.0
-    res = arm.run(trajectory(points, arm.joints()))
+    res = arm.run(trajectory(points, arm.joints(), allowed))
     if res.contacts:
         arm.stop()
         touched = ", ".join(f"{c.robot_part} with {c.other}" for c in res.contacts)
@@ -73,19 +176,33 @@ def run_checked(arm: Arm, points: Sequence[TrajectoryPoint], what: str) -> float
     return float(res.max_tracking_error_rad)
 
 
-def pour(arm: Arm, clock: Clock, sensors: Sensors, spec: PourSpec, tilt_sign: float,
+def pour(arm: Arm, clock: Clock, sensors: Sensors, spec: PourSpec, path: Sequence[Joints], tilt_max_rad: float,
          config: PourConfig | None = None) -> PourOutcome:
-    """Closed-loop pour from the current (upright) pose; returns upright. Raises SkillError."""
+    """Closed-loop pour from the current (upright) pose at the start of ``path``: the plan's Pour
+    segment, joint configurations evenly spaced in tilt about the lip from 0 to ``tilt_max_rad``.
+    The controller's tilt rate becomes a rate along that path, so the lip stays over the target's
+    opening; returns upright. Raises SkillError (before tilting when the path cannot reach the
+    tilt this fill needs)."""
     lw = load_labware()
     kind = lw.kinds[lw.kind_of(spec.source)]
     rg = load_reagents().get(spec.reagent)
     r, h = interior_radius_m(kind), kind.height_m
+    q_path = np.asarray(path, float)
+    if len(q_path) < 2 or tilt_max_rad <= 0:
+        raise fail("invalid_request", "the plan's Pour segment has no tilt to follow")
+    step = tilt_max_rad / (len(q_path) - 1)
+    onset = lambda g: onset_tilt_rad(r, h, spec.source_volume_ml - g / rg.density_g_ml)  # noqa: E731
+    need = onset(spec.target_g)
+    if need > tilt_max_rad:
+        raise fail("infeasible", f"pouring {spec.target_g:.2f} g from {spec.source} ({spec.source_volume_ml:g} mL in it) "
+                   f"needs a tilt of {math.degrees(need):.0f} deg; the planned pour reaches "
+                   f"{math.degrees(tilt_max_rad):.0f} deg", object_id=spec.source)
     first = sensors.scale()
     cfg = (config or PourConfig()).scheduled(rg.viscosity_cp)
-    cfg = PourConfig(**{**cfg.__dict__, "delay_s": cfg.delay_s - 0.081 + first.delay_s})  # published filter delay
-    ctl = PourController(spec.target_g, lambda g: onset_tilt_rad(r, h, spec.source_volume_ml - g / rg.density_g_ml),
-                         cfg)
-    q0 = arm.joints()[5]
+    cfg = PourConfig(**{**cfg.__dict__, "delay_s": cfg.delay_s - 0.081 + first.delay_s,  # published filter delay
+                        "max_tilt_rad": min(cfg.max_tilt_rad, tilt_max_rad)})
+    ctl = PourController(spec.target_g, onset, cfg)
+    waypoints: tuple[Joints, ...] = tuple(tuple(float(x) for x in q) for q in q_path)  # type: ignore[misc]
     dt = 1.0 / cfg.rate_hz
     t_end = clock.now_s() + cfg.timeout_s + 30.0
     while not ctl.done:
@@ -93,11 +210,11 @@ def pour(arm: Arm, clock: Clock, sensors: Sensors, spec: PourSpec, tilt_sign: fl
             arm.stop()
             raise fail("timeout", f"pour from {spec.source} did not finish", object_id=spec.source)
         reading = sensors.scale()
-        tilt = abs(arm.joints()[5] - q0)
+        tilt = nearest_on_path(q_path, np.asarray(arm.joints(), float)) * step
         cmd = ctl.update(reading.header.stamp_ns * 1e-9, reading.mass_g, tilt)
-        arm.wrist_rate(tilt_sign * cmd.tilt_rate_rad_s, dt * 2)
+        arm.path_rate(waypoints, cmd.tilt_rate_rad_s / step, dt * 2)
         clock.sleep_s(dt)
-    arm.wrist_rate(0.0, dt)
+    arm.path_rate(waypoints, 0.0, dt)
     settled = sensors.scale()
     poured = settled.mass_g - first.mass_g
     if ctl.timed_out:
@@ -109,17 +226,25 @@ def pour(arm: Arm, clock: Clock, sensors: Sensors, spec: PourSpec, tilt_sign: fl
 
 def execute_plan(arm: Arm, clock: Clock, sensors: Sensors, plan: PlanReply, spec: PourSpec | None
                  ) -> PourOutcome | None:
-    """Run a plan; where it pours and ``spec`` is given, pour closed-loop instead of the planned tilt."""
-    before, pours, after = split_at_pour(plan)
-    if not pours:
-        run_checked(arm, before, "trajectory")
-        return None
-    if spec is None:
-        raise fail("invalid_request", "the plan pours but the request gives no pour target")
-    run_checked(arm, before, "approach to the pour")
-    peak = max(range(pours[0].start, pours[-1].end + 1),
-               key=lambda k: abs(plan.points[k].q_rad[5] - plan.points[pours[0].start].q_rad[5]))
-    sign = math.copysign(1.0, plan.points[peak].q_rad[5] - plan.points[pours[0].start].q_rad[5])
-    outcome = pour(arm, clock, sensors, spec, sign)
-    run_checked(arm, after, "return from the pour")
+    """Run a plan phase by phase (``phases``): its motions monitored, grasps and releases confirmed
+    by the sim's tool state, and where it pours, the closed-loop pour to ``spec`` instead of the
+    planned tilt. Raises SkillError naming the phase that failed."""
+    outcome: PourOutcome | None = None
+    what = "the start"
+    for ph in phases(plan):
+        if ph.kind == "run":
+            run_checked(arm, ph.points, f"motion after {what}", ph.allowed)
+        elif ph.kind == "grasp":
+            grasp(arm, clock, ph.object_id)
+            what = f"the grasp of {ph.object_id}"
+        elif ph.kind == "release":
+            release(arm, clock, ph.object_id)
+            what = f"the release of {ph.object_id}"
+        else:
+            if spec is None:
+                raise fail("invalid_request", "the plan pours but the request gives no pour target")
+            tilt_up = ph.pours[0]
+            path = [plan.points[k].q_rad for k in range(tilt_up.start, tilt_up.end + 1)]
+            outcome = pour(arm, clock, sensors, spec, path, math.radians(tilt_up.tilt_deg))
+            what = "the pour"
     return outcome

@@ -8,6 +8,7 @@ message of each stream; commands are rpcs; the sim's trajectories and dispenses 
 from __future__ import annotations
 
 import threading
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -68,7 +69,7 @@ class LabBus:
                            (perception.TEMPERATURE, self._temp)):
             bus.subscribe(route, box.put)
         self._trajectories = ActionClient(bus, sim.TRAJECTORY_DONE)
-        self._wrist = bus.publisher(sim.WRIST_VELOCITY)
+        self._path = bus.publisher(sim.PATH_VELOCITY)
 
     def _call(self, route: Route, req: Message, timeout_s: float | None = None) -> Any:
         try:
@@ -107,8 +108,8 @@ class LabBus:
             raise fail("cancelled", "stopped during a trajectory")
         return res
 
-    def wrist_rate(self, rate_rad_s: float, duration_s: float) -> None:
-        self._wrist.put(sim.WristVelocity(velocity_rad_s=rate_rad_s, duration_s=duration_s))
+    def path_rate(self, path: Sequence[Joints], rate_per_s: float, duration_s: float) -> None:
+        self._path.put(sim.PathVelocity(path_rad=tuple(path), rate_per_s=rate_per_s, duration_s=duration_s))
 
     def stop(self) -> None:
         self._call(sim.STOP, sim.StopArm(reason="skills stop"))

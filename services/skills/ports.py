@@ -7,6 +7,7 @@ sim time: ``Clock.now_s`` is the sim's clock, and ``Clock.sleep_s`` waits for si
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Protocol
 
 from schemas.base import Error
@@ -40,8 +41,9 @@ class Arm(Protocol):
         """Execute and wait for the result (tracking error, completion, unexpected contacts)."""
         ...
 
-    def wrist_rate(self, rate_rad_s: float, duration_s: float) -> None:
-        """Command the wrist (j6) velocity for ``duration_s`` of sim time (fire and forget)."""
+    def path_rate(self, path: Sequence[Joints], rate_per_s: float, duration_s: float) -> None:
+        """Move along the joint path ``path`` at ``rate_per_s`` points per second for ``duration_s``
+        of sim time, from the point nearest where the arm is (fire and forget)."""
         ...
 
     def stop(self) -> None: ...

@@ -4,6 +4,7 @@ with first-order dynamics, a pump; every call is recorded."""
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 from bench.pour_plant import PourPlant
@@ -27,6 +28,7 @@ class FakeLab:
     q: list[float] = field(default_factory=lambda: [0.0, -1.2, 1.4, -0.2, 1.57, 0.0])
     mounted: str | None = "two_finger"
     held: str | None = None
+    within_reach: str | None = "beaker_A"
     calls: list[str] = field(default_factory=list)
     results: list[FakeResult] = field(default_factory=list)
     rate: float = 0.0
@@ -62,8 +64,9 @@ class FakeLab:
         r = self.results.pop(0) if self.results else FakeResult()
         return r  # type: ignore[return-value]
 
-    def wrist_rate(self, rate_rad_s: float, duration_s: float) -> None:
-        self.rate = rate_rad_s
+    def path_rate(self, path: Sequence[Joints], rate_per_s: float, duration_s: float) -> None:
+        """The fake's pour paths turn j6 only (the plant's tilt): the rate along the path is a j6 rate."""
+        self.rate = rate_per_s * (path[-1][5] - path[0][5]) / (len(path) - 1)
 
     def stop(self) -> None:
         self.calls.append("stop")
@@ -73,8 +76,20 @@ class FakeLab:
         return tuple(self.q)  # type: ignore[return-value]
 
     def tool_state(self) -> ToolState:
-        return ToolState(header=Header(), mounted=self.mounted, opening_m=0.0, closed=self.held is not None,  # type: ignore[arg-type]
+        opening = 0.0 if self.held is not None or self.mounted in (None, "suction") else 0.1
+        return ToolState(header=Header(), mounted=self.mounted, opening_m=opening, closed=self.held is not None,  # type: ignore[arg-type]
                          suction_on=False, held_object=self.held, T_base_tcp=Pose(position_m=(0.0, 0.0, 0.0)))
+
+    def grip(self, close: bool) -> ToolState:
+        """Closing takes hold of ``within_reach`` (None: nothing there to grasp)."""
+        self.calls.append("grip close" if close else "grip open")
+        self.held = self.within_reach if close else None
+        return self.tool_state()
+
+    def suction(self, on: bool) -> ToolState:
+        self.calls.append("suction on" if on else "suction off")
+        self.held = self.within_reach if on else None
+        return self.tool_state()
 
     # Sensors
     def scale(self) -> ScaleReading:

@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 
 from bench.pour_plant import PourPlant
 from schemas.planner import PlanReply, PlanStats, Segment, TrajectoryPoint
 from schemas.sim import UnexpectedContact
 from schemas.skills import PourSpec
-from services.skills.execution import TRACKING_LIMIT_RAD, execute_plan, split_at_pour, trajectory
+from services.skills.execution import TRACKING_LIMIT_RAD, execute_plan, phases, trajectory
 from services.skills.ports import SkillError
 from tests.skills.fakes import FakeLab, FakeResult
 
@@ -19,7 +21,9 @@ def plan_with_pour() -> PlanReply:
     qs = [Q, (0.1, *Q[1:]), (0.2, *Q[1:]), (0.3, *Q[1:]), (0.3, *Q[1:5], 1.3), (0.3, *Q[1:]), (0.4, *Q[1:])]
     pts = tuple(TrajectoryPoint(t_s=float(k), q_rad=q) for k, q in enumerate(qs))  # type: ignore[arg-type]
     ops = ["MoveFree", "SidePick", "MoveHolding", "Pour", "Pour", "MoveHolding"]
-    segs = tuple(Segment(operator=o, start=k, end=k + 1, holding="beaker_A" if k >= 2 else "")  # type: ignore[arg-type]
+    # the fake's pour path turns j6 only, so its tilt is j6: 1.3 rad over the first Pour segment
+    segs = tuple(Segment(operator=o, start=k, end=k + 1, holding="beaker_A" if k >= 2 else "",  # type: ignore[arg-type]
+                         tilt_deg=math.degrees(1.3) if k == 3 else 0.0)
                  for k, o in enumerate(ops))
     return PlanReply(points=pts, segments=segs, stats=PlanStats(attempts=1, planning_time_s=0.1, particles=8,
                                                                 steps=1, satisfied_particles=8, max_tilt_deg=1.0))
@@ -36,9 +40,36 @@ def test_trajectory_starts_at_zero_from_the_current_joints() -> None:
         trajectory([], Q)  # type: ignore[arg-type]
 
 
-def test_split_at_pour_keeps_the_points_around_it() -> None:
-    before, pours, after = split_at_pour(plan_with_pour())
-    assert len(before) == 4 and [s.operator for s in pours] == ["Pour", "Pour"] and len(after) == 2
+def test_phases_cut_the_plan_at_the_grasp_and_the_pour() -> None:
+    ph = phases(plan_with_pour())
+    assert [p.kind for p in ph] == ["run", "grasp", "run", "pour", "run"]
+    assert [len(p.points) for p in ph] == [3, 0, 2, 0, 2]
+    assert ph[1].object_id == "beaker_A" and ph[3].object_id == "beaker_A"
+    assert ph[0].allowed == ("beaker_A",)  # the approach ends with the fingers around it
+    assert ph[2].allowed == () and [s.operator for s in ph[3].pours] == ["Pour", "Pour"]
+
+
+def test_phases_release_where_holding_stops_and_allow_the_released_object() -> None:
+    qs = [(0.1 * k, *Q[1:]) for k in range(5)]
+    pts = tuple(TrajectoryPoint(t_s=float(k), q_rad=q) for k, q in enumerate(qs))  # type: ignore[arg-type]
+    held = ["", "bottle_A", "bottle_A", ""]
+    segs = tuple(Segment(operator=o, start=k, end=k + 1, holding=h)  # type: ignore[arg-type]
+                 for k, (o, h) in enumerate(zip(["MoveFree", "Pick", "MoveHolding", "Place"], held, strict=True)))
+    plan = PlanReply(points=pts, segments=segs, stats=plan_with_pour().stats)
+    ph = phases(plan)
+    assert [(p.kind, p.object_id) for p in ph] == [("run", ""), ("grasp", "bottle_A"), ("run", ""),
+                                                     ("release", "bottle_A"), ("run", "")]
+    assert ph[4].allowed == ("bottle_A",) and ph[4].points[0] == pts[3]
+    lab = FakeLab(PourPlant("water", seed=1), within_reach="bottle_A")
+    assert execute_plan(lab, lab, lab, plan, None) is None
+    assert lab.calls == ["run 2", "grip close", "run 3", "grip open", "run 2"] and lab.held is None
+
+
+def test_a_grasp_that_takes_hold_of_nothing_stops_with_the_object_named() -> None:
+    lab = FakeLab(PourPlant("water", seed=1), within_reach=None)
+    with pytest.raises(SkillError, match="grasp of beaker_A with the two_finger: not held") as e:
+        execute_plan(lab, lab, lab, plan_with_pour(), None)
+    assert e.value.error.object_id == "beaker_A" and lab.calls[-1] == "stop"
 
 
 @pytest.mark.parametrize("reagent", ["water", "glycerol_80"])
@@ -50,7 +81,7 @@ def test_plan_with_a_pour_pours_closed_loop_to_the_target(reagent: str) -> None:
     lab.plant.land_all()
     assert out is not None and abs(lab.plant.landed_g - target_g) <= 0.2
     assert out.poured_g == pytest.approx(lab.plant.landed_g, abs=0.1)  # what the scale saw is what landed
-    assert lab.calls == ["run 4", "run 2"]  # to the pour, then on from it; the tilt was closed-loop
+    assert lab.calls == ["run 3", "grip close", "run 2", "run 2"]  # to the pour, then on; the tilt was closed-loop
     assert lab.plant.tilt == 0.0
 
 
