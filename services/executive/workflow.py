@@ -36,7 +36,7 @@ from schemas.llm import (
     Transfer,
 )
 from schemas.perception import WorldState
-from schemas.planner import Goal, MoveGoal, PlanReply, StirGoal, TransferGoal
+from schemas.planner import Goal, MoveGoal, ParkGoal, PlanReply, StirGoal, TransferGoal
 from schemas.skills import PourSpec
 from services.executive.ports import Lab, Language, Perception, Planner, PortError, Skills
 
@@ -291,7 +291,21 @@ class Workflow:
         self._phase(i, op, "execute", labels)
         self.moved = True
         self._unseen_moved |= {s.holding for s in plan.segments if s.holding and s.holding != STIR_BAR}
-        return self.skills.execute(plan, pour)
+        outcome = self.skills.execute(plan, pour)
+        self._park(i, op)
+        return outcome
+
+    def _park(self, i: int, op: str) -> None:
+        """Move the arm to the park configuration, out of the cameras' view of the grid, so that the
+        next grounding sees what the arm just put down. The way there is planned on the current
+        World State with every object allowed its last validated pose (the arm may hide some)."""
+        tool = self.skills.mounted_tool()
+        world = self.perception.ground((), (), tool)
+        if world.errors:
+            raise PortError(world.errors[0])
+        self._phase(i, op, "park", "out of the cameras' view")
+        plan = self.planner.plan(world, ParkGoal(), tool or "", self.skills.joints(), self.seed)
+        self.skills.execute(plan, None)
 
     def _end(self, status: str, text: str, xdl: str, logs: list[_StepLog], steps: tuple[Step, ...],
              error: Error | None) -> RunReport:

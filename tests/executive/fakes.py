@@ -80,8 +80,9 @@ class FakePlanner:
             self.fail_first -= 1
             raise PortError(Error(code="planning_failed", service="planner",
                                   message="no particle satisfied upright (J_up) at the carry waypoints"))
-        ops = ["MoveFree", "SidePick", "MoveHolding", "Pour", "MoveHolding", "Place"] if type(
-            goal).__name__ == "TransferGoal" else ["MoveFree", "Pick", "MoveHolding", "Place"]
+        kind = type(goal).__name__
+        ops = (["MoveFree", "SidePick", "MoveHolding", "Pour", "MoveHolding", "Place"] if kind == "TransferGoal"
+               else ["MoveFree"] if kind == "ParkGoal" else ["MoveFree", "Pick", "MoveHolding", "Place"])
         pts = tuple(TrajectoryPoint(t_s=0.1 * k, q_rad=q_start) for k in range(len(ops) + 1))
         held = getattr(goal, "object_id", "") or getattr(goal, "from_vessel", "")
         segs = tuple(Segment(operator=o, start=k, end=k + 1, holding=held if o == "MoveHolding" else "")  # type: ignore[arg-type]

@@ -31,17 +31,20 @@ def test_three_step_sentence_follows_algorithm_1() -> None:
     wf, p, events = make(SENTENCE)
     report = wf.run("move the bottle to G4, then transfer 10 mL from beaker_A to flask_B, then stir it for 10 s")
     assert report.status == "succeeded" and report.failed_step is None and report.moved
+    park = "execute MoveFree"  # after every executed plan the arm parks out of the cameras' view
     assert p["skills"].calls == [
-        "tool three_finger", "execute MoveFree-Pick-MoveHolding-Place",
-        "execute MoveFree-Pick-MoveHolding-Place",  # flask_B onto the scale, still with the 3-finger
-        "tool two_finger", "execute MoveFree-SidePick-MoveHolding-Pour-MoveHolding-Place",
-        "tool three_finger", "execute MoveFree-Pick-MoveHolding-Place", "stir flask_B 250 10"]
-    assert p["planner"].goals == [("MoveGoal", "three_finger"), ("MoveGoal", "three_finger"),
-                                  ("TransferGoal", "two_finger"), ("StirGoal", "three_finger")]
+        "tool three_finger", "execute MoveFree-Pick-MoveHolding-Place", park,
+        "execute MoveFree-Pick-MoveHolding-Place", park,  # flask_B onto the scale, still with the 3-finger
+        "tool two_finger", "execute MoveFree-SidePick-MoveHolding-Pour-MoveHolding-Place", park,
+        "tool three_finger", "execute MoveFree-Pick-MoveHolding-Place", park, "stir flask_B 250 10"]
+    assert p["planner"].goals == [("MoveGoal", "three_finger"), ("ParkGoal", "three_finger"),
+                                  ("MoveGoal", "three_finger"), ("ParkGoal", "three_finger"),
+                                  ("TransferGoal", "two_finger"), ("ParkGoal", "two_finger"),
+                                  ("StirGoal", "three_finger"), ("ParkGoal", "three_finger")]
     assert p["language"].calls == ["generate", "validate", "reason Move", "reason Transfer", "reason Stir"]
-    # ground before reasoning and again before planning, for every step
-    assert p["perception"].calls == ([("bottle_A",)] * 2 + [("beaker_A", "flask_B"), ("flask_B",), ("beaker_A", "flask_B")]
-                                     + [("flask_B",)] * 2)
+    # ground before reasoning and again before planning, for every step, and (no targets) before each park
+    assert p["perception"].calls == ([("bottle_A",)] * 2 + [(), ("beaker_A", "flask_B"), ("flask_B",), (),
+                                     ("beaker_A", "flask_B"), ()] + [("flask_B",)] * 2 + [()])
     phases = [(e.step, e.phase) for e in events]
     assert phases[:2] == [(0, "generate"), (0, "validate")] and phases[-1] == (0, "finish")
     assert phases[2:8] == [(1, "ground"), (1, "reason"), (1, "tool_change"), (1, "ground"), (1, "plan"),
@@ -63,8 +66,10 @@ def test_rearrangement_uses_the_auxiliary_tool_first() -> None:
                     language={"decisions": {"Transfer": decision}})
     report = wf.run("transfer 10 mL from beaker_A to flask_C")  # flask_C stands on the scale (G5)
     assert report.status == "succeeded"
-    assert p["skills"].calls[:3] == ["tool suction", "execute MoveFree-Pick-MoveHolding-Place", "tool two_finger"]
-    assert p["planner"].goals == [("MoveGoal", "suction"), ("TransferGoal", "two_finger")]
+    assert p["skills"].calls[:4] == ["tool suction", "execute MoveFree-Pick-MoveHolding-Place", "execute MoveFree",
+                                     "tool two_finger"]
+    assert p["planner"].goals == [("MoveGoal", "suction"), ("ParkGoal", "suction"), ("TransferGoal", "two_finger"),
+                                  ("ParkGoal", "two_finger")]
     assert report.steps[0].rearrangements[0].target_cell == "G12"
     assert report.steps[0].tool_changes == ("suction", "two_finger")
     assert ("box_A",) in p["perception"].calls  # grounded before the rearrangement
@@ -109,8 +114,9 @@ def test_cancel_stops_the_arm_and_reports_cancelled() -> None:
     wf, p, _ = make(SENTENCE, skills=skills, cancel=cancel)
     report = wf.run("x")
     assert report.status == "cancelled" and skills.calls[-1] == "stop"
-    # the move in flight finished (the fake cannot stop it); the next phase saw the cancel
-    assert [s.status for s in report.steps] == ["succeeded", "cancelled", "not_started"]
+    # the move in flight finished (the fake cannot stop it); the next phase, step 1's park, saw the cancel
+    assert skills.calls[:2] == ["tool three_finger", "execute MoveFree-Pick-MoveHolding-Place"]
+    assert [s.status for s in report.steps] == ["cancelled", "not_started", "not_started"]
 
 
 def test_a_failed_skill_names_the_step() -> None:
@@ -135,5 +141,6 @@ def test_an_object_the_run_moved_must_be_seen_again() -> None:
     wf, p, _ = make(SENTENCE)
     assert wf.run("x").status == "succeeded"
     # bottle_A was carried in step 1: the first boundary of step 2 requires it, the fake saw it, so no later one does
-    req = p["perception"].required
+    # (the park's groundings, with no targets, require nothing and are left out here)
+    req = [r for c, r in zip(p["perception"].calls, p["perception"].required, strict=True) if c]
     assert "bottle_A" in req[2] and "bottle_A" not in req[3]
