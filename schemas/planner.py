@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from schemas.base import Header, Message
+from schemas.base import Header, Message, Pose
 from schemas.keys import Route
 from schemas.perception import WorldState
 
@@ -132,14 +132,23 @@ class PlanStats(Message, frozen=True, kw_only=True):
     max_tilt_deg: float
 
 
+class PlacedObject(Message, frozen=True, kw_only=True):
+    """Where a plan leaves an object it moves (``T_base_obj``), as planned, not as seen."""
+
+    object_id: str
+    pose: Pose
+
+
 class PlanReply(Message, frozen=True, kw_only=True):
-    """Reply of ``planner/rpc/plan``: the trajectory (failures reply with ``schemas.base.Error``)."""
+    """Reply of ``planner/rpc/plan``: the trajectory (failures reply with ``schemas.base.Error``),
+    and where it leaves each object it moves."""
 
     header: Header = Header()
     joint_names: tuple[str, ...] = ("j1", "j2", "j3", "j4", "j5", "j6")
     points: tuple[TrajectoryPoint, ...]
     segments: tuple[Segment, ...]
     stats: PlanStats
+    placed: tuple[PlacedObject, ...] = ()
 
 
 PLAN = Route("planner", "rpc", "plan", PlanRequest, PlanReply, doc="World State + goal + tool -> trajectory")

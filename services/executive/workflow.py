@@ -19,8 +19,10 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+import msgspec
+
 from models import load_layout
-from schemas.base import Error
+from schemas.base import Error, Pose
 from schemas.executive import PourOutcome, RunProgress, RunReport, StepReport
 from schemas.llm import (
     Add,
@@ -135,6 +137,7 @@ class Workflow:
         # objects this run has moved and not seen since: perception must see them again at the next
         # boundary (everything else may keep its last validated pose while the arm hides it)
         self._unseen_moved: set[str] = set()
+        self._placed: dict[str, Pose] = {}  # where the last plan that moved each object put it
 
     def _phase(self, step: int, operator: str, phase: str, detail: str = "") -> None:
         if self.cancel.is_set():
@@ -292,17 +295,22 @@ class Workflow:
         self.moved = True
         self._unseen_moved |= {s.holding for s in plan.segments if s.holding and s.holding != STIR_BAR}
         outcome = self.skills.execute(plan, pour)
+        self._placed.update({p.object_id: p.pose for p in plan.placed})
         self._park(i, op)
         return outcome
 
     def _park(self, i: int, op: str) -> None:
         """Move the arm to the park configuration, out of the cameras' view of the grid, so that the
         next grounding sees what the arm just put down. The way there is planned on the current
-        World State with every object allowed its last validated pose (the arm may hide some)."""
+        World State with every object allowed its last validated pose (the arm may hide some);
+        an object the run moved and no camera has seen since stands where its plan put it."""
         tool = self.skills.mounted_tool()
         world = self.perception.ground((), (), tool)
         if world.errors:
             raise PortError(world.errors[0])
+        objects = tuple(msgspec.structs.replace(o, pose=self._placed[o.id])
+                        if o.id in self._unseen_moved and o.id in self._placed else o for o in world.objects)
+        world = msgspec.structs.replace(world, objects=objects)
         self._phase(i, op, "park", "out of the cameras' view")
         plan = self.planner.plan(world, ParkGoal(), tool or "", self.skills.joints(), self.seed)
         self.skills.execute(plan, None)

@@ -15,15 +15,24 @@ import msgspec
 import numpy as np
 import torch
 
-from schemas.base import Error
-from schemas.planner import PlanReply, PlanRequest, PlanStats, RackGoal, Segment, StirGoal, TrajectoryPoint
+from schemas.base import Error, Pose
+from schemas.planner import (
+    PlacedObject,
+    PlanReply,
+    PlanRequest,
+    PlanStats,
+    RackGoal,
+    Segment,
+    StirGoal,
+    TrajectoryPoint,
+)
 from services.planner.ik import ik_all
 from services.planner.kinematics import ArmKinematics
 from services.planner.optimizer import CONSTRAINTS, Evaluator, OptimizerCfg, Result, optimise
 from services.planner.problem import POUR_STEP_DEG, Problem
 from services.planner.rack import START_TOL_DEG, START_TOL_M, dock_error
 from services.planner.robot import RobotModel
-from services.planner.se3 import axis_angle, make_T, rotation_angle
+from services.planner.se3 import R_to_quat, axis_angle, make_T, rotation_angle
 from services.planner.skeletons import build_problem, tools_for
 from services.planner.verify import Waypoint, first_collision
 from services.planner.world import RequestError, Scene, build_world, object_by_id, scene_from_request
@@ -194,6 +203,17 @@ def build_trajectory(ev: Evaluator, res: Result, goal_is_stir: str) -> Trajector
     return Trajectory(q, t, segs, tilt, violation, wps)
 
 
+def placed_objects(pb: Problem, P: dict[str, torch.Tensor]) -> tuple[PlacedObject, ...]:
+    """Where the plan leaves each object it moves (one particle's parameters ``P``)."""
+    out = []
+    for oid, fn in sorted(pb.poses.items()):
+        T = fn(P)[0].detach().double().cpu()
+        q = R_to_quat(T[:3, :3])
+        out.append(PlacedObject(object_id=oid, pose=Pose(position_m=tuple(float(x) for x in T[:3, 3]),  # type: ignore[arg-type]
+                                                          quat_wxyz=tuple(float(x) for x in q))))  # type: ignore[arg-type]
+    return tuple(out)
+
+
 def diagnose(satisfied: dict[str, int]) -> str:
     """The constraint that the fewest particles satisfied, named for the error message."""
     name = min(CONSTRAINTS, key=lambda c: satisfied.get(c, 0))
@@ -293,6 +313,7 @@ def _plan(req: PlanRequest, cfg: OptimizerCfg | None) -> PlanReply | Error:
                     for t, q in zip(traj.t, traj.q, strict=True)
                 ),
                 segments=tuple(traj.segments),
+                placed=placed_objects(ev.pb, {k: v[res.index : res.index + 1] for k, v in res.P.items()}),
                 stats=PlanStats(
                     attempts=attempt + 1,
                     planning_time_s=time.perf_counter() - t0,

@@ -18,7 +18,7 @@ from schemas.llm import (
     XdlProtocol,
 )
 from schemas.perception import ObjectState, Primitive, WorldState
-from schemas.planner import Goal, PlanReply, PlanStats, Segment, TrajectoryPoint
+from schemas.planner import Goal, PlacedObject, PlanReply, PlanStats, Segment, TrajectoryPoint
 from schemas.skills import PourSpec
 from services.executive.ports import Joints, PortError
 
@@ -58,11 +58,13 @@ class FakePerception:
     def ground(self, targets: tuple[str, ...], required: tuple[str, ...], mounted_tool: str | None) -> WorldState:
         self.calls.append(targets)
         self.required.append(required)
+        # an unseen object keeps its last validated pose ("tracked") unless a boundary requires it
         objects = tuple(
             ObjectState(id=o, kind=o.rsplit("_", 1)[0], pose=Pose(position_m=(0.4, 0.0, 0.05)),
                         primitive=Primitive(kind="cylinder", radius_m=0.03, height_m=0.1), inflate_m=0.0,
-                        is_target=o in targets, cell=c, source="fused", cameras=("cam1", "cam2"), seen_ns=0)
-            for o, c in self.cells.items() if o not in self.unseen)
+                        is_target=o in targets, cell=c, source="tracked" if o in self.unseen else "fused",
+                        cameras=() if o in self.unseen else ("cam1", "cam2"), seen_ns=0)
+            for o, c in self.cells.items())
         errors = tuple(Error(code="unavailable", object_id=o, message=f"{o} is not seen by either camera")
                        for o in required if o in self.unseen)
         return WorldState(objects=objects, equipment=(), mounted_tool=mounted_tool,
@@ -73,9 +75,11 @@ class FakePerception:
 class FakePlanner:
     fail_first: int = 0
     goals: list[tuple[str, str]] = field(default_factory=list)
+    worlds: list[WorldState] = field(default_factory=list)
 
     def plan(self, world: WorldState, goal: Goal, tool: str, q_start: Joints, seed: int) -> PlanReply:
         self.goals.append((type(goal).__name__, tool))
+        self.worlds.append(world)
         if self.fail_first > 0:
             self.fail_first -= 1
             raise PortError(Error(code="planning_failed", service="planner",
@@ -87,8 +91,10 @@ class FakePlanner:
         held = getattr(goal, "object_id", "") or getattr(goal, "from_vessel", "")
         segs = tuple(Segment(operator=o, start=k, end=k + 1, holding=held if o == "MoveHolding" else "")  # type: ignore[arg-type]
                      for k, o in enumerate(ops))
-        return PlanReply(points=pts, segments=segs, stats=PlanStats(attempts=1, planning_time_s=0.01, particles=8,
-                                                                    steps=10, satisfied_particles=8, max_tilt_deg=1.0))
+        placed = (PlacedObject(object_id=held, pose=Pose(position_m=(0.3, -0.27, 0.07))),) if held else ()
+        return PlanReply(points=pts, segments=segs, placed=placed,
+                         stats=PlanStats(attempts=1, planning_time_s=0.01, particles=8, steps=10,
+                                         satisfied_particles=8, max_tilt_deg=1.0))
 
 
 @dataclass

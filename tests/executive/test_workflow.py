@@ -144,3 +144,16 @@ def test_an_object_the_run_moved_must_be_seen_again() -> None:
     # (the park's groundings, with no targets, require nothing and are left out here)
     req = [r for c, r in zip(p["perception"].calls, p["perception"].required, strict=True) if c]
     assert "bottle_A" in req[2] and "bottle_A" not in req[3]
+
+
+def test_the_park_is_planned_where_the_last_plan_put_an_unseen_object() -> None:
+    perception = FakePerception(dict(CELLS))
+    skills = FakeSkills(on_execute=lambda: perception.unseen.add("bottle_A"))  # hidden once the Move is done
+    wf, p, _ = make(SENTENCE, perception=perception, skills=skills)
+    report = wf.run("x")
+    assert report.failed_step == 2 and report.error is not None and "bottle_A" in report.error.message
+    names = [g for g, _ in p["planner"].goals]
+    assert names[:2] == ["MoveGoal", "ParkGoal"]
+    park_world = p["planner"].worlds[1]
+    bottle = next(o for o in park_world.objects if o.id == "bottle_A")
+    assert bottle.pose.position_m == (0.3, -0.27, 0.07)  # the Move's planned placement, not a stale pose
