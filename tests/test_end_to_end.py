@@ -18,9 +18,10 @@ from collections.abc import Iterator
 import msgspec
 import pytest
 
-from models import load_layout, load_reagents
+from models import load_labware, load_layout, load_reagents
 from schemas import executive as ex
 from schemas import sim
+from schemas.base import Pose
 from schemas.executive import RunReport
 from services.launcher import COMPOSE, Launcher
 from services.runtime.bus import Bus
@@ -33,9 +34,25 @@ RTF = "3"
 
 def tilt_deg(quat_wxyz: tuple[float, float, float, float]) -> float:
     """Angle between an object's z axis and the world's z axis."""
+    return math.degrees(math.acos(max(-1.0, min(1.0, _axis(quat_wxyz)[2]))))
+
+
+def _axis(quat_wxyz: tuple[float, float, float, float]) -> tuple[float, float, float]:
+    """An object's z axis in the world frame (the third column of its rotation)."""
     w, x, y, z = quat_wxyz
-    zz = 1 - 2 * (x * x + y * y)  # (R e_z) . e_z
-    return math.degrees(math.acos(max(-1.0, min(1.0, zz))))
+    return (2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y))
+
+
+def lip_m(obj: str, pose: Pose) -> tuple[float, float, float]:
+    """The rim point lowest on the tilt side (where a pour leaves the vessel), world frame."""
+    lw = load_labware()
+    kind = lw.kinds[lw.kind_of(obj)]
+    a = _axis(pose.quat_wxyz)
+    top = [p + k * kind.height_m / 2 for p, k in zip(pose.position_m, a, strict=True)]
+    down = [k * a[2] for k in a]
+    down[2] -= 1.0
+    n = math.hypot(*down)
+    return tuple(t + (d / n * kind.opening_radius_m if n > 1e-9 else 0.0) for t, d in zip(top, down, strict=True))  # type: ignore[return-value]
 
 
 class Watch:
@@ -72,10 +89,10 @@ class Watch:
                 continue
             poses = self.bus.call(sim.POSES, sim.PosesRequest(objects=(held,)), timeout_s=5)
             for o in poses.objects:
-                p = o.T_base_obj.position_m
+                p = lip_m(held, o.T_base_obj)
                 prev = last.get(held)
                 last[held] = p
-                # a carry moves the vessel; a pour tilts it in place about the grasp (the centre stays)
+                # a carry moves the vessel, lip and all; a pour turns it about its lip (which stays)
                 if prev is not None and math.dist(p, prev) > 0.005 and self._held == held:
                     self.max_carry_tilt_deg = max(self.max_carry_tilt_deg, tilt_deg(o.T_base_obj.quat_wxyz))
 
@@ -115,9 +132,6 @@ def run(bus: Bus, text: str, timeout_s: float = 900.0) -> RunReport:
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason="the planner's sphere model leaves the mounted tool's fingers out, so the Transfer's "
-                   "approach touches a parked tool and the source beaker and the skills stop the arm (issue #7 notes)",
-                   strict=False)
 def test_one_sentence_runs_to_the_end(system: tuple[Bus, pathlib.Path]) -> None:
     bus, recordings = system
     bus.call(sim.RESET, sim.ResetRequest(seed=None), timeout_s=30)
