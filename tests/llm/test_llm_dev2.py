@@ -9,31 +9,15 @@ from schemas.llm import Add, CleanVessel, Move, Step, Stir, Transfer
 from services.llm.datasets import HELDOUT_LEXICON, NOVEL_LEXICON, TRAIN_LEXICON
 from services.llm.dev2 import DEV2_VERBS, dev2_pairs, dev2_realise, number_words
 from services.llm.fair import FAIR_VERBS
-from services.llm.validator import Validator
-
-
-def _ids(steps: tuple[Step, ...]) -> set[str]:
-    out: set[str] = set()
-    for s in steps:
-        for a in ("vessel", "from_vessel", "to_vessel", "object"):
-            if isinstance(v := getattr(s, a, None), str):
-                out.add(v)
-    return out
+from tests.llm.split_checks import assert_ids_named, assert_seeded_and_feasible
 
 
 def test_dev2_is_seeded_and_feasible() -> None:
-    a, b = dev2_pairs(2, 50), dev2_pairs(2, 50)
-    assert a == b and a != dev2_pairs(3, 50)
-    v = Validator()
-    assert all(v.validate_steps(p.steps, p.inventory).ok for p in a)
-    assert [len(p.steps) for p in dev2_pairs(0, 300)].count(2) > 80  # the 30/40/30 mix of datasets._steps
+    assert_seeded_and_feasible(dev2_pairs, 2)
 
 
 def test_every_object_is_named_by_its_id() -> None:
-    for p in dev2_pairs(0, 300):
-        for oid in _ids(p.steps):
-            kind, letter = oid.rsplit("_", 1)
-            assert re.search(rf"\b{kind}[_ ]{letter}\b", p.text, re.IGNORECASE), (oid, p.text)
+    assert_ids_named(dev2_pairs, "_ ")
 
 
 def test_the_promised_phrasings_occur() -> None:

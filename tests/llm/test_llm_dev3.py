@@ -5,35 +5,18 @@ from __future__ import annotations
 import re
 from collections.abc import Sequence
 
-from schemas.llm import HeatChill, Step, Stir
+from schemas.llm import HeatChill, Stir
 from services.llm.dev3 import dev3_pairs, duration, words
 from services.llm.units import parse_quantity
-from services.llm.validator import Validator
-
-
-def _ids(steps: tuple[Step, ...]) -> set[str]:
-    out: set[str] = set()
-    for s in steps:
-        for a in ("vessel", "from_vessel", "to_vessel", "object"):
-            if isinstance(getattr(s, a, None), str):
-                out.add(getattr(s, a))
-    return out
+from tests.llm.split_checks import assert_ids_named, assert_seeded_and_feasible
 
 
 def test_dev3_is_seeded_and_feasible() -> None:
-    a, b = dev3_pairs(0, 60), dev3_pairs(0, 60)
-    assert [(p.text, p.steps) for p in a] == [(p.text, p.steps) for p in b]
-    assert [p.text for p in a] != [p.text for p in dev3_pairs(1, 60)]
-    v = Validator()
-    assert all(v.validate_steps(p.steps, p.inventory).ok for p in a)
-    assert [len(p.steps) for p in dev3_pairs(0, 300)].count(2) > 80  # the 30/40/30 mix of datasets._steps
+    assert_seeded_and_feasible(dev3_pairs, 0)
 
 
 def test_every_object_is_named_by_its_id() -> None:
-    for p in dev3_pairs(0, 300):
-        for oid in _ids(p.steps):
-            kind, letter = oid.rsplit("_", 1)
-            assert re.search(rf"\b{kind}[_ -]{letter}\b", p.text, re.IGNORECASE), (oid, p.text)
+    assert_ids_named(dev3_pairs, "_ -")
 
 
 def test_the_promised_phrasings_occur() -> None:
