@@ -252,6 +252,7 @@ def self_collision_pairs(spheres: Spheres, always_colliding: Tensor | None = Non
     ok &= ~(near_wrist[:, None] & (gj >= G_WRIST2))
     attached = (gi >= G_WRIST2) & (gj >= G_TOOL)  # wrist2/wrist3/tool/held vs tool/held/grip
     ok &= ~attached
+    ok &= (gi != G_TIP) & (gj != G_TIP)  # corner points inside the grip spheres: the table top only
     if always_colliding is not None:
         ok &= ~always_colliding
     return ok.nonzero()

@@ -21,7 +21,7 @@ import torch
 from torch import Tensor
 
 from services.planner.costs import make_cost, upright_threshold
-from services.planner.geometry import G_WRIST1, G_WRIST3
+from services.planner.geometry import G_TIP, G_WRIST1, G_WRIST3
 from services.planner.ik import ik_all
 from services.planner.problem import Dynamic, Params, Problem, SegmentSpec, batch_of
 from services.planner.robot import RobotModel
@@ -122,6 +122,8 @@ class Evaluator:
         self.c = {name: make_cost(name) for name in cfg.weights}
         self.arm_mask = robot.spheres.group <= G_WRIST1
         self.rigid_mask = ~robot.grip_mask
+        self.tip_mask = robot.spheres.group == G_TIP
+        self.solid_mask = ~self.tip_mask
         self.arm_only_mask = robot.spheres.group <= G_WRIST3
 
     def targets(self, P: Params) -> Tensor:
@@ -160,9 +162,15 @@ class Evaluator:
         dyn = dynamic_world(s.dynamic, P, X.dtype)
         out: dict[str, tuple[Tensor, Tensor]] = {}
         rw = self.c["robot_world"]
-        cost, worst = rw.terms(C, rad, self.static, r.floor_radii)
+        # the finger corner points meet the table top only (the grip spheres stand in elsewhere)
+        sol = self.solid_mask
+        Cs, rs = C[..., sol, :], rad[sol]
+        cost, worst = rw.terms(Cs, rs, self.static, r.floor_radii[sol])
+        if self.static.floor_z is not None and self.tip_mask.any():
+            c1, w1 = rw.floor_terms(C[..., self.tip_mask, :], rad[self.tip_mask], self.static.floor_z)
+            cost, worst = cost + c1, torch.maximum(worst, w1)
         if dyn is not None:
-            c2, w2 = rw.dense_terms(C, rad, dyn)
+            c2, w2 = rw.dense_terms(Cs, rs, dyn)
             cost, worst = cost + c2, torch.maximum(worst, w2)
         reach = dynamic_world(s.reach, P, X.dtype)
         if reach is not None:  # the gripping part may reach around these; the rest keeps clear

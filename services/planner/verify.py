@@ -76,8 +76,8 @@ def first_collision(robot: RobotModel, world: Scene, path: list[Waypoint], touch
     eye = np.eye(4)
     spheres = [_obj(fcl.Sphere(r), eye, f"robot {GROUP_NAMES[int(g)]} sphere {j}") for j, (r, g) in
                enumerate(zip(radii, sph.group.tolist(), strict=True))]
-    # body spheres meet everything; the grip's spheres and corner points skip what the grip may
-    # reach around, and the spheres skip the table too (their corner points stand in for them there)
+    # body spheres meet everything; the grip's spheres skip what the grip may reach around and the
+    # table, where the fingers' corner points stand in for them (those meet the table only)
     kinds = {G_GRIP: "grip", G_TIP: "tip", G_TOOL: "tool"}
     kind = [kinds.get(g, "body") for g in sph.group.tolist()]
     env_key: tuple[object, ...] | None = None
@@ -97,7 +97,7 @@ def first_collision(robot: RobotModel, world: Scene, path: list[Waypoint], touch
             envs = {
                 "body": _manager([ob for _, ob in obstacles]),
                 "tool": _manager([ob for oid, ob in obstacles if not (wp.reach_tool and oid in wp.reach)]),
-                "tip": _manager([ob for oid, ob in obstacles if oid not in wp.reach]),
+                "tip": _manager([ob for oid, ob in obstacles if oid == "table"]),
                 "grip": _manager([ob for oid, ob in obstacles if oid not in wp.reach and oid != "table"]),
             }
             held_obj = None

@@ -126,6 +126,11 @@ class WorldCollision:
         worst = torch.maximum(worst, _per_particle((self.margin_m - d).detach(), b, B, "amax", -self.active_m))
         return self.weight * cost, worst
 
+    def floor_terms(self, centers: Tensor, radii: Tensor, floor_z: float) -> tuple[Tensor, Tensor]:
+        """The table-top part of ``terms`` alone (for points that meet nothing else)."""
+        v = self.margin_m - (centers[..., 2] - radii.expand(centers.shape[:-1]) - floor_z)
+        return self.weight * (v.clamp_min(0) ** 2).flatten(1).sum(1), v.detach().flatten(1).amax(1)
+
     def dense_terms(self, centers: Tensor, radii: Tensor, world: WorldTensors) -> tuple[Tensor, Tensor]:
         """The same sums for obstacles whose poses differ per particle (batched poses)."""
         d = world.signed_distance(centers) - radii.expand(centers.shape[:-1])[..., None]
