@@ -1,8 +1,10 @@
-"""The main job on its embedded defaults: start the system, exercise it over the bus, stop, report.
+"""The main job on its embedded defaults: start the system, run an experiment from one sentence, stop, report.
 
-Until the lab services land, the system is the router, the recorder and the heartbeat: the demo
-checks that each is healthy, makes typed rpc calls and a command, lets the heartbeat run, stops
-everything cleanly and prints what the recorder wrote (``python -m recorder info``).
+The demo starts every service from ``compose.yaml``, checks that each is healthy, then sends the
+executive the default sentence ("move the bottle to G4, then transfer 10 mL from beaker_A to
+flask_B, then stir flask_B for 10 s") and prints its progress and final report (the sim runs at
+``AUTOCHEM_SIM_RTF``, 3x real time unless set), then two bad instructions, which are refused before
+anything moves. It stops everything cleanly and prints what the recorder wrote.
 """
 
 from __future__ import annotations
@@ -14,16 +16,19 @@ import sys
 import threading
 import time
 
+from schemas import executive as ex
+from schemas import sim
 from schemas.base import EchoRequest, Ping
 from schemas.keys import HEARTBEAT, HEARTBEAT_CMD, HEARTBEAT_ECHO, HEARTBEAT_SAID, ping_route
-from schemas.llm import GENERATE, GenerateRequest, InventoryItem
 from services.launcher import Launcher
 from services.runtime.bus import Bus, RpcError
 from services.runtime.config import BusConfig
 
 
 def run_demo(compose: pathlib.Path, *, port: int, seconds: float, data_dir: pathlib.Path | None) -> int:
-    launcher = Launcher(compose, port=port, data_dir=data_dir)
+    env = {"AUTOCHEM_SIM_RTF": os.environ.get("AUTOCHEM_SIM_RTF", "3")}
+    launcher = Launcher(compose, port=port, data_dir=data_dir, env=env, health_timeout_s=180)
+    failures = 0
     with launcher:
         launcher.wait_all_healthy()
         print(f"demo: healthy: {', '.join(launcher.order)}", flush=True)
@@ -53,8 +58,10 @@ def run_demo(compose: pathlib.Path, *, port: int, seconds: float, data_dir: path
                 bus.call(HEARTBEAT_ECHO, EchoRequest(text="x", repeat=0))
             except RpcError as exc:
                 print(f"demo: a bad request is refused with a typed error: {exc}", flush=True)
-            if "llm" in launcher.order:
-                _language(bus)
+            if "executive" in launcher.order:
+                failures = _experiments(bus)
+                if failures:
+                    print(f"demo: {failures} run(s) did not end as expected", file=sys.stderr, flush=True)
             bus.publish(HEARTBEAT_CMD, EchoRequest(text="hello from the demo"))
             said.wait(5)
             time.sleep(seconds)
@@ -62,41 +69,47 @@ def run_demo(compose: pathlib.Path, *, port: int, seconds: float, data_dir: path
               flush=True)
         rec_dir = _recording_dir(launcher)
     if rec_dir is None:
-        return 0
+        return 1 if failures else 0
     recordings = sorted(rec_dir.glob("*.mcap"), key=lambda p: p.stat().st_mtime)
     if not recordings:
         print(f"demo: no recording found in {rec_dir}", file=sys.stderr)
         return 1
     print(f"demo: recording {recordings[-1]}:", flush=True)
-    return subprocess.call([sys.executable, "-m", "recorder", "info", str(recordings[-1])], env=dict(os.environ))
+    rc = subprocess.call([sys.executable, "-m", "recorder", "info", str(recordings[-1])], env=dict(os.environ))
+    return rc or (1 if failures else 0)
 
 
-DEMO_INVENTORY = (
-    InventoryItem(id="beaker_A", kind="beaker", volume_ml=50.0, reagent="water"),
-    InventoryItem(id="beaker_C", kind="beaker"),
-    InventoryItem(id="flask_B", kind="flask"),
-    InventoryItem(id="bottle_A", kind="bottle", volume_ml=100.0, reagent="ethanol"),
-)
 DEMO_SENTENCES = (
-    "move the bottle to G4, then transfer 10 mL from beaker_A to flask_B, then stir flask_B for 10 s",
-    "stir the empty beaker_C for 20 s",
-    "transfer 5 mL from tube_Z to flask_B",
+    ("move the bottle to G4, then transfer 10 mL from beaker_A to flask_B, then stir flask_B for 10 s", "succeeded"),
+    ("stir the empty beaker_C for 20 s", "failed"),
+    ("transfer 5 mL from tube_Z to flask_B", "failed"),
 )
 
 
-def _language(bus: Bus) -> None:
-    """One good sentence and two bad ones through the language module: XDL, or the named refusal."""
-    for text in DEMO_SENTENCES:
-        t0 = time.perf_counter()
-        reply = bus.call(GENERATE, GenerateRequest(text=text, inventory=DEMO_INVENTORY), timeout_s=60)
-        ms = (time.perf_counter() - t0) * 1e3
-        print(f"demo: llm: {text!r} ({ms:.0f} ms, backend {reply.backend})", flush=True)
-        if reply.protocol is not None:
-            for line in reply.protocol.xdl.splitlines():
-                print(f"demo:     {line}", flush=True)
-        else:
-            why = reply.issues[0].message if reply.issues else (reply.error.message if reply.error else "?")
-            print(f"demo:     refused before anything moves: {why}", flush=True)
+def _experiments(bus: Bus, timeout_s: float = 1200.0) -> int:
+    """Each demo sentence through the executive, with its progress; returns how many did not end as
+    expected (the good one succeeds, the bad ones fail before anything moves)."""
+    bus.subscribe(ex.PROGRESS, lambda p: print(f"demo:   step {p.step} {p.phase:<11} {p.detail} ({p.elapsed_s:.0f} s)",
+                                               flush=True))
+    failures = 0
+    for text, expected in DEMO_SENTENCES:
+        print(f"demo: run {text!r}", flush=True)
+        acc = bus.call(ex.RUN, ex.RunRequest(text=text), timeout_s=10)
+        deadline = time.monotonic() + timeout_s
+        while True:
+            rep = bus.call(ex.REPORT, ex.RunRef(run_id=acc.run_id), timeout_s=10)
+            if rep.status != "running" or time.monotonic() > deadline:
+                break
+            time.sleep(1.0)
+        print(f"demo: {rep.status} in {rep.elapsed_s:.0f} s" + (f": {rep.error.message}" if rep.error else ""), flush=True)
+        for st in rep.steps:
+            pour = f", poured {st.pour.poured_g:.3f} g of {st.pour.target_g:.3f} g" if st.pour else ""
+            print(f"demo:   {st.index}. {st.operator}: {st.status}, tool changes {list(st.tool_changes)}, "
+                  f"{len(st.rearrangements)} rearrangement(s), planning {st.planning_time_s:.1f} s{pour}", flush=True)
+        if rep.status != expected or (expected == "failed" and rep.moved):
+            failures += 1
+        bus.call(sim.RESET, sim.ResetRequest(seed=None), timeout_s=30)
+    return failures
 
 
 def _recording_dir(launcher: Launcher) -> pathlib.Path | None:
