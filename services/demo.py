@@ -1,7 +1,7 @@
 """The main job on its embedded defaults: start the system, run an experiment from one sentence, stop, report.
 
 The demo starts every service from ``compose.yaml``, checks that each is healthy, then sends the
-executive the default sentence ("move the bottle to G4, then transfer 10 mL from beaker_A to
+executive the default sentence ("move bottle_A to G4, then transfer 10 mL from beaker_A to
 flask_B, then stir flask_B for 10 s") and prints its progress and final report (the sim runs at
 ``AUTOCHEM_SIM_RTF``, 3x real time unless set), then two bad instructions, which are refused before
 anything moves. It stops everything cleanly and prints what the recorder wrote.
@@ -64,8 +64,9 @@ def run_demo(compose: pathlib.Path, *, port: int, seconds: float, data_dir: path
                     print(f"demo: {failures} run(s) did not end as expected", file=sys.stderr, flush=True)
             bus.publish(HEARTBEAT_CMD, EchoRequest(text="hello from the demo"))
             said.wait(5)
+            before = len(beats)
             time.sleep(seconds)
-        print(f"demo: received {len(beats)} heartbeats in {seconds:g} s; cmd/say answered: {said.is_set()}",
+        print(f"demo: received {len(beats) - before} heartbeats in {seconds:g} s; cmd/say answered: {said.is_set()}",
               flush=True)
         rec_dir = _recording_dir(launcher)
     if rec_dir is None:
@@ -80,7 +81,7 @@ def run_demo(compose: pathlib.Path, *, port: int, seconds: float, data_dir: path
 
 
 DEMO_SENTENCES = (
-    ("move the bottle to G4, then transfer 10 mL from beaker_A to flask_B, then stir flask_B for 10 s", "succeeded"),
+    ("move bottle_A to G4, then transfer 10 mL from beaker_A to flask_B, then stir flask_B for 10 s", "succeeded"),
     ("stir the empty beaker_C for 20 s", "failed"),
     ("transfer 5 mL from tube_Z to flask_B", "failed"),
 )
