@@ -27,6 +27,7 @@ from services.runtime import ConfigError
 from services.runtime.bus import Bus, RpcError
 from services.runtime.config import BusConfig
 from tests.conftest import Router, spawn, stop
+from tests.conftest import raw_get as query_raw
 
 INV = (InventoryItem(id="beaker_A", kind="beaker", volume_ml=50.0), InventoryItem(id="flask_B", kind="flask"))
 
@@ -67,13 +68,7 @@ def test_generate_an_impossible_instruction_names_step_and_object(client: Bus) -
 
 
 def raw_get(bus: Bus, key: str, payload: bytes) -> tuple[str, dict]:
-    replies = list(bus.session.get(key, payload=payload, timeout=10))
-    assert len(replies) == 1
-    r = replies[0]
-    if r.ok is not None:
-        return "ok", json.loads(r.ok.payload.to_bytes())
-    assert r.err is not None
-    return "err", json.loads(r.err.payload.to_bytes())
+    return query_raw(bus, key, payload, timeout_s=10)
 
 
 @pytest.mark.parametrize(("payload", "code", "field"), [

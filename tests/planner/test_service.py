@@ -22,7 +22,7 @@ from services.runtime import ConfigError
 from services.runtime.bus import Bus, RpcError
 from services.runtime.config import BusConfig
 from services.runtime.local import start_router, wait_alive
-from tests.conftest import Router, spawn, stop
+from tests.conftest import Router, raw_get, spawn, stop
 from tests.planner.mj import MjArm, T_of
 
 ENV = {"AUTOCHEM_PLANNER_PARTICLES": "64", "AUTOCHEM_PLANNER_MAX_STEPS": "60", "OMP_NUM_THREADS": "1"}
@@ -94,13 +94,7 @@ def test_unknown_object_names_it(served: tuple[Bus, subprocess.Popen[bytes]]) ->
 
 
 def _raw(bus: Bus, payload: bytes) -> tuple[str, dict[str, object]]:
-    replies = list(bus.session.get(bus.key(PLAN), payload=payload, timeout=30))
-    assert len(replies) == 1
-    r = replies[0]
-    if r.ok is not None:
-        return "ok", json.loads(r.ok.payload.to_bytes())
-    assert r.err is not None
-    return "err", json.loads(r.err.payload.to_bytes())
+    return raw_get(bus, bus.key(PLAN), payload, timeout_s=30)
 
 
 def test_malformed_payloads_are_validation_errors_and_it_keeps_serving(

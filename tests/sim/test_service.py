@@ -47,6 +47,7 @@ from services.runtime.bus import Bus, RpcError
 from services.runtime.config import BusConfig
 from services.runtime.local import start_router
 from tests.conftest import Router, spawn, stop
+from tests.conftest import raw_get as query_raw
 
 
 def wait_alive(bus: Bus, svc: subprocess.Popen[bytes], name: str = "sim", timeout_s: float = 60) -> None:
@@ -174,13 +175,7 @@ def test_capture_sends_frames_with_header_and_pixels(client: Bus) -> None:
 
 
 def raw_get(bus: Bus, key: str, payload: bytes) -> tuple[str, dict[str, Any]]:
-    replies = list(bus.session.get(key, payload=payload, timeout=20))
-    assert len(replies) == 1
-    r = replies[0]
-    if r.ok is not None:
-        return "ok", json.loads(r.ok.payload.to_bytes())
-    assert r.err is not None
-    return "err", json.loads(r.err.payload.to_bytes())
+    return query_raw(bus, key, payload, timeout_s=20)
 
 
 def test_bad_requests_get_typed_errors_and_it_keeps_serving(client: Bus) -> None:
