@@ -47,6 +47,12 @@ class RobotModel:
         self.kin = ArmKinematics.for_tool(tool or None, dtype=dtype, device=self.device)
         self.spheres = arm_spheres(dtype).cat(tool_spheres(tool, dtype)).to(dtype, self.device)
         self.pairs = self_collision_pairs(self.spheres, structural_contacts(self.kin, self.spheres))
+        g = self.spheres.group
+        # (N,) m: the radii that count against the table top. The grip spheres do not (their finger
+        # corner points, ``G_TIP``, stand in for them there; see ``geometry``).
+        self.floor_radii = torch.where(g == G_GRIP, -1.0, self.spheres.radius)
+        # (N,) bool: the spheres and points of the tool's gripping part
+        self.grip_mask = (g == G_GRIP) | (g == G_TIP)
 
     def frames(self, q: Tensor) -> Tensor:
         """link1..6, flange, TCP poses in the base frame. q: (..., 6) rad -> (..., 8, 4, 4)."""
@@ -61,13 +67,3 @@ class RobotModel:
         """(N,) m, inflated."""
         return self.spheres.radius
 
-    @property
-    def floor_radii(self) -> Tensor:
-        """(N,) m: the radii that count against the table top. The grip spheres do not (their
-        finger corner points, ``G_TIP``, stand in for them there; see ``geometry``)."""
-        return torch.where(self.spheres.group == G_GRIP, -1.0, self.spheres.radius)
-
-    @property
-    def grip_mask(self) -> Tensor:
-        """(N,) bool: the spheres and points of the tool's gripping part."""
-        return (self.spheres.group == G_GRIP) | (self.spheres.group == G_TIP)
