@@ -14,7 +14,7 @@ reports a contact the plan did not expect.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Literal
 
@@ -25,7 +25,7 @@ from models.paths import nearest_on_path
 from models.vessels import interior_radius_m, onset_tilt_rad
 from schemas.executive import PourOutcome
 from schemas.planner import PlanReply, Segment, TrajectoryPoint
-from schemas.sim import JointTrajectory
+from schemas.sim import JointTrajectory, ToolState
 from schemas.skills import PourSpec
 from services.skills.ports import Arm, Clock, Joints, Sensors, fail
 from services.skills.pouring import PourConfig, PourController
@@ -121,14 +121,11 @@ def grasp(arm: Arm, clock: Clock, obj: str) -> None:
         raise fail("execution_failed", f"grasp of {obj}: no tool is mounted", object_id=obj)
     tool = st.mounted
     st = arm.suction(True) if tool == "suction" else arm.grip(True)
-    t_end = clock.now_s() + GRIP_TIMEOUT_S
-    while st.held_object != obj:
-        if clock.now_s() > t_end:
-            arm.stop()
-            raise fail("execution_failed", f"grasp of {obj} with the {tool}: not held after {GRIP_TIMEOUT_S:g} s "
-                       f"(holding {st.held_object or 'nothing'}); the arm is stopped", object_id=obj)
-        clock.sleep_s(0.05)
-        st = arm.tool_state()
+    st = _await_tool(arm, clock, st, lambda s: s.held_object == obj)
+    if st.held_object != obj:
+        arm.stop()
+        raise fail("execution_failed", f"grasp of {obj} with the {tool}: not held after {GRIP_TIMEOUT_S:g} s "
+                   f"(holding {st.held_object or 'nothing'}); the arm is stopped", object_id=obj)
     clock.sleep_s(GRIP_SETTLE_S)  # a grasp that slips at once (pushed too hard) shows here, not mid-carry
     if arm.tool_state().held_object != obj:
         arm.stop()
@@ -144,15 +141,21 @@ def release(arm: Arm, clock: Clock, obj: str) -> None:
         raise fail("execution_failed", f"release of {obj}: no tool is mounted", object_id=obj)
     st = arm.suction(False) if tool == "suction" else arm.grip(False)
     wide = 0.0 if tool == "suction" else load_tools().tools[tool].max_grip_width_m - OPEN_TOL_M
+    st = _await_tool(arm, clock, st, lambda s: s.held_object is None and s.opening_m >= wide)
+    if st.held_object is not None or st.opening_m < wide:
+        arm.stop()
+        raise fail("execution_failed", f"release of {obj} with the {tool}: still holding "
+                   f"{st.held_object or 'nothing'}, open {st.opening_m * 1e3:.0f} mm after {GRIP_TIMEOUT_S:g} s",
+                   object_id=obj)
+
+
+def _await_tool(arm: Arm, clock: Clock, st: ToolState, done: Callable[[ToolState], bool]) -> ToolState:
+    """Poll the tool state until ``done`` holds or ``GRIP_TIMEOUT_S`` of sim time passes; the last state."""
     t_end = clock.now_s() + GRIP_TIMEOUT_S
-    while st.held_object is not None or st.opening_m < wide:
-        if clock.now_s() > t_end:
-            arm.stop()
-            raise fail("execution_failed", f"release of {obj} with the {tool}: still holding "
-                       f"{st.held_object or 'nothing'}, open {st.opening_m * 1e3:.0f} mm after {GRIP_TIMEOUT_S:g} s",
-                       object_id=obj)
+    while not done(st) and clock.now_s() <= t_end:
         clock.sleep_s(0.05)
         st = arm.tool_state()
+    return st
 
 
 OPEN_TOL_M = 0.004
