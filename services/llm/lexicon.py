@@ -60,7 +60,9 @@ ROW_WORDS = {"front": "front", "near": "front", "back": "back", "far": "back", "
 CONNECTIVES = ("and then", "then", "after that", "after this", "after which", "afterwards", "afterward",
                "thereafter", "subsequently", "next", "finally", "lastly", "later", "followed by", "following that",
                "following this", "and", "also", "so", "now", "first", "firstly", "second", "secondly", "third",
-               "please", "kindly")
+               "please", "kindly", "start by", "continue by", "finish by", "to begin", "to start", "to finish",
+               "initially", "at the end", "in the end", "thirdly", "in a second step", "in a third step",
+               "in a final step", "as a final step", "in the next step", "upon completion", "on completion")
 """Discourse markers that join or open clauses and carry no slot; stripped from a clause's start."""
 FUNCTION_WORDS = frozenset({"the", "a", "an", "too", "as", "well", "also", "and", "then", "likewise", "same",
                             "again", "please", "one", "other", "another"})
@@ -73,6 +75,7 @@ REAGENT_NAMES = {
     "2-propanol": "isopropanol", "dcm": "dichloromethane", "methylene chloride": "dichloromethane",
     "thf": "tetrahydrofuran", "etoac": "ethyl acetate", "mecn": "acetonitrile", "dmso": "dimethyl sulfoxide",
     "dmf": "dimethylformamide", "n-hexane": "hexane", "hexanes": "hexane", "nacl solution": "brine",
+    "saturated nacl": "brine", "saturated sodium chloride": "brine", "aqueous nacl": "brine",
 }
 """Common abbreviations and synonyms of reagents, to the name a protocol writes ("EtOH" -> "ethanol")."""
 REAGENT_GRADES = frozenset({"deionised", "deionized", "distilled", "demineralised", "demineralized", "saturated",
@@ -83,14 +86,44 @@ REAGENT_GRADES = frozenset({"deionised", "deionized", "distilled", "demineralise
 def canonical_reagent(words: list[str]) -> str | None:
     """The reagent that ``words`` name, without grade words or a trailing "solution", synonyms mapped
     (["deionised", "water"] -> "water", ["buffer", "solution"] -> "buffer"); None when nothing is left."""
+    if " ".join(words) in REAGENT_NAMES:  # "saturated nacl" is brine, before "saturated" is dropped
+        return REAGENT_NAMES[" ".join(words)]
     while words and words[0] in REAGENT_GRADES:
         words = words[1:]
     if len(words) > 1 and words[-1] in ("solution", "soln"):
         words = words[:-1]
     name = " ".join(words)
-    return REAGENT_NAMES.get(name, name) or None
+    name = REAGENT_NAMES.get(name, name)
+    if len(words) > 1 and name not in SOLVENTS and words[-1] in _BASE_REAGENTS:
+        return words[-1]  # "assay buffer", "tap water": a kind of a reagent the protocols name by its last word
+    return name or None
 
 
-SOLVENTS = frozenset(REAGENT_NAMES.values()) | {"water", "ethanol", "methanol", "acetone", "brine", "toluene",
-                                               "hexane", "buffer", "detergent", "soap", "soapy water"}
+_BASE_REAGENTS = frozenset({"water", "ethanol", "methanol", "acetone", "brine", "toluene", "hexane", "buffer"})
+SOLVENTS = frozenset(REAGENT_NAMES.values()) | _BASE_REAGENTS | {"detergent", "soap", "soapy water"}
 """Liquids a vessel is rinsed with: "<unknown verb> beaker_A with <one of these>" is read as a cleaning."""
+
+
+class PlaceError(ValueError):
+    """A place phrase that names no single place ("the back corner", "cell 14")."""
+
+
+def place_name(text: str, cell: str | None, station: str | None, corner: list[str | None]) -> str:
+    """The place a phrase names: a cell number 1..12 (``cell``), a station word (``station``, a STATIONS key) or
+    corner words (``corner``: row and side words, in any order). Raises PlaceError for a cell outside G1..G12 or
+    a corner that is not one ("the back corner")."""
+    if cell:
+        n = int(cell)
+        if not 1 <= n <= 12:
+            raise PlaceError(f"there is no grid cell G{n}: cells are G1..G12")
+        return f"G{n}"
+    if station:
+        return STATIONS[station]
+    words = [w for w in corner if w]
+    row = next((ROW_WORDS[w] for w in words if w in ROW_WORDS), None)
+    side = next((w for w in words if w in ("left", "right")), None)
+    if row is None or side is None:
+        cands = [c for (r, s), c in CORNERS.items() if (row is None or r == row) and (side is None or s == side)]
+        raise PlaceError(f"{text!r} is ambiguous: it could be {' or '.join(cands)}; say front/back and "
+                         "left/right, or name the cell")
+    return CORNERS[(row, side)]

@@ -17,6 +17,8 @@ becomes one step:
   "before stirring it, add 5 mL of water to beaker_A"), "the liquid in beaker_A" (a source);
 - a clause that lacks a required slot takes it from the next clause when that one only adds slots
   about the same object ("bring beaker_A to 40 °C and hold it there for 20 s");
+- coordination (``coordination``): "add 3 mL of brine and 2 mL of water to flask_B" shares the destination,
+  "at the same speed" takes the previous step's value;
 - order: "before stirring X, add Y" opening a sentence puts the Add first; "stir X after adding Y" likewise,
   while "After adding Y, stir X" is already in order.
 
@@ -29,8 +31,6 @@ from __future__ import annotations
 import re
 from collections.abc import Sequence
 from typing import Protocol
-
-import msgspec
 
 from schemas.base import ErrorCode
 from schemas.llm import (
@@ -45,6 +45,7 @@ from schemas.llm import (
     Transfer,
     ValidationIssue,
 )
+from services.llm.coordination import inherit_same, retarget, share_destination
 from services.llm.lexicon import BASE_VERBS, FUNCTION_WORDS, GENERIC, KIND_WORDS, SOLVENTS
 from services.llm.nlnorm import normalise
 from services.llm.slots import MENTION, Clause, Mention, PlaceError, fill_slots, split_clauses
@@ -119,8 +120,11 @@ class StructuredParser:
         while i < len(clauses):
             c = clauses[i]
             ahead = " ".join(x.text for x in clauses[i + 1:])
+            if i + 1 < len(clauses):
+                share_destination(c, clauses[i + 1])
             self._slots(c, ids, history, focus, ahead)
             prev = ordered[-1][1] if ordered else None
+            inherit_same(c, prev)
             try:
                 step = self._step(c, focus, prev)
             except _MissingSlot as e:
@@ -234,7 +238,7 @@ class StructuredParser:
         for oid in reversed(history):
             if oid.rsplit("_", 1)[0] == kind:
                 return oid
-        if m.group("det") in ("the same", "same", "that", "this") and focus and focus.startswith(kind + "_"):
+        if m.group("det") in ("the same", "same", "that", "this", "said") and focus and focus.startswith(kind + "_"):
             return focus
         cands = [i for i in ids if i.rsplit("_", 1)[0] == kind]
         if len(cands) == 1:
@@ -271,7 +275,7 @@ class StructuredParser:
         if prev is not None and objs and rest <= FUNCTION_WORDS:
             # gapping ("clean beaker_A and flask_B"): the clause is only an object, so it repeats the
             # previous operation; a clause with an unknown word beside the object is not guessed at
-            step = _retarget(prev, objs[0])
+            step = retarget(prev, objs[0])
             c.gapped = True
             if isinstance(step, CleanVessel) and c.solvent is not None:
                 step = CleanVessel(vessel=step.vessel, solvent=c.solvent)
@@ -396,14 +400,3 @@ def _focus_of(step: Step) -> str:
         case Add(vessel=v) | Stir(vessel=v) | HeatChill(vessel=v) | CleanVessel(vessel=v):
             return v
     raise AssertionError(step)
-
-
-def _retarget(prev: Step, obj: str) -> Step:
-    """Ellipsis ("clean beaker_A and flask_B"): the previous step again, on another object."""
-    match prev:
-        case Transfer():
-            return msgspec.structs.replace(prev, to_vessel=obj)
-        case Move():
-            return msgspec.structs.replace(prev, object=obj)
-        case _:
-            return msgspec.structs.replace(prev, vessel=obj)

@@ -8,10 +8,13 @@ unit is a volume, time, stir speed or temperature; a cell noun with a number 1..
 named corner is a place; the words after a volume are the reagent; "with/using X" is a solvent (both
 canonical: "deionised water" -> water, "EtOH" -> ethanol).
 
-Discourse that is not one clause per step: numbered-list markers ("1)", "2.", "step 3:") and line breaks
-(``nlnorm``) are separators; a parenthesis that names no slot ("(it is the one with the blue tag)") is an aside
-and dropped, one that names a solvent ("rinse it (acetone)") means "with" it; a piece with nothing in it ("ok -",
-"as per the sop") is dropped; a device setting ("set the stirrer to 300 rpm") lends its quantities to its step;
+Discourse that is not one clause per step: numbered-list markers ("1)", "2.", "step 3:"), enumerations in
+running text ("(i) ... (ii) ...", "a. ... b. ...", "#1 ... #2", ``listing``) and line breaks (``nlnorm``) are
+separators; a tool phrase with no slot ("using a pipette") is dropped; "..., beforehand, X", "..., having first
+Xed" and "(X beforehand)" put X before the clause it follows; a parenthesis that names no slot ("(it is the one
+with the blue tag)") is an aside and dropped, one that names a solvent ("rinse it (acetone)") means "with" it,
+one with a verb and a slot is a step of its own; a piece with nothing in it ("ok -", "as per the sop") is
+dropped; a device setting ("set the stirrer to 300 rpm") lends its quantities to its step;
 "..., but before that, X" / "..., but first X" puts X before the clause it follows; a purpose or result phrase
 with no slot ("to dissolve the solid", "so that it can be reused") is dropped; a piece of slots only after a
 sequence marker ("then for 20 s, stir it") opens the next clause; a topic or grasp ("as for flask_B, shake it",
@@ -32,17 +35,20 @@ from services.llm.lexicon import (
     AMBIGUOUS,
     CELL_NOUNS,
     CONNECTIVES,
-    CORNERS,
     GENERIC,
     KIND_WORDS,
     KINDS,
     REAGENT_NAMES,
-    ROW_WORDS,
     SOLVENTS,
     STATIONS,
     VERBS,
+    PlaceError,
     canonical_reagent,
+    place_name,
 )
+
+__all__ = ["MENTION", "PLACE", "QUANT", "Clause", "Mention", "PlaceError", "fill_slots", "split_clauses", "verbs_in"]
+from services.llm.listing import split_enumeration
 from services.llm.units import UNIT_SPELLINGS, QuantityKind, parse_quantity, unit_kind
 
 
@@ -52,9 +58,15 @@ def _alt(words: object) -> str:
 
 _KW = _alt(KIND_WORDS)
 _NOT_MODIFIER = _alt(list(KIND_WORDS) + list(GENERIC) + ["on", "to", "onto", "at", "in", "into", "of", "and"])
+_NOT_ADJ = _alt(list(KIND_WORDS) + list(GENERIC) + [
+    "on", "to", "onto", "at", "in", "into", "of", "and", "from", "with", "for", "same", "other", "another", "first",
+    "second", "third", "last", "next", "previous", "former", "latter", "remaining", "two", "both", "each"])
+"""Words that cannot stand between a determiner and a kind as its adjective ("the empty flask" is a flask;
+"the other flask" is not the last one named)."""
 MENTION = re.compile(
     rf"\b(?:(?P<fl>the (?:former|latter))\b|(?P<kind>{'|'.join(KINDS)})_(?P<up>[A-Za-z0-9]+)\b"
-    rf"|(?P<det>the same|that|this|the|same)\s+(?P<dkind>{_KW}|{'|'.join(GENERIC)})\b"
+    rf"|(?P<det>the same|that|this|the|same|said)\s+(?:(?!(?:{_NOT_ADJ})\b)[a-z][a-z-]*\s+)?"
+    rf"(?P<dkind>{_KW}|{'|'.join(GENERIC)})\b"
     rf"|(?P<pron>it|there)\b)"
 )
 PLACE = re.compile(
@@ -75,7 +87,7 @@ _REAGENT_END = frozenset({
     "get", "goes", "needs", "need", "it", "there", "that", "this", "which", "so", "while", "as", "out", "of",
     "please", "now", "too", "also", "up", "down", "but", "though", "thanks",
     "via", "through", "by", "per", "has", "have", "had", "been",
-    "being"})
+    "being", "taken", "drawn", "withdrawn", "removed", "obtained"})
 """Words that end a reagent name ("5 mL of water should be added to..." -> "water")."""
 _SOLVENT = re.compile(r"\b(?:with|using)\s+(?:some\s+|fresh\s+|a\s+little\s+)?(?P<s>[a-z][a-z0-9\-]*(?:\s+[a-z]"
                       r"[a-z0-9\-]*)?)(?![a-z0-9_\-])")
@@ -85,19 +97,21 @@ has been added", "before you stir", "after the flask"), not a connective ("after
 _SPLIT = re.compile(
     r"\s*(?:[;!?]|\.(?:\s+|$)|,|\s+\(?\d{1,2}\)(?=\s)"  # punctuation, list markers "1)", "(2)"
     r"|\s+(?:and then|and|then|followed by|after which|after that|afterwards|subsequently|thereafter|finally"
-    r"|lastly|but)\s+|\s+(?=(?:before|after|once|when|while)\s+" + _SUBORDINATE + r"))\s*"
+    r"|lastly|but)\s+|\s+(?=(?:before|after|prior to|once|when|while)\s+" + _SUBORDINATE + r"))\s*"
 )
-_LEADING = re.compile(rf"^(?:(?:{_alt(CONNECTIVES)}|(?:could|can|would) you|i(?: need| want| would like|'d like) you to"
-                      r"|go ahead and|go ahead)\b,?\s*)+")
+_LEADING = re.compile(rf"^(?:(?:{_alt(CONNECTIVES)}|(?:could|can|would) you(?: mind)?"
+                      r"|i(?: need| want| would like|'d like) you to|go ahead and|go ahead)\b,?\s*)+")
 _ORDER = re.compile(r"^(before|prior to|after|once|when|while)\s+(?:(?:you|we)\s+(?:have\s+|'ve\s+)?|(?="
                     + _SUBORDINATE + "))")
 _FIRST = re.compile(r"^(?:but\s+)?first(?:ly)?\b,?\s*")
 _BEFORE_THAT = re.compile(r"^(?:(?:but|though|however|and)\s+)*(?:before (?:that|this|doing (?:that|so)|then)|prior to "
-                          r"(?:that|this)|first(?:ly)?(?: of all)?(?: though)?)\b,?\s*(?:though\b,?\s*)?")
+                          r"(?:that|this)|beforehand|having(?: first| previously| already)?(?=\s+[a-z]+(?:ed|en|t)\b)"
+                          r"|first(?:ly)?(?: of all)?(?: though)?)\b,?\s*(?:though\b,?\s*)?")
 """A marker that the clause after it comes first: "..., but before that, add ...", "..., though first, ..."."""
+_FIRST_LATE = re.compile(r",?\s+(?:beforehand|before that|before this|first)$")
 _SPLIT_KEEP = re.compile(f"({_SPLIT.pattern})")
-_STRONG = re.compile(r"[;.]|\b(?:then|next|after that|after which|afterwards|subsequently|thereafter|finally|lastly"
-                     r"|followed by)\b")
+_STRONG = re.compile(r"[;.]|\b(?:then|next|after that|after which|after this|afterwards|subsequently|thereafter"
+                     r"|finally|lastly|followed by|secondly|thirdly|continue by|finish by|to finish|at the end)\b")
 """Separators that end a step: a piece of slots only after one of them belongs to the next clause."""
 _LIST_MARKER = re.compile(r"(?:^|(?<=[;:,.]\s)|(?<=[;:,.]))\s*(?:step\s+)?\(?\d{1,2}\s*[.):](?=\s)|\s\(\d{1,2}\)(?=\s)"
                           r"|\bstep\s+\d{1,2}\s*:")
@@ -191,6 +205,12 @@ def _drop_purpose(part: str) -> str:
     return part[:cut].rstrip(" ,")
 
 
+def _instrument(part: str) -> bool:
+    """A tool phrase with no slot ("using a pipette", "with a glass rod"): how, not what; no step of its own."""
+    m = re.match(r"(?:using|with|by means of|via)\s+(?:a|an|the)\s+([a-z][a-z -]*)$", part)
+    return m is not None and not _explicit(part) and canonical_reagent(m.group(1).split()) not in SOLVENTS
+
+
 _PAREN = re.compile(r"\s*\(([^()]*)\)")
 
 
@@ -200,6 +220,8 @@ def _aside(m: re.Match[str]) -> str:
     inner = m.group(1).strip()
     if canonical_reagent(inner.split()) in SOLVENTS:
         return f" with {inner}"
+    if _ops(inner) and _explicit(inner):
+        return f" ; {inner} ; "  # "move it to G4 (stir it for 10 s beforehand)": a step of its own
     return m.group(0) if _explicit(inner) else ""
 
 
@@ -207,7 +229,7 @@ def split_clauses(t: str) -> list[Clause]:
     """Clauses of normalised text ``t``, in reading order. See the module docstring."""
     clauses: list[Clause] = []
     pending, pending_order, strong, initial, pending_strong = "", "", True, True, False
-    tokens = _SPLIT_KEEP.split(_LIST_MARKER.sub(" ; ", _PAREN.sub(_aside, t)))
+    tokens = _SPLIT_KEEP.split(_LIST_MARKER.sub(" ; ", _PAREN.sub(_aside, split_enumeration(t))))
     for k in range(0, len(tokens), 2):
         # a piece of slots only after a sequence marker (also one in a dropped piece: "; after that, for 8 s,")
         # opens the next step
@@ -222,6 +244,9 @@ def split_clauses(t: str) -> list[Clause]:
         if bm and clauses:
             pending_order, part, strong = "after", part[bm.end():], True
         order = "after" if clauses and _FIRST.match(part) else pending_order
+        late = _FIRST_LATE.search(part)
+        if late and clauses:  # "...; stir it for 10 s beforehand" / "... first": before the clause it follows
+            order, part = "after", part[: late.start()]
         part = _drop_purpose(_LEADING.sub("", part).strip())
         if not part:
             continue
@@ -234,7 +259,7 @@ def split_clauses(t: str) -> list[Clause]:
         mentions = list(MENTION.finditer(bare))
         has_slot = QUANT.search(part) is not None or PLACE.search(part) is not None
         if _DONE.match(part) or (not verbs and not mentions and not has_slot and (
-                set(part.split()) <= _FILLER or not _PREP_START.match(part))):
+                set(part.split()) <= _FILLER or not _PREP_START.match(part))) or _instrument(part):
             # a connective ("once that is done", "following that") or a remark with nothing in it ("ok -",
             # "morning", "as per the sop"): no step of its own
             strong = strong or _STRONG.search(part) is not None or _DONE.match(part) is not None
@@ -318,11 +343,14 @@ def fill_slots(c: Clause) -> str:
     mention search). Raises ValueError naming a grid cell outside G1..G12 or an ambiguous corner (the
     parser turns it into GenerationError)."""
     t = c.text
-    pm = PLACE.search(t)
+    places = list(PLACE.finditer(t))
+    # "move beaker_A from G1 to G3": the place it goes to, not the one it leaves
+    pm = next((p for p in places if not re.search(r"\bfrom\s+$", t[: p.start()])), places[0] if places else None)
+    for p in places:
+        t = t[: p.start()] + " " * (p.end() - p.start()) + t[p.end():]
     if pm:
         c.place_text = pm.group(0)
-        c.place = _place(pm)
-        t = t[: pm.start()] + " " * (pm.end() - pm.start()) + t[pm.end():]
+        c.place = place_name(pm.group(0), pm.group("cell"), pm.group("station"), [pm.group("a"), pm.group("b")])
     for qm in QUANT.finditer(t):
         unit = "°c" if qm.group("u") in ("degrees", "degree") else qm.group("u")
         kind: QuantityKind | None = unit_kind(unit)
@@ -352,31 +380,13 @@ def fill_slots(c: Clause) -> str:
             if w in _REAGENT_END or w in KIND_WORDS or w in _ALL_VERBS or w in ("again", "twice", "thoroughly"):
                 break
             words.append(w)
+        if words and words[0] in ("a", "an", "the") and canonical_reagent(words[1:]) not in SOLVENTS:
+            words = []  # "clean it with a brush": a tool, not a solvent
+        if len(words) > 1 and canonical_reagent(words) not in SOLVENTS and canonical_reagent(words[:1]) in SOLVENTS:
+            words = words[:1]  # "with acetone ahead of re-use": a known solvent and a word that is not part of it
         if words:
             c.solvent = canonical_reagent(words)
     return t
 
 
 _KNOWN_REAGENT = re.compile(rf"\b(?:{_alt(SOLVENTS | set(REAGENT_NAMES))})(?![\w-])")
-
-
-class PlaceError(ValueError):
-    """A place phrase that names no single place ("the back corner", "cell 14")."""
-
-
-def _place(m: re.Match[str]) -> str:
-    if m.group("cell"):
-        n = int(m.group("cell"))
-        if not 1 <= n <= 12:
-            raise PlaceError(f"there is no grid cell G{n}: cells are G1..G12")
-        return f"G{n}"
-    if m.group("station"):
-        return STATIONS[m.group("station")]
-    words: list[str] = [w for w in (m.group("a"), m.group("b")) if w]
-    row = next((ROW_WORDS[w] for w in words if w in ROW_WORDS), None)
-    side = next((w for w in words if w in ("left", "right")), None)
-    if row is None or side is None:
-        cands = [c for (r, s), c in CORNERS.items() if (row is None or r == row) and (side is None or s == side)]
-        raise PlaceError(f"{m.group(0)!r} is ambiguous: it could be {' or '.join(cands)}; say front/back and "
-                         "left/right, or name the cell")
-    return CORNERS[(row, side)]

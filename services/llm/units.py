@@ -27,7 +27,8 @@ _UNITS: dict[QuantityKind, dict[str, tuple[float, float]]] = {
         **dict.fromkeys(["min", "mins", "minute", "minutes", "m"], (60.0, 0.0)),
         **dict.fromkeys(["h", "hr", "hrs", "hour", "hours"], (3600.0, 0.0)),
     },
-    "speed": dict.fromkeys(["rpm", "rev/min", "r/min", "revolutions per minute"], (1.0, 0.0)),
+    "speed": {**dict.fromkeys(["rpm", "rev/min", "r/min", "revolutions per minute"], (1.0, 0.0)),
+              **dict.fromkeys(["hz", "rps", "rev/s"], (60.0, 0.0))},
     "temp": {
         **dict.fromkeys(
             ["°c", "ºc", "c", "degc", "deg c", "degrees c", "degree c", "celsius", "degrees celsius", "° c"],
