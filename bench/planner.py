@@ -30,7 +30,7 @@ import torch
 from schemas.planner import PlanReply, PlanRequest
 from services.planner.optimizer import OptimizerCfg
 from services.planner.planner import plan
-from services.planner.scenes import Q_HOME, TASK_TOOLS, random_scene
+from services.planner.scenes import Q_HOME, START_CONFIGS, TASK_TOOLS, random_scene
 from services.planner.sequential import SequentialCfg, plan_sequential
 
 PLANNERS = ("batched", "sequential")
@@ -56,11 +56,12 @@ class Trial:
     stopped_early: bool = False  # batched: satisfied before its step budget ran out
 
 
-def run_trial(task: str, planner: str, seed: int, budget_s: float, cfg: OptimizerCfg) -> Trial:
+def run_trial(task: str, planner: str, seed: int, budget_s: float, cfg: OptimizerCfg,
+              q_start: tuple[float, ...] = START_CONFIGS["park"]) -> Trial:
     world, goal, tool = random_scene(task, seed)
     t0 = time.perf_counter()
     if planner == "batched":
-        req = PlanRequest(world=world, goal=goal, tool=tool, q_start_rad=Q_HOME, seed=seed, time_budget_s=budget_s)
+        req = PlanRequest(world=world, goal=goal, tool=tool, q_start_rad=q_start, seed=seed, time_budget_s=budget_s)  # type: ignore[arg-type]
         r = plan(req, cfg)
         dt = time.perf_counter() - t0
         if isinstance(r, PlanReply):
@@ -77,7 +78,7 @@ def run_trial(task: str, planner: str, seed: int, budget_s: float, cfg: Optimize
             )
         status = "timeout" if r.code == "timeout" else "failed"
         return Trial(task, planner, seed, status, dt, math.nan, r.message)
-    res = plan_sequential(world, goal, tool, Q_HOME, seed, SequentialCfg(budget_s=budget_s))
+    res = plan_sequential(world, goal, tool, q_start, seed, SequentialCfg(budget_s=budget_s))
     return Trial(task, planner, seed, res.status, res.time_s, res.max_tilt_deg, res.detail)
 
 
@@ -130,8 +131,9 @@ def table(summary: dict[str, dict[str, dict[str, float | int]]]) -> str:
 
 def step_timing(tasks: list[str], sizes: list[int], device: str, steps: int = 10) -> dict[str, dict[int, float]]:
     """Median ms per optimiser step (cost + backward + Adam) for each task and particle count."""
-    from services.planner.optimizer import Evaluator, seed_keyframes
+    from services.planner.optimizer import Evaluator
     from services.planner.robot import RobotModel
+    from services.planner.seeding import seed_keyframes
     from services.planner.skeletons import build_problem
     from services.planner.world import build_world, scene_from_request
 
@@ -183,6 +185,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--budget-s", type=float, default=60.0)
     ap.add_argument("--device", default="cpu", choices=("cpu", "cuda"), help="where the batched planner's tensors live")
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--start", default="park", choices=tuple(START_CONFIGS),
+                    help="the arm's start configuration: park (where the system plans from) or home (Q_HOME)")
     ap.add_argument(
         "--step-timing", default="", help="also time optimiser steps for these particle counts, e.g. 256,512,1024"
     )
@@ -205,13 +209,14 @@ def main(argv: list[str] | None = None) -> int:
     timing = step_timing(tasks, [int(b) for b in a.step_timing.split(",")], a.device) if a.step_timing else {}
     # warm-up (imports, first-call allocations) so that the first trial is not charged for them
     w0 = time.perf_counter()
-    run_trial(tasks[0], "batched", 10_000, a.budget_s, cfg)
+    q_start = START_CONFIGS[a.start]
+    run_trial(tasks[0], "batched", 10_000, a.budget_s, cfg, q_start)
     warmup_s = time.perf_counter() - w0
     trials: list[Trial] = []
     for task in tasks:
         for seed in seeds:
             for planner in planners:
-                tr = run_trial(task, planner, seed, a.budget_s, cfg)
+                tr = run_trial(task, planner, seed, a.budget_s, cfg, q_start)
                 trials.append(tr)
                 print(
                     f"{task:9s} {planner:10s} seed {seed:3d} {tr.status:17s} {tr.time_s:7.2f} s  {tr.detail}",
@@ -230,6 +235,7 @@ def main(argv: list[str] | None = None) -> int:
             "budget_s": a.budget_s,
             "threads": a.threads,
             "device": a.device,
+            "start": a.start,
             "warmup_s": warmup_s,
         },
         "step_ms": timing,

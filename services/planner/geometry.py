@@ -102,8 +102,13 @@ def arm_spheres(dtype: torch.dtype = torch.float32, inflate_m: float = INFLATE_M
 # The tools as the planner models them, in the flange frame (the tool points along +z), matching
 # the bodies the sim builds (services/sim/tools.py; tests/planner/test_coverage.py checks the cover).
 TOOL_HOUSING: dict[str, tuple[tuple[float, float, float, float], ...]] = {
-    # a 0.11 x 0.05 x 0.075 m box from z 0.015 (its long side along the fingers' x)
-    "two_finger": tuple((x, 0.0, z, 0.038) for x in (-0.035, 0.0, 0.035) for z in (0.035, 0.07)),
+    # a 0.11 x 0.05 x 0.075 m box from z 0.015 (its long side along the fingers' x): a 4 x 3 grid
+    # in its middle plane, each sphere reaching the corners of its 27.5 x 50 x 25 mm cell
+    # (r = |(13.75, 25, 12.5)| mm). Against 6 spheres of r 0.038 this halves the overshoot past
+    # the flat sides (6 instead of 13 mm), which decided side grasps of the short beakers low
+    # over the table (Transfer seed 0: every particle 7 mm into the table top)
+    "two_finger": tuple((x, 0.0, z, 0.0312) for x in (-0.04125, -0.01375, 0.01375, 0.04125)
+                        for z in (0.0275, 0.0525, 0.0775)),
     # a cylinder of r 0.05 from z 0.015 to 0.09
     "three_finger": ((0.0, 0.0, 0.035, 0.054), (0.0, 0.0, 0.07, 0.054)),
     # a 12 mm shaft

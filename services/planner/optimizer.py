@@ -13,6 +13,7 @@ satisfying particles are re-checked on a dense path; the first that passes ends 
 
 from __future__ import annotations
 
+import logging
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -25,10 +26,12 @@ from services.planner.geometry import G_TIP, G_WRIST1, G_WRIST3
 from services.planner.ik import ik_all
 from services.planner.problem import Dynamic, Params, Problem, SegmentSpec, batch_of
 from services.planner.robot import RobotModel
+from services.planner.seeding import recombine_blocks, score_pool, seed_keyframes, seed_vias
 from services.planner.world import WorldTensors
 
 CONSTRAINTS = ("ik", "joint_limits", "self_collision", "robot_world", "held_world", "upright", "region", "stability")
 METRIC_PARAMS = ("tz", "x", "y", "dx", "dy")
+log = logging.getLogger("autochem.planner")
 
 
 @dataclass(frozen=True)
@@ -46,6 +49,11 @@ class OptimizerCfg:
     samples_per_piece: int = 3
     dense_samples: int = 40
     max_candidates: int = 8
+    # an attempt ends once the smallest summed violation over the particles has not fallen by 10 %
+    # for this many steps (or a candidate kept failing the dense and final checks): the planner
+    # then retries with fresh particles. Measured: the failing attempts of the 10-seed runs had
+    # all plateaued by step 30-50 of their 200
+    stall_steps: int = 40
     oversample: int = 16
     min_oversample: int = 4
     max_tilt_deg: float = 5.0
@@ -178,7 +186,7 @@ class Evaluator:
             c3, w3 = rw.dense_terms(C[..., keep, :], rad[keep], reach)
             cost, worst = cost + c3, torch.maximum(worst, w3)
         out["robot_world"] = (cost, worst)
-        out["self_collision"] = self.c["self_collision"].terms(C, rad, r.pairs)
+        out["self_collision"] = self.c["self_collision"].clustered_terms(C, rad, r.clusters)
         if s.held is not None:
             Tto = s.held.T_tcp_obj(P)  # (B, 4, 4)
             T_obj = frames[..., 7, :, :] @ Tto[:, None]
@@ -261,103 +269,6 @@ class Evaluator:
         return Qp, ok
 
 
-def seed_keyframes(ev: Evaluator, P: Params, gen: torch.Generator, prefer_clear: bool = False) -> tuple[Tensor, Tensor]:
-    """IK-seeded keyframes: a random valid branch for the first keyframe (the one nearest the
-    start configuration when ``pb.seed_from_start``), then for each next keyframe the valid
-    branch nearest the previous one. ``prefer_clear``: the first keyframe's random branch is drawn
-    among those that clear the table where there are any. -> (Q (B, K, 6), ok (B,))."""
-    qs, valid = ik_all(ev.kin, ev.targets(P))  # (B, K, 8, 6)
-    B, K = qs.shape[:2]
-    if ev.pb.seed_near is not None:
-        score = -(qs[:, 0] - ev.pb.seed_near).abs().sum(-1)
-    elif ev.pb.seed_from_start:
-        score = -(qs[:, 0] - ev.q_start).abs().sum(-1)
-    else:
-        score = torch.rand(B, 8, generator=gen, dtype=qs.dtype).to(qs.device)
-        if prefer_clear:
-            # half of the branches fold the arm through the table at a side grasp's low
-            # keyframes, and no gradient step changes a particle's branch
-            score = score + table_clear(ev, qs[:, 0])
-    score = torch.where(valid[:, 0], score, torch.full_like(score, -math.inf))
-    b = score.argmax(-1)
-    rows = torch.arange(B, device=qs.device)
-    cur = qs[rows, 0, b]
-    ok = valid[:, 0].any(-1)
-    out = [cur]
-    for k in range(1, K):
-        dist = (qs[:, k] - cur[:, None]).abs().sum(-1)
-        dist = torch.where(valid[:, k], dist, torch.full_like(dist, math.inf))
-        j = dist.argmin(-1)
-        ok &= valid[:, k].any(-1)
-        cur = qs[rows, k, j]
-        out.append(cur)
-    return torch.stack(out, 1), ok
-
-
-def table_clear(ev: Evaluator, q: Tensor) -> Tensor:
-    """(...,) float 1/0: every robot sphere is above the table top at configuration q (..., 6).
-    Cheap (FK and a height test), so it can screen a whole particle pool."""
-    with torch.no_grad():
-        c = ev.robot.centers(ev.robot.frames(q))
-        floor = ev.static.floor_z if ev.static.floor_z is not None else -math.inf
-        return ((c[..., 2] - ev.robot.floor_radii).amin(-1) >= floor).to(q.dtype)
-
-
-def recombine_blocks(ev: Evaluator, P: Params, Q: Tensor, ok: Tensor, gen: torch.Generator) -> tuple[Params, int]:
-    """Constrained initialisation: a particle whose block (pick, pour, place, ...) has a keyframe
-    without IK or through the table takes that block's parameters from a random particle whose
-    block is clear. Blocks sample their parameters independently, so the pool keeps the
-    skeleton's distribution, conditioned block by block. -> (new params, particles changed)."""
-    clear = table_clear(ev, Q).bool() & ok[:, None]  # (B, K)
-    names = list(P)
-    out = dict(P)
-    changed = torch.zeros(Q.shape[0], dtype=torch.bool, device=Q.device)
-    for blk in ev.pb.blocks:
-        feas = clear[:, blk.kf_start : blk.kf_end].all(-1)
-        donors = torch.nonzero(feas)[:, 0]
-        bad = torch.nonzero(~feas)[:, 0]
-        if len(donors) == 0 or len(bad) == 0:
-            continue
-        src = donors[torch.randint(len(donors), (len(bad),), generator=gen).to(Q.device)]
-        for k in names[blk.params_start : blk.params_end]:
-            v = out[k].clone()
-            v[bad] = v[src]
-            out[k] = v
-        changed[bad] = True
-    return out, int(changed.sum())
-
-
-def _score_pool(
-    ev: Evaluator, P: Params, Q0: Tensor, V0: Tensor, ok: Tensor, chunk: int, max_chunks: int
-) -> tuple[Tensor, bool]:
-    """Initial cost (N,) of the pool (inf: not scored or no IK), scored ``chunk`` particles at a
-    time until a chunk holds one that meets every constraint (-> True) or ``max_chunks`` ran."""
-    N = Q0.shape[0]
-    c0 = torch.full((N,), math.inf, dtype=Q0.dtype, device=Q0.device)
-    with torch.no_grad():
-        for i, a in enumerate(range(0, N, chunk)):
-            if i >= max_chunks:
-                break
-            idx = torch.arange(a, min(N, a + chunk), device=Q0.device)
-            c, viol = ev.evaluate(_select(P, idx), Q0[idx], V0[idx], ev.cfg.samples_per_piece)
-            good = ok[idx] & torch.isfinite(c)
-            c0[idx] = torch.where(good, c, torch.full_like(c, math.inf))
-            if (good & torch.stack([v <= 0 for v in viol.values()]).all(0)).any():
-                return c0, True
-    return c0, False
-
-
-def _midpoint_vias(ev: Evaluator, Q: Tensor) -> Tensor:
-    """Each motion's via starts at the joint-space midpoint of its ends. -> (B, S, 6)."""
-    B = Q.shape[0]
-    zeros = torch.zeros(B, ev.n_via, 6, dtype=Q.dtype, device=Q.device)
-    ends = []
-    for s in ev.pb.segments:
-        k = ev.knots(s, Q, zeros)
-        ends.append(((k[:, 0] + k[:, -1]) / 2)[:, None].expand(B, s.n_via, 6))
-    return torch.cat(ends, 1)
-
-
 def _select(P: Params, idx: Tensor) -> Params:
     return {k: v[idx] for k, v in P.items()}
 
@@ -380,14 +291,14 @@ def optimise(
     ev = Evaluator(pb, robot, static, q_start, cfg)
     B = cfg.particles
     Q0, ok = seed_keyframes(ev, pb.params, pb.generator)
-    V0 = _midpoint_vias(ev, Q0)
+    V0 = seed_vias(ev, Q0)
     # constrained sampler: of the oversampled particles keep the B with an IK solution at every
     # keyframe and the lowest initial cost. They are scored a chunk of ``min_oversample * B`` at a
     # time, and scoring stops at the first chunk that holds a particle meeting every constraint:
     # easy scenes pay for a small pool, hard ones draw on the whole one.
     N = Q0.shape[0]
     chunk = max(B, cfg.min_oversample * B)
-    c0, found = _score_pool(ev, pb.params, Q0, V0, ok, chunk, max_chunks=1)
+    c0, found = score_pool(ev, pb.params, Q0, V0, ok, chunk, max_chunks=1)
     if not found:
         # no solution in the plain draw: condition the pool block by block on clearing the table
         # (measured: Transfer's summed steps over 30 seeds 190 -> 45, p95 5.2 -> 2.9 s)
@@ -396,8 +307,8 @@ def optimise(
         if n:
             pb.params = params
             Q0, ok = seed_keyframes(ev, pb.params, pb.generator, prefer_clear=True)
-        V0 = _midpoint_vias(ev, Q0)
-        c0, found = _score_pool(ev, pb.params, Q0, V0, ok, chunk, max_chunks=N)
+        V0 = seed_vias(ev, Q0)
+        c0, found = score_pool(ev, pb.params, Q0, V0, ok, chunk, max_chunks=N)
     order = torch.argsort(c0)[:B]
     P = {k: v.clone() for k, v in _select(pb.params, order).items()}
     Q = Q0[order].clone()
@@ -418,6 +329,7 @@ def optimise(
     sat_counts = {c: 0 for c in CONSTRAINTS}
     rejected = ""
     step = 0
+    best_excess, best_step = math.inf, 0
     while True:
         if step % cfg.check_every == 0 or step == cfg.max_steps:
             with torch.no_grad():
@@ -431,11 +343,19 @@ def optimise(
                     sat_counts[name] = int(good.sum())
                     sat &= good
                 cand = torch.nonzero(sat)[:, 0]
+                over = torch.stack([v.clamp_min(0) for v in viol.values()]).sum(0)
+                excess = float(torch.where(ik_ok, over, torch.full_like(over, math.inf)).min())
+                if excess < 0.9 * best_excess:
+                    best_excess, best_step = excess, step
+                log.debug("step %d: %d satisfy all; per constraint %s", step, len(cand), sat_counts)
                 if len(cand):
                     cand = cand[torch.argsort(total[cand])][: cfg.max_candidates]
                     Ps = _select(P, cand)
                     _, vd = ev.evaluate(Ps, Q[cand], V[cand], cfg.dense_samples)
                     dense_ok = torch.stack([v <= 0 for v in vd.values()]).all(0)
+                    if not bool(dense_ok.any()):
+                        log.debug("step %d: the dense check failed every candidate: %s", step,
+                                  {k: int((v <= 0).sum()) for k, v in vd.items()})
                     for j in torch.nonzero(dense_ok)[:, 0].tolist():
                         res = Result(
                             int(cand[j]),
@@ -449,8 +369,12 @@ def optimise(
                         why = accept(res) if accept is not None else None
                         if why is None:
                             return res
+                        log.debug("step %d: candidate %d rejected: %s", step, int(cand[j]), why)
                         rejected = why
             if step >= cfg.max_steps or (deadline is not None and time.perf_counter() > deadline):
+                break
+            if step - best_step >= cfg.stall_steps:
+                log.debug("step %d: stalled (best summed violation %.3g since step %d)", step, best_excess, best_step)
                 break
         adam.zero_grad(set_to_none=True)
         shift = float(torch.rand((), generator=pb.generator))

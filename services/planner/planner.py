@@ -66,7 +66,9 @@ def _dense(knots: torch.Tensor) -> torch.Tensor:
     for a, b in zip(knots[:-1], knots[1:], strict=True):
         n = max(1, math.ceil(float((b - a).abs().max()) / MAX_JOINT_STEP_RAD))
         t = torch.linspace(0, 1, n + 1, dtype=knots.dtype, device=knots.device)[1:, None]
-        out.append(a + (b - a) * t)
+        piece = a + (b - a) * t
+        piece[-1] = b  # exactly the knot: a + (b - a) * 1 may differ from b in the last bit
+        out.append(piece)
     return torch.cat(out)
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
+from services.planner.costs.broadphase import PairClusters, cluster_pairs
 from services.planner.geometry import (
     G_GRIP,
     G_TIP,
@@ -47,6 +48,9 @@ class RobotModel:
         self.kin = ArmKinematics.for_tool(tool or None, dtype=dtype, device=self.device)
         self.spheres = arm_spheres(dtype).cat(tool_spheres(tool, dtype)).to(dtype, self.device)
         self.pairs = self_collision_pairs(self.spheres, structural_contacts(self.kin, self.spheres))
+        sp = self.spheres
+        self.clusters: PairClusters = cluster_pairs(sp.frame.cpu(), sp.center.cpu(), sp.radius.cpu(), self.pairs.cpu())
+        self.clusters = PairClusters(*(t.to(self.device) for t in vars(self.clusters).values()))
         g = self.spheres.group
         # (N,) m: the radii that count against the table top. The grip spheres do not (their finger
         # corner points, ``G_TIP``, stand in for them there; see ``geometry``).

@@ -20,6 +20,14 @@ from schemas.planner import STIR_BAR_ID, Goal, MoveGoal, StirGoal, TransferGoal
 # a fixed start configuration (rad): elbow up over the base, the three-finger TCP 0.4 m above
 # (0.35, 0) pointing down, free of self-collision in the sphere model
 Q_HOME: tuple[float, float, float, float, float, float] = (2.846, -1.917, 1.613, -1.267, -1.571, -1.867)
+# the start configurations a benchmark may begin from: "park" is where the system's executive
+# leaves the arm before every plan (models/lab_layout.json); "home" is Q_HOME, on the other
+# shoulder branch, from which the j2 housing must sweep the near row on its way to the left half
+# of the grid (an object there can make a scene infeasible from "home", and only from there)
+START_CONFIGS: dict[str, tuple[float, float, float, float, float, float]] = {
+    "park": load_layout().park_q_rad,
+    "home": Q_HOME,
+}
 TASK_TOOLS = {"transfer": "two_finger", "move": "three_finger", "stir": "three_finger"}
 NON_TARGET_INFLATE_M = 0.01  # services/perception/world_state.py WorldStateConfig.inflate_m
 

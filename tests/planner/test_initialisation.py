@@ -5,9 +5,10 @@ from __future__ import annotations
 import torch
 
 from services.planner.ik import ik_all
-from services.planner.optimizer import Evaluator, OptimizerCfg, recombine_blocks, seed_keyframes, table_clear
+from services.planner.optimizer import Evaluator, OptimizerCfg
 from services.planner.robot import RobotModel
 from services.planner.scenes import Q_HOME, random_scene
+from services.planner.seeding import recombine_blocks, seed_keyframes, table_clear
 from services.planner.skeletons import build_problem
 from services.planner.world import build_world, scene_from_request
 

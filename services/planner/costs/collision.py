@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from services.planner.costs.broadphase import PairClusters, overlapping_pairs
 from services.planner.geometry import sdf_box, sdf_cylinder
 from services.planner.world import WorldTensors
 
@@ -61,6 +62,20 @@ class SelfCollision:
         p = radii[pairs[m, 0]] + radii[pairs[m, 1]] + self.margin_m - d
         b = row // (rows // B)
         return self.weight * _per_particle(p.clamp_min(0) ** 2, b, B, "sum", 0.0), worst
+
+    def clustered_terms(self, centers: Tensor, radii: Tensor, clusters: PairClusters) -> tuple[Tensor, Tensor]:
+        """``terms`` through the broad phase (``broadphase.PairClusters`` of the pairs): the same
+        cost; the worst overlap is exact where a pair overlaps and -1 mm (clear) elsewhere."""
+        B, N = centers.shape[0], centers.shape[-2]
+        flat = centers.reshape(-1, N, 3)
+        row, i, j = overlapping_pairs(flat, radii, clusters, self.margin_m)
+        if row.numel() == 0:
+            return centers.new_zeros(B) + 0.0 * centers.sum(), centers.new_full((B,), -1e-3)
+        d = torch.sqrt(((flat[row, i] - flat[row, j]) ** 2).sum(-1) + 1e-12)
+        p = radii[i] + radii[j] + self.margin_m - d
+        b = row // (flat.shape[0] // B)
+        cost = self.weight * _per_particle(p.clamp_min(0) ** 2, b, B, "sum", 0.0)
+        return cost, _per_particle(p.detach(), b, B, "amax", -1e-3)
 
     def __call__(self, centers: Tensor, radii: Tensor, pairs: Tensor) -> Tensor:
         return self.terms(centers, radii, pairs)[0]

@@ -1,0 +1,174 @@
+"""Where the particles start: IK branches for the keyframes, via configurations for the motions,
+block-wise conditioning of the pool, and its initial scoring.
+
+Two facts about the FR5 shape this module (both measured on the benchmark scenes):
+- Its two shoulder branches do not cover the grid alike. With j1 limited to +-175 deg, one
+  branch reaches every cell with j1 in about (-0.5, 1.0) rad; the other reaches the right half
+  only and wraps to the far end of j1's range on the left half. A keyframe chain that starts on
+  the second branch and must end on the left sweeps j1 by about 5 rad while carrying. So the
+  branches are chosen for the whole chain at once (a shortest path over the 8 branches of every
+  keyframe), not keyframe by keyframe.
+- A motion that changes branch (the elbow or the shoulder flips) passes through the straight
+  arm. Its joint-space midpoint straightens the arm horizontally, sweeping the upper arm over the
+  bench; a via with the upper arm raised toward vertical passes above everything. Particles get
+  a mix of plain and raised vias, and the pool scoring keeps whichever is cheaper.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+import torch
+from torch import Tensor
+
+from services.planner.ik import ik_all
+from services.planner.problem import Params
+
+if TYPE_CHECKING:
+    from services.planner.optimizer import Evaluator
+
+# the fraction of the way from the joint midpoint to the raised arm (j2 = -pi/2, j3 = 0) that a
+# particle's vias start at, cycled over the particles
+VIA_LIFTS = (0.0, 0.5, 1.0)
+# the first keyframe's random branch choice, in radians of chain length: enough noise to spread
+# the particles over branches whose chains are about as long, far too little to prefer a chain
+# that is a radian longer
+BRANCH_NOISE_RAD = 2.0
+CLEAR_BONUS_RAD = 10.0
+
+
+def branch_chain(qs: Tensor, valid: Tensor, first_cost: Tensor) -> tuple[Tensor, Tensor]:
+    """The IK branch of every keyframe minimising ``first_cost`` of the first keyframe's branch
+    plus the summed L1 joint distance between consecutive keyframes.
+
+    qs (B, K, 8, 6) rad, valid (B, K, 8), first_cost (B, 8) rad -> (branch (B, K) long, ok (B,)):
+    ok is False where some keyframe has no valid branch."""
+    B, K = qs.shape[:2]
+    inf = torch.full((), math.inf, dtype=qs.dtype, device=qs.device)
+    D = torch.where(valid[:, 0], first_cost, inf)  # (B, 8): best chain cost ending in branch b
+    back = []
+    for k in range(1, K):
+        step = (qs[:, k - 1, :, None] - qs[:, k, None]).abs().sum(-1)  # (B, 8 from, 8 to)
+        tot = D[:, :, None] + step
+        best, arg = tot.min(1)
+        D = torch.where(valid[:, k], best, inf)
+        back.append(arg)
+    ok = torch.isfinite(D).any(-1)
+    b = D.argmin(-1)
+    out = [b]
+    for arg in reversed(back):
+        b = arg.gather(1, b[:, None])[:, 0]
+        out.append(b)
+    return torch.stack(out[::-1], 1), ok
+
+
+def seed_keyframes(ev: Evaluator, P: Params, gen: torch.Generator, prefer_clear: bool = False) -> tuple[Tensor, Tensor]:
+    """IK-seeded keyframes -> (Q (B, K, 6), ok (B,)).
+
+    The first keyframe's branch is the one nearest ``pb.seed_near`` or the start configuration
+    (``pb.seed_from_start``), else random; the chain of branches is then the shortest in joint
+    space (``branch_chain``). ``prefer_clear``: first-keyframe branches whose arm clears the
+    table are preferred where there are any (half of the branches fold the arm through the table
+    at a side grasp's low keyframes, and no gradient step changes a particle's branch)."""
+    qs, valid = ik_all(ev.kin, ev.targets(P))  # (B, K, 8, 6)
+    B = qs.shape[0]
+    if ev.pb.seed_near is not None:
+        # a fixed first branch: the rest of the chain follows it
+        first = torch.where(_nearest(qs[:, 0], valid[:, 0], ev.pb.seed_near), 0.0, math.inf).to(qs.dtype)
+    elif ev.pb.seed_from_start:
+        first = torch.where(_nearest(qs[:, 0], valid[:, 0], ev.q_start), 0.0, math.inf).to(qs.dtype)
+    else:
+        first = BRANCH_NOISE_RAD * torch.rand(B, 8, generator=gen, dtype=qs.dtype).to(qs.device)
+        if prefer_clear:
+            first = first - CLEAR_BONUS_RAD * table_clear(ev, qs[:, 0])
+    branch, ok = branch_chain(qs, valid, first)
+    Q = torch.gather(qs, 2, branch[..., None, None].expand(*branch.shape, 1, 6))[:, :, 0]
+    return Q, ok
+
+
+def _nearest(qs: Tensor, valid: Tensor, q: Tensor) -> Tensor:
+    """(B, 8) bool: the valid branch of qs (B, 8, 6) nearest q (6,) in L1."""
+    d = torch.where(valid, (qs - q).abs().sum(-1), torch.full((), math.inf, dtype=qs.dtype, device=qs.device))
+    return torch.nn.functional.one_hot(d.argmin(-1), 8).bool()
+
+
+def table_clear(ev: Evaluator, q: Tensor) -> Tensor:
+    """(...,) float 1/0: every robot sphere is above the table top at configuration q (..., 6).
+    Cheap (FK and a height test), so it can screen a whole particle pool."""
+    with torch.no_grad():
+        c = ev.robot.centers(ev.robot.frames(q))
+        floor = ev.static.floor_z if ev.static.floor_z is not None else -math.inf
+        return ((c[..., 2] - ev.robot.floor_radii).amin(-1) >= floor).to(q.dtype)
+
+
+def recombine_blocks(ev: Evaluator, P: Params, Q: Tensor, ok: Tensor, gen: torch.Generator) -> tuple[Params, int]:
+    """Constrained initialisation: a particle whose block (pick, pour, place, ...) has a keyframe
+    without IK or through the table takes that block's parameters from a random particle whose
+    block is clear. Blocks sample their parameters independently, so the pool keeps the
+    skeleton's distribution, conditioned block by block. -> (new params, particles changed)."""
+    clear = table_clear(ev, Q).bool() & ok[:, None]  # (B, K)
+    names = list(P)
+    out = dict(P)
+    changed = torch.zeros(Q.shape[0], dtype=torch.bool, device=Q.device)
+    for blk in ev.pb.blocks:
+        feas = clear[:, blk.kf_start : blk.kf_end].all(-1)
+        donors = torch.nonzero(feas)[:, 0]
+        bad = torch.nonzero(~feas)[:, 0]
+        if len(donors) == 0 or len(bad) == 0:
+            continue
+        src = donors[torch.randint(len(donors), (len(bad),), generator=gen).to(Q.device)]
+        for k in names[blk.params_start : blk.params_end]:
+            v = out[k].clone()
+            v[bad] = v[src]
+            out[k] = v
+        changed[bad] = True
+    return out, int(changed.sum())
+
+
+def raised_via(qa: Tensor, qb: Tensor, lift: Tensor | float, lower: Tensor, upper: Tensor) -> Tensor:
+    """A via between qa and qb (..., 6): their joint midpoint with the upper arm moved ``lift`` of
+    the way toward vertical (j2 -> -pi/2, j3 -> 0) and j4 changed so that j2 + j3 + j4, the
+    wrist's pitch in the arm's plane, stays the midpoint's (a carried vessel stays as upright as
+    at the midpoint). lift 0 is the plain midpoint. Clamped to the joint limits."""
+    m = (qa + qb) / 2
+    lift = torch.as_tensor(lift, dtype=m.dtype, device=m.device)
+    j2 = m[..., 1] + lift * (-math.pi / 2 - m[..., 1])
+    j3 = m[..., 2] * (1 - lift)
+    j4 = m[..., 1] + m[..., 2] + m[..., 3] - j2 - j3
+    v = torch.stack([m[..., 0], j2, j3, j4, m[..., 4], m[..., 5]], -1)
+    return torch.maximum(torch.minimum(v, upper), lower)
+
+
+def seed_vias(ev: Evaluator, Q: Tensor) -> Tensor:
+    """Each motion's vias -> (B, S, 6): particle i starts at ``raised_via`` with lift
+    VIA_LIFTS[i % len(VIA_LIFTS)]."""
+    B = Q.shape[0]
+    zeros = torch.zeros(B, ev.n_via, 6, dtype=Q.dtype, device=Q.device)
+    lifts = torch.tensor(VIA_LIFTS, dtype=Q.dtype, device=Q.device)[torch.arange(B, device=Q.device) % len(VIA_LIFTS)]
+    out = []
+    for s in ev.pb.segments:
+        k = ev.knots(s, Q, zeros)
+        v = raised_via(k[:, 0], k[:, -1], lifts, ev.kin.lower, ev.kin.upper)
+        out.append(v[:, None].expand(B, s.n_via, 6))
+    return torch.cat(out, 1)
+
+
+def score_pool(
+    ev: Evaluator, P: Params, Q0: Tensor, V0: Tensor, ok: Tensor, chunk: int, max_chunks: int
+) -> tuple[Tensor, bool]:
+    """Initial cost (N,) of the pool (inf: not scored or no IK), scored ``chunk`` particles at a
+    time until a chunk holds one that meets every constraint (-> True) or ``max_chunks`` ran."""
+    N = Q0.shape[0]
+    c0 = torch.full((N,), math.inf, dtype=Q0.dtype, device=Q0.device)
+    with torch.no_grad():
+        for i, a in enumerate(range(0, N, chunk)):
+            if i >= max_chunks:
+                break
+            idx = torch.arange(a, min(N, a + chunk), device=Q0.device)
+            c, viol = ev.evaluate({k: v[idx] for k, v in P.items()}, Q0[idx], V0[idx], ev.cfg.samples_per_piece)
+            good = ok[idx] & torch.isfinite(c)
+            c0[idx] = torch.where(good, c, torch.full_like(c, math.inf))
+            if (good & torch.stack([v <= 0 for v in viol.values()]).all(0)).any():
+                return c0, True
+    return c0, False
