@@ -1,13 +1,15 @@
 """Pouring benchmark: the adaptive pouring controller over targets, viscosities and sensor settings.
 
     python bench/pouring.py --seeds 1-3 --out out/bench_pouring.json
-    python bench/pouring.py --seeds 1-1 --targets 1,10 --settings nominal --test
+    python bench/pouring.py --seeds 3-3 --targets 1,10 --settings nominal --out /tmp/quick.json
 
 Each trial pours one target (mL) of one reagent from a beaker into a flask on the scale, with
 one sensor setting (scale noise std, transport latency), through ``bench.pour_plant`` (the sim's
 liquid and scale models and perception's filter, without the arm). A time-out counts as a
 failure with its full shortfall as the error. JSON ``summary``: ``abs_err_g_median``,
-``abs_err_g_max``, ``spill_g_max``, ``overshoot_g_max``, ``within_0_2_g`` (fraction), ``timeouts``.
+``abs_err_g_max``, ``spill_g_max``, ``overshoot_g_max``, ``within_0_2_g`` (fraction), ``timeouts``,
+``pour_s_median`` and ``pour_s_max`` (sim seconds per pour, from the first tilt to the report,
+top-ups and the final settling included). Seeds 1-2 are the reported test seeds; tune on 3 and up.
 """
 
 from __future__ import annotations
@@ -42,7 +44,6 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--targets", default="1,2,5,10,15,20", help="mL")
     ap.add_argument("--reagents", default="water,glycerol_50,glycerol_80")
     ap.add_argument("--settings", default=",".join(SETTINGS), help=f"of {', '.join(SETTINGS)}")
-    ap.add_argument("--test", action="store_true", help="a tiny run for the test suite")
     args = ap.parse_args(argv)
     targets = [float(x) for x in args.targets.split(",")]
     reagents = args.reagents.split(",")
@@ -77,6 +78,7 @@ def main(argv: list[str] | None = None) -> int:
         "within_0_2_g": sum(e <= TOLERANCE_G for e in errs) / len(errs),
         "timeouts": sum(t["timed_out"] for t in trials),
         "pour_s_median": statistics.median(t["duration_s"] for t in trials),
+        "pour_s_max": max(t["duration_s"] for t in trials),
     }
     rows = []
     for setting in settings:
@@ -86,14 +88,15 @@ def main(argv: list[str] | None = None) -> int:
             rows.append([setting, reagent, len(sel), f"{statistics.median(e):.3f}", f"{max(e):.3f}",
                          f"{max(t['overshoot_g'] for t in sel):+.3f}", f"{max(t['spill_g'] for t in sel):.3f}",
                          f"{sum(x <= TOLERANCE_G for x in e)}/{len(e)}", sum(t["timed_out"] for t in sel),
-                         f"{statistics.median(t['duration_s'] for t in sel):.1f}"])
+                         f"{statistics.median(t['duration_s'] for t in sel):.1f}",
+                         f"{max(t['duration_s'] for t in sel):.1f}"])
     rows.append(["all", "all", summary["n"], f"{summary['abs_err_g_median']:.3f}", f"{summary['abs_err_g_max']:.3f}",
                  f"{summary['overshoot_g_max']:+.3f}", f"{summary['spill_g_max']:.3f}",
                  f"{sum(e <= TOLERANCE_G for e in errs)}/{len(errs)}", summary["timeouts"],
-                 f"{summary['pour_s_median']:.1f}"])
+                 f"{summary['pour_s_median']:.1f}", f"{summary['pour_s_max']:.1f}"])
     write_report(args.out, summary=summary, trials=trials, settings={k: SETTINGS[k] for k in settings},
                  header=["sensor", "reagent", "n", "|err| median g", "|err| max g", "overshoot max g", "spill max g",
-                         "within 0.2 g", "time-outs", "pour s (median)"], rows=rows,
+                         "within 0.2 g", "time-outs", "pour s median", "pour s max"], rows=rows,
                  title=f"pouring, targets {args.targets} mL, seeds {args.seeds} ({wall:.0f} s wall)")
     return 0
 

@@ -11,8 +11,17 @@ The controller runs at a fixed rate on sim time and has four phases:
             than ``topup_g``, approach again (at most ``max_topups`` times), else report.
 The prediction compensates the measured delay of the sensor chain: ``e_pred = target - (m +
 q_hat * delay_s)``, where ``delay_s`` is the scale's own lag plus the published filter delay.
-Gains are scheduled by the reagent's viscosity: a viscous liquid pours ``1 + sqrt(mu / mu0)``
-times slower for the same tilt, so the flow gain is raised by the same factor.
+Gains are scheduled by the reagent's viscosity from the weir law the flow follows,
+``Q = k E^1.5`` with the excess ``E`` over the lip proportional to the tilt past the onset and
+``k`` proportional to ``1 / f``, ``f = 1 + sqrt(mu / mu0)``. The loop's plant gain at the flow
+it regulates, ``dQ/dtilt = 1.5 c k^(2/3) Q^(1/3)``, therefore falls as ``f^(-2/3)``, not ``1/f``,
+and the PD gains are raised by ``f^(2/3)`` (relative to water, on which they were tuned). Scaling
+them by ``f`` itself (as before) gave 80 % glycerol about 1.5x the loop gain of water, which with
+3x the sensor latency made short pours overshoot (+0.21 and +0.23 g on the test seeds).
+
+Tuning split: ``bench/pouring.py`` seeds 1-2 are the reported test seeds. The exponent above
+follows from the weir law and was checked on seeds 3-8 only (the dev split) before seeds 1-2
+were run once; any further tuning belongs on seeds 3 and up, never on 1-2.
 """
 
 from __future__ import annotations
@@ -26,6 +35,11 @@ from typing import Literal
 Phase = Literal["approach", "regulate", "return", "settle", "done"]
 
 MU0_CP = 5.0
+GAIN_EXPONENT = 2.0 / 3.0
+"""PD gains scale as ``f^GAIN_EXPONENT``: the weir flow's gain ``dQ/dtilt`` at a fixed flow goes as ``k^(2/3)``."""
+UPRIGHT_RAD = 1e-6
+"""A tilt at or below this counts as upright: a tilt read back from joints along the Pour path
+(``skills.execution``) can stop at float noise (4e-19 rad seen) instead of exactly 0."""
 
 
 @dataclass(frozen=True)
@@ -63,10 +77,11 @@ class PourConfig:
     timeout_s: float = 120.0
 
     def scheduled(self, viscosity_cp: float) -> PourConfig:
-        """This config with its flow gains scaled for a liquid of ``viscosity_cp``."""
+        """This config with its PD gains scaled by ``(f / f_water)^(2/3)`` for a liquid of
+        ``viscosity_cp`` (module docstring: the weir law's flow gain at a given flow)."""
         f = 1.0 + math.sqrt(max(viscosity_cp, 0.0) / MU0_CP)
         base = 1.0 + math.sqrt(1.0 / MU0_CP)  # the gains above were tuned on water
-        k = f / base
+        k = (f / base) ** GAIN_EXPONENT
         return PourConfig(**{**self.__dict__, "kp": self.kp * k, "kd": self.kd * k})
 
 
@@ -157,8 +172,9 @@ class PourController:
             rate = c.kp * (q_star - q) - c.kd * dq
             rate = max(-c.max_rate_rad_s, min(c.max_rate_rad_s, rate))
         if self.phase == "return":
-            rate = -c.max_rate_rad_s if tilt_rad > 0.0 else 0.0
-            if tilt_rad <= 0.0:
+            upright = tilt_rad <= UPRIGHT_RAD
+            rate = 0.0 if upright else -c.max_rate_rad_s
+            if upright:
                 self.phase = "settle"
                 self._t_upright = t_s
         if self.phase == "settle":
