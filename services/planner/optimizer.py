@@ -347,7 +347,8 @@ def optimise(
                 excess = float(torch.where(ik_ok, over, torch.full_like(over, math.inf)).min())
                 if excess < 0.9 * best_excess:
                     best_excess, best_step = excess, step
-                log.debug("step %d: %d satisfy all; per constraint %s", step, len(cand), sat_counts)
+                log.debug("step %d: %d satisfy all (least summed violation %.3g); per constraint %s", step, len(cand),
+                          excess, sat_counts)
                 if len(cand):
                     cand = cand[torch.argsort(total[cand])][: cfg.max_candidates]
                     Ps = _select(P, cand)

@@ -3,8 +3,9 @@
 It binds the skeleton's blocks one after another: sample the block's parameters (the same
 distributions as the batched planner's particles), solve IK (a random valid branch for the
 block's first keyframe, the nearest valid branch after that), then plan each motion into and
-inside the block (a straight joint path through the midpoint, then up to ``motion_tries - 1``
-randomly perturbed vias) and check it densely with the same constraint terms. A block whose
+inside the block (straight joint paths through the batched planner's via seeds: the midpoint,
+then the upper arm raised half-way and fully; then randomly perturbed vias, ``motion_tries``
+in all) and check it densely with the same constraint terms. A block whose
 stream yields ``max_samples`` samples without a valid binding sends the search back to the first
 block with fresh samples; after ``max_restarts`` such restarts the streams are exhausted (early
 termination). Past the time budget it times out. Same scenes, kinematics, collision model and
@@ -28,6 +29,7 @@ from services.planner.optimizer import Evaluator, OptimizerCfg, Result
 from services.planner.planner import build_trajectory
 from services.planner.problem import Block, Params
 from services.planner.robot import RobotModel
+from services.planner.seeding import VIA_LIFTS, raised_via
 from services.planner.skeletons import build_problem
 from services.planner.verify import first_collision
 from services.planner.world import build_world, scene_from_request
@@ -40,7 +42,7 @@ class SequentialCfg:
     budget_s: float = 60.0
     max_samples: int = 50
     max_restarts: int = 20
-    motion_tries: int = 4
+    motion_tries: int = 6
     via_sigma_rad: float = 0.4
     dense_samples: int = 40
     max_tilt_deg: float = 5.0
@@ -144,9 +146,11 @@ def _bind(
             done = False
             for attempt in range(cfg.motion_tries if s.n_via else 1):
                 if s.n_via:
+                    # the batched planner's via seeds (seeding.VIA_LIFTS), in turn, then with noise
                     k = ev.knots(s, Q, V)
-                    mid = (k[:, 0] + k[:, -1]) / 2
-                    if attempt:
+                    lift = VIA_LIFTS[attempt % len(VIA_LIFTS)]
+                    mid = raised_via(k[:, 0], k[:, -1], lift, kin.lower, kin.upper)
+                    if attempt >= len(VIA_LIFTS):
                         g = torch.Generator().manual_seed(rng.randrange(2**31))
                         mid = mid + cfg.via_sigma_rad * torch.randn(mid.shape, generator=g, dtype=mid.dtype)
                     V[:, vi : vi + s.n_via] = mid[:, None]
