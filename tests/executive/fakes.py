@@ -74,6 +74,7 @@ class FakePerception:
 @dataclass
 class FakePlanner:
     fail_first: int = 0
+    fail_parks: int = 0  # the first this many ParkGoal plans fail
     goals: list[tuple[str, str]] = field(default_factory=list)
     worlds: list[WorldState] = field(default_factory=list)
 
@@ -85,6 +86,9 @@ class FakePlanner:
             raise PortError(Error(code="planning_failed", service="planner",
                                   message="no particle satisfied upright (J_up) at the carry waypoints"))
         kind = type(goal).__name__
+        if kind == "ParkGoal" and self.fail_parks > 0:
+            self.fail_parks -= 1
+            raise PortError(Error(code="timeout", service="planner", message="no plan within 60 s"))
         ops = (["MoveFree", "SidePick", "MoveHolding", "Pour", "MoveHolding", "Place"] if kind == "TransferGoal"
                else ["MoveFree"] if kind == "ParkGoal" else ["MoveFree", "Pick", "MoveHolding", "Place"])
         pts = tuple(TrajectoryPoint(t_s=0.1 * k, q_rad=q_start) for k in range(len(ops) + 1))

@@ -42,9 +42,10 @@ def test_three_step_sentence_follows_algorithm_1() -> None:
                                   ("TransferGoal", "two_finger"), ("ParkGoal", "two_finger"),
                                   ("StirGoal", "three_finger"), ("ParkGoal", "three_finger")]
     assert p["language"].calls == ["generate", "validate", "reason Move", "reason Transfer", "reason Stir"]
-    # ground before reasoning and again before planning, for every step, and (no targets) before each park
-    assert p["perception"].calls == ([("bottle_A",)] * 2 + [(), ("beaker_A", "flask_B"), ("flask_B",), (),
-                                     ("beaker_A", "flask_B"), ()] + [("flask_B",)] * 2 + [()])
+    # ground before reasoning and again before planning, for every step, and before each park with the
+    # objects the last plan put down as targets (the fake plans put down what they held)
+    assert p["perception"].calls == ([("bottle_A",)] * 3 + [("beaker_A", "flask_B"), ("flask_B",), ("flask_B",),
+                                     ("beaker_A", "flask_B"), ("beaker_A",)] + [("flask_B",)] * 2 + [()])
     phases = [(e.step, e.phase) for e in events]
     assert phases[:2] == [(0, "generate"), (0, "validate")] and phases[-1] == (0, "finish")
     assert phases[2:8] == [(1, "ground"), (1, "reason"), (1, "tool_change"), (1, "ground"), (1, "plan"),
@@ -141,9 +142,9 @@ def test_an_object_the_run_moved_must_be_seen_again() -> None:
     wf, p, _ = make(SENTENCE)
     assert wf.run("x").status == "succeeded"
     # bottle_A was carried in step 1: the first boundary of step 2 requires it, the fake saw it, so no later one does
-    # (the park's groundings, with no targets, require nothing and are left out here)
-    req = [r for c, r in zip(p["perception"].calls, p["perception"].required, strict=True) if c]
-    assert "bottle_A" in req[2] and "bottle_A" not in req[3]
+    # (groundings 0-2 are step 1's two and its park's; the parks require nothing)
+    req = p["perception"].required
+    assert "bottle_A" not in req[2] and "bottle_A" in req[3] and all("bottle_A" not in r for r in req[4:])
 
 
 def test_the_park_is_planned_where_the_last_plan_put_an_unseen_object() -> None:
@@ -157,3 +158,13 @@ def test_the_park_is_planned_where_the_last_plan_put_an_unseen_object() -> None:
     park_world = p["planner"].worlds[1]
     bottle = next(o for o in park_world.objects if o.id == "bottle_A")
     assert bottle.pose.position_m == (0.3, -0.27, 0.07)  # the Move's planned placement, not a stale pose
+
+
+def test_a_park_is_planned_again_when_a_plan_fails_and_the_run_stops_when_none_comes() -> None:
+    wf, p, _ = make(SENTENCE, planner=FakePlanner(fail_parks=2))
+    assert wf.run("x").status == "succeeded"
+    assert p["planner"].goals[:4] == [("MoveGoal", "three_finger")] + [("ParkGoal", "three_finger")] * 3
+    wf, p, _ = make(SENTENCE, planner=FakePlanner(fail_parks=3))
+    report = wf.run("x")
+    assert report.status == "failed" and report.failed_step == 1 and report.error is not None
+    assert report.error.code == "planning_failed" and "park: no plan after 3 attempts" in report.error.message

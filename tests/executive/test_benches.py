@@ -1,0 +1,137 @@
+"""bench/rearrangement.py and bench/end_to_end.py: CLI, JSON shape, failure counting and the
+rearrangement conditions, with the motion planner replaced by a kinematic stand-in (fast)."""
+
+from __future__ import annotations
+
+import json
+import pathlib
+import random
+
+import msgspec
+import pytest
+
+from bench import end_to_end, rearrangement
+from bench.scenes_workflow import blocking_cells, free_cells
+from models import load_layout
+from schemas.base import Error, Pose
+from schemas.llm import ReasonRequest
+from schemas.planner import (
+    MoveGoal,
+    PlacedObject,
+    PlanReply,
+    PlanRequest,
+    PlanStats,
+    Segment,
+    StirGoal,
+    TrajectoryPoint,
+    TransferGoal,
+)
+from services.executive import dryrun
+from services.executive.workflow import layout_of
+
+STIRRER = load_layout().equipment["stirrer"].cell
+
+
+def stand_in(fail: type | None = None):  # type: ignore[no-untyped-def]
+    """A planner that puts every moved object at its goal cell's centre (or fails ``fail`` goals)."""
+    def plan(req: PlanRequest, cfg: object = None) -> PlanReply | Error:
+        if fail is not None and isinstance(req.goal, fail):
+            return Error(code="planning_failed", service="planner", message="stand-in: no particle satisfied ik")
+        grid = load_layout().grid
+        placed = ()
+        goal = req.goal
+        if isinstance(goal, MoveGoal | StirGoal):
+            oid, cell = (goal.object_id, goal.cell) if isinstance(goal, MoveGoal) else (goal.vessel, STIRRER)
+            placed = (PlacedObject(object_id=oid, pose=Pose(position_m=(*grid.centre(cell), 0.06))),)
+        elif isinstance(goal, TransferGoal):
+            src = next(o for o in req.world.objects if o.id == goal.from_vessel)
+            placed = (PlacedObject(object_id=src.id, pose=src.pose),)
+        q = req.q_start_rad
+        return PlanReply(points=(TrajectoryPoint(t_s=0.0, q_rad=q), TrajectoryPoint(t_s=0.5, q_rad=q)),
+                         segments=(Segment(operator="MoveFree", start=0, end=1),), placed=placed,
+                         stats=PlanStats(attempts=1, planning_time_s=0.0, particles=1, steps=1, satisfied_particles=1,
+                                         max_tilt_deg=0.0))
+    return plan
+
+
+def test_rearrangement_cli_writes_every_cell_and_counts_failures(tmp_path: pathlib.Path, monkeypatch: pytest.MonkeyPatch,
+                                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.setattr(dryrun, "plan_motion", stand_in())
+    out = tmp_path / "r.json"
+    assert rearrangement.main(["--seeds", "0-1", "--out", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    for seq in rearrangement.SEQUENCES:
+        for cond in rearrangement.CONDITIONS:
+            row = doc["summary"][seq][cond]
+            assert row["n"] == 2 and row["step1_success_rate"] == 1.0 and row["completion_rate"] == 1.0
+            assert row["mean_planning_time_s"] >= 0.0
+    trials = doc["trials"]
+    assert len(trials) == 12 and all(t["status"] == "succeeded" for t in trials)
+    none = [t for t in trials if t["condition"] == "none"]
+    ctx = [t for t in trials if t["condition"] == "context"]
+    assert all(sum(t["rearrangements"]) == 0 for t in none)
+    assert sum(sum(t["rearrangements"]) for t in ctx) > 0  # the scenes are congested
+    assert "| Transfer -> Stir | context | 2 | 100.0 | 100.0 |" in capsys.readouterr().out
+
+    monkeypatch.setattr(dryrun, "plan_motion", stand_in(fail=TransferGoal))
+    assert rearrangement.main(["--seeds", "0-0", "--sequences", "Transfer -> Stir", "--out", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    row = doc["summary"]["Transfer -> Stir"]["context"]
+    assert (row["n"], row["step1_success_rate"], row["completion_rate"]) == (1, 0.0, 0.0)
+    assert all("stand-in" in t["error"] for t in doc["trials"])
+
+
+def test_random_destinations_clear_the_current_step_and_differ_from_the_reasoners() -> None:
+    seq = "Transfer -> Stir"
+    steps = rearrangement.SEQUENCES[seq]
+    differ = 0
+    for seed in range(5):
+        world, _ = rearrangement.scene(seq, seed, 4)
+        req = ReasonRequest(current=steps[0], next=steps[1], objects=layout_of(world))
+        ctx = rearrangement.ConditionLanguage(dryrun.InProcessLanguage(), steps, "context", random.Random(0)).reason(req)
+        rnd = rearrangement.ConditionLanguage(dryrun.InProcessLanguage(), steps, "random",
+                                              random.Random(seed)).reason(req)
+        none = rearrangement.ConditionLanguage(dryrun.InProcessLanguage(), steps, "none", random.Random(0)).reason(req)
+        assert ctx.rearrange and none.main_tool == rnd.main_tool == ctx.main_tool and not none.rearrangements
+        assert [r.object_id for r in rnd.rearrangements] == [r.object_id for r in ctx.rearrangements]
+        assert [r.tool for r in rnd.rearrangements] == [r.tool for r in ctx.rearrangements]
+        layout = list(req.objects)
+        for r in rnd.rearrangements:
+            rest = [o for o in layout if o.id != r.object_id]
+            assert r.target_cell in free_cells(()) and r.target_cell not in {o.cell for o in rest}
+            assert not blocking_cells(steps[0], rest, r.object_id, [r.target_cell])
+            me = next(o for o in layout if o.id == r.object_id)
+            layout = [*rest, msgspec.structs.replace(me, cell=r.target_cell, position_m=None)]
+        differ += [r.target_cell for r in rnd.rearrangements] != [r.target_cell for r in ctx.rearrangements]
+    assert differ >= 1
+
+
+def test_end_to_end_cli_writes_summary_and_plot(tmp_path: pathlib.Path, monkeypatch: pytest.MonkeyPatch,
+                                                capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.setattr(dryrun, "plan_motion", stand_in(fail=StirGoal))
+    out = tmp_path / "e.json"
+    assert end_to_end.main(["--seeds", "0-0", "--backend", "parser", "--out", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    s = doc["summary"]
+    assert set(s) == {*end_to_end.WORKFLOWS, "overall"}
+    for name, row in s.items():
+        assert row["n"] == (len(end_to_end.WORKFLOWS) if name == "overall" else 1)
+        assert 0.0 <= row["success_rate"] <= row["xdl_success_rate"] <= 1.0
+    assert s["Move -> Transfer"]["success_rate"] == 1.0 and s["Transfer -> CleanVessel"]["success_rate"] == 1.0
+    assert s["Add -> Stir"]["success_rate"] == 0.0  # every StirGoal fails with the stand-in
+    stir = next(t for t in doc["trials"] if t["workflow"] == "Add -> Stir")
+    assert stir["xdl_ok"] and not stir["planning_ok"] and stir["failed_step"] == 2 and "stand-in" in stir["error"]
+    assert all(t["wall_s"] > 0 for t in doc["trials"])
+    assert out.with_suffix(".png").stat().st_size > 1000
+    assert "KINEMATIC DRY RUN" in capsys.readouterr().out
+
+
+def test_end_to_end_sentences_vary_and_name_the_intended_steps() -> None:
+    texts = set()
+    for seed in range(4):
+        world, tool, q, text, steps = end_to_end.trial_setup("Move -> Transfer -> Stir", seed)
+        texts.add(text)
+        assert [type(s).__name__ for s in steps] == ["Move", "Transfer", "Stir"]
+        assert tool in ("two_finger", "three_finger", "suction") and len(q) == 6
+        assert steps[0].place in free_cells(world.objects)  # type: ignore[union-attr]
+    assert len(texts) == 4
