@@ -44,6 +44,9 @@ from services.executive.ports import Lab, Language, Perception, Planner, PortErr
 
 PLAN_ATTEMPTS = 3
 STIR_BAR = "stir_bar"
+# a pour further off its target than this fails its step (the pouring goal of the issue): what is
+# in the receiving vessel is then not what the protocol says, and the next step must not build on it
+POUR_TOLERANCE_G = 0.2
 CARRY_TOOL = "three_finger"
 """The tool that carries a cylindrical vessel upright by a top grasp (the reasoner's rule for Move)."""
 
@@ -215,6 +218,11 @@ class Workflow:
                 raise PortError(Error(code="internal", message=f"{op} needs motion but the reasoner chose no tool"))
             plan = self._plan(i, op, world, goal, decision.main_tool, log)
             log.pour = self._execute(i, op, plan, self._pour_spec(step) if isinstance(step, Transfer) else None)
+            if log.pour is not None and abs(log.pour.error_g) > POUR_TOLERANCE_G:
+                raise PortError(Error(code="execution_failed", object_id=step.to_vessel if isinstance(step, Transfer)
+                                      else None, service="skills",
+                                      message=f"poured {log.pour.poured_g:.3f} g for a target of "
+                                      f"{log.pour.target_g:.3f} g (tolerance {POUR_TOLERANCE_G:g} g)"))
         match step:
             case Add(vessel=v, reagent=reagent, volume_ml=ml):
                 self._phase(i, op, "execute", f"dispense {ml:g} mL of {reagent} into {v}")
@@ -296,7 +304,7 @@ class Workflow:
         self._unseen_moved |= {s.holding for s in plan.segments if s.holding and s.holding != STIR_BAR}
         outcome = self.skills.execute(plan, pour)
         self._placed.update({p.object_id: p.pose for p in plan.placed})
-        self._park(i, op, tuple(p.object_id for p in plan.placed))
+        self._park(i, op, tuple(p.object_id for p in plan.placed if p.object_id != STIR_BAR))
         return outcome
 
     def _park(self, i: int, op: str, released: tuple[str, ...] = ()) -> None:

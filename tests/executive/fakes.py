@@ -104,6 +104,7 @@ class FakePlanner:
 @dataclass
 class FakeSkills:
     tool: str | None = None
+    pour_error_g: float = -0.05
     calls: list[str] = field(default_factory=list)
     fail_on: str = ""
     on_execute: object = None
@@ -131,7 +132,8 @@ class FakeSkills:
         if pour is None:
             return None
         self.pours.append(pour)
-        return PourOutcome(target_g=pour.target_g, poured_g=pour.target_g - 0.05, error_g=-0.05)
+        err = self.pour_error_g
+        return PourOutcome(target_g=pour.target_g, poured_g=pour.target_g + err, error_g=err)
 
     def add(self, vessel: str, reagent: str, volume_ml: float) -> None:
         self._do(f"add {vessel}")

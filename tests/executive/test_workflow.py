@@ -168,3 +168,13 @@ def test_a_park_is_planned_again_when_a_plan_fails_and_the_run_stops_when_none_c
     report = wf.run("x")
     assert report.status == "failed" and report.failed_step == 1 and report.error is not None
     assert report.error.code == "planning_failed" and "park: no plan after 3 attempts" in report.error.message
+
+
+def test_a_pour_far_off_its_target_fails_its_step_and_names_the_vessel() -> None:
+    wf, p, _ = make(SENTENCE, skills=FakeSkills(pour_error_g=9.7))
+    report = wf.run("x")
+    assert report.status == "failed" and report.failed_step == 2 and report.error is not None
+    assert report.error.code == "execution_failed" and report.error.object_id == "flask_B"
+    assert "tolerance 0.2 g" in report.error.message
+    assert report.steps[1].pour is not None and report.steps[1].pour.error_g == 9.7  # the outcome is kept
+    assert report.steps[2].status == "not_started"
