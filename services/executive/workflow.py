@@ -316,7 +316,11 @@ class Workflow:
         The objects the last plan put down are grounded as targets (no collision margin), as that
         plan saw them: the arm has just let go of them and starts inside the margin perception
         gives other objects (in the dry-run benchmarks 6 of 10 failed workflows failed so).
-        Planned up to PLAN_ATTEMPTS times, like a step."""
+        Planned up to PLAN_ATTEMPTS times; when no plan comes the arm stays where it is (the
+        progress says why) and the run goes on: the park only keeps the cameras' view clear, and
+        an object the arm then hides keeps the pose its plan gave it (a required one that no
+        camera sees stops the run with its own error). Seen: a park from beside the tool rack
+        that every attempt routed through a hanging tool."""
         tool = self.skills.mounted_tool()
         world = self.perception.ground(released, (), tool)
         if world.errors:
@@ -336,8 +340,7 @@ class Workflow:
             self.skills.execute(plan, None)
             return
         assert last is not None
-        raise PortError(Error(code="planning_failed", message=f"park: no plan after {PLAN_ATTEMPTS} attempts: "
-                              f"{last.error.message}", service=last.error.service or "planner"))
+        self._phase(i, op, "park", f"skipped, the arm stays: no plan after {PLAN_ATTEMPTS} attempts: {last.error.message}")
 
     def _end(self, status: str, text: str, xdl: str, logs: list[_StepLog], steps: tuple[Step, ...],
              error: Error | None) -> RunReport:

@@ -160,14 +160,17 @@ def test_the_park_is_planned_where_the_last_plan_put_an_unseen_object() -> None:
     assert bottle.pose.position_m == (0.3, -0.27, 0.07)  # the Move's planned placement, not a stale pose
 
 
-def test_a_park_is_planned_again_when_a_plan_fails_and_the_run_stops_when_none_comes() -> None:
+def test_a_park_is_planned_again_when_a_plan_fails_and_skipped_when_none_comes() -> None:
     wf, p, _ = make(SENTENCE, planner=FakePlanner(fail_parks=2))
     assert wf.run("x").status == "succeeded"
     assert p["planner"].goals[:4] == [("MoveGoal", "three_finger")] + [("ParkGoal", "three_finger")] * 3
-    wf, p, _ = make(SENTENCE, planner=FakePlanner(fail_parks=3))
-    report = wf.run("x")
-    assert report.status == "failed" and report.failed_step == 1 and report.error is not None
-    assert report.error.code == "planning_failed" and "park: no plan after 3 attempts" in report.error.message
+    assert p["skills"].calls[:3] == ["tool three_finger", "execute MoveFree-Pick-MoveHolding-Place", "execute MoveFree"]
+    wf, p, events = make(SENTENCE, planner=FakePlanner(fail_parks=3))
+    assert wf.run("x").status == "succeeded"  # the park keeps the view clear; without it the run goes on
+    assert p["skills"].calls[:3] == ["tool three_finger", "execute MoveFree-Pick-MoveHolding-Place",
+                                     "execute MoveFree-Pick-MoveHolding-Place"]  # no park motion in between
+    skipped = [e for e in events if e.phase == "park" and e.detail.startswith("skipped")]
+    assert len(skipped) == 1 and skipped[0].step == 1 and "no plan after 3 attempts" in skipped[0].detail
 
 
 def test_a_pour_far_off_its_target_fails_its_step_and_names_the_vessel() -> None:
