@@ -1,7 +1,7 @@
 """The structured parser backend: slot extraction, operator choice and coreference, no model.
 
-An instruction is normalised (``nlnorm``) and split into clauses (``slots.split_clauses``); each clause
-becomes one step:
+An instruction is normalised (``nlnorm``), rid of conversational chatter (``chatter``: corrections, hedges,
+negated alternatives) and split into clauses (``slots.split_clauses``); each clause becomes one step:
 
 - operator: decided by the slots the clause has, in this order: a temperature means HeatChill, a stir
   speed Stir, a volume Add (a reagent, no source) or Transfer (a source, or two vessels), a time alone
@@ -45,6 +45,7 @@ from schemas.llm import (
     Transfer,
     ValidationIssue,
 )
+from services.llm.chatter import converse
 from services.llm.coordination import inherit_same, retarget, share_destination
 from services.llm.lexicon import BASE_VERBS, FUNCTION_WORDS, GENERIC, KIND_WORDS, SOLVENTS
 from services.llm.nlnorm import normalise
@@ -110,7 +111,7 @@ class StructuredParser:
         """Steps for ``text``, naming only ids in ``inventory``. ``feedback`` (validator issues of a
         previous round) is not used: the parser is deterministic. Raises GenerationError."""
         ids = [it.id for it in inventory]
-        clauses = split_clauses(normalise(text))
+        clauses = split_clauses(converse(normalise(text)))
         if not clauses:
             raise GenerationError("invalid_request", f"no instruction found in {text!r}")
         history: list[str] = []  # objects in order of mention
@@ -166,7 +167,8 @@ class StructuredParser:
             return None
         mark = len(history)
         b = Clause(text=b.text, order=b.order, verbs=list(b.verbs))  # a copy: on refusal ``b`` is read again
-        self._slots(b, ids, history, focus if objects and focus else a.mentions[0].obj, ahead)
+        self._slots(b, ids, history, focus if objects and focus else a.mentions[0].obj, ahead,
+                    mark=len(history) - len(a.mentions))
         own = {m.obj for m in a.mentions}  # where a destination is missing, "put it in X": "it" is the liquid
         new = [m for m in b.mentions if m.obj not in own and (not objects or m.role == "dst" or m.text != "it")]
         a_ops = {v for v in a.verbs if v} | set(_candidates(a, None))
@@ -188,12 +190,13 @@ class StructuredParser:
                       place_text=a.place_text or b.place_text, reagent=a.reagent or b.reagent,
                       solvent=a.solvent or b.solvent)
 
-    def _slots(self, c: Clause, ids: list[str], history: list[str], focus: str | None, ahead: str) -> None:
+    def _slots(self, c: Clause, ids: list[str], history: list[str], focus: str | None, ahead: str,
+               mark: int | None = None) -> None:
         try:
             t = fill_slots(c)
         except PlaceError as e:
             raise GenerationError("invalid_request", str(e)) from None
-        inherited = ""
+        inherited, mark = "", len(history) if mark is None else mark  # "the latter": of an earlier clause
         for mm in MENTION.finditer(t):
             before = t[max(0, mm.start() - 12): mm.start()]
             role = "src" if _SRC_BEFORE.search(before) else ("dst" if _DST_BEFORE.search(before) else "")
@@ -204,7 +207,7 @@ class StructuredParser:
                 inherited = role or "src"
                 continue
             role, inherited = inherited or role, ""
-            oid = self._resolve(mm, ids, history, focus, ahead)
+            oid = self._resolve(mm, ids, history[:mark] if mm.group("fl") and mark else history, focus, ahead)
             c.mentions.append(Mention(mm.start(), mm.end(), mm.group(0), oid, role))
             history.append(oid)
 

@@ -87,7 +87,7 @@ _REAGENT_END = frozenset({
     "get", "goes", "needs", "need", "it", "there", "that", "this", "which", "so", "while", "as", "out", "of",
     "please", "now", "too", "also", "up", "down", "but", "though", "thanks",
     "via", "through", "by", "per", "has", "have", "had", "been",
-    "being", "taken", "drawn", "withdrawn", "removed", "obtained"})
+    "being", "taken", "drawn", "withdrawn", "removed", "obtained", "added"})
 """Words that end a reagent name ("5 mL of water should be added to..." -> "water")."""
 _SOLVENT = re.compile(r"\b(?:with|using)\s+(?:some\s+|fresh\s+|a\s+little\s+)?(?P<s>[a-z][a-z0-9\-]*(?:\s+[a-z]"
                       r"[a-z0-9\-]*)?)(?![a-z0-9_\-])")
