@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import pathlib
 import time
 from collections.abc import Sequence
@@ -50,3 +51,15 @@ def write_report(out: pathlib.Path, *, summary: dict[str, Any], header: Sequence
     print(table)
     print(f"\n(wrote {out})")
     return table
+
+
+def write_partial(out: pathlib.Path, summary: dict[str, Any], config: dict[str, object], trials: Sequence[Any]) -> None:
+    """The JSON of a long benchmark so far (``summary``, ``config``, ``trials`` as dataclasses),
+    replaced atomically after every trial: a run that is killed keeps its last complete file."""
+    from dataclasses import asdict
+
+    doc = {"summary": summary, "config": config, "written_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+           "trials": [asdict(t) for t in trials]}
+    tmp = out.with_suffix(out.suffix + ".tmp")
+    tmp.write_text(json.dumps(doc, indent=1, default=lambda x: None) + "\n")
+    os.replace(tmp, out)

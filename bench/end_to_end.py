@@ -23,20 +23,18 @@ service's default, minilm). Columns:
 from __future__ import annotations
 
 import argparse
-import json
 import math
-import os
 import pathlib
 import random
 import statistics
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 
 import torch
 
-from bench.common import markdown_table, parse_seeds
+from bench.common import markdown_table, parse_seeds, write_partial
 from bench.scenes_workflow import TOOLS, free_cells, inventory_of, put, robot_start
 from schemas.llm import Add, CleanVessel, HeatChill, Move, Step, Stir, Transfer
 from schemas.perception import WorldState
@@ -222,12 +220,7 @@ def plot(trials: list[Trial], path: pathlib.Path) -> str:
 
 
 def write(out: pathlib.Path, trials: list[Trial], config: dict[str, object]) -> None:
-    """The JSON so far, replaced atomically (a run that is killed keeps its last complete file)."""
-    doc = {"summary": summary_of(trials), "config": config, "written_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-           "trials": [asdict(t) for t in trials]}
-    tmp = out.with_suffix(out.suffix + ".tmp")
-    tmp.write_text(json.dumps(doc, indent=1, default=lambda x: None) + "\n")
-    os.replace(tmp, out)
+    write_partial(out, summary_of(trials), config, trials)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -30,20 +30,18 @@ per-step planning time summed over the trial (every attempt, failures included; 
 from __future__ import annotations
 
 import argparse
-import json
 import math
-import os
 import pathlib
 import random
 import statistics
 import sys
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 
 import msgspec
 import torch
 
-from bench.common import markdown_table, parse_seeds
+from bench.common import markdown_table, parse_seeds, write_partial
 from bench.scenes_workflow import blocking_cells, congest, free_cells, inventory_of, put
 from schemas.llm import (
     GenerateReply,
@@ -212,12 +210,7 @@ def table(summary: dict[str, dict[str, dict[str, float | int]]]) -> str:
 
 
 def write(out: pathlib.Path, trials: list[Trial], config: dict[str, object]) -> None:
-    """The JSON so far, replaced atomically (a run that is killed keeps its last complete file)."""
-    doc = {"summary": summary_of(trials), "config": config, "written_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-           "trials": [asdict(t) for t in trials]}
-    tmp = out.with_suffix(out.suffix + ".tmp")
-    tmp.write_text(json.dumps(doc, indent=1, default=lambda x: None) + "\n")
-    os.replace(tmp, out)
+    write_partial(out, summary_of(trials), config, trials)
 
 
 def main(argv: list[str] | None = None) -> int:
