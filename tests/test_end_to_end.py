@@ -63,16 +63,22 @@ class Watch:
         self.max_carry_tilt_deg = 0.0
         self.stirred_s = 0.0
         self.trajectories = 0
+        self.worst = ""  # where the worst carry tilt was seen: object, lip motion, the run's phase
+        self._phase = ""
         self._held: str | None = None
         self._stop = threading.Event()
         bus.subscribe(sim.TOOL, self._on_tool)
         bus.subscribe(sim.HOTPLATE_RAW, self._on_hotplate)
         bus.subscribe(sim.TRAJECTORY_DONE, lambda m: self._count())
+        bus.subscribe(ex.PROGRESS, self._on_progress)
         self._t = threading.Thread(target=self._poll, daemon=True)
         self._t.start()
 
     def _count(self) -> None:
         self.trajectories += 1
+
+    def _on_progress(self, m: ex.RunProgress) -> None:
+        self._phase = f"step {m.step} {m.phase} {m.detail}"
 
     def _on_tool(self, m: sim.ToolState) -> None:
         self._held = m.held_object
@@ -94,7 +100,11 @@ class Watch:
                 last[held] = p
                 # a carry moves the vessel, lip and all; a pour turns it about its lip (which stays)
                 if prev is not None and math.dist(p, prev) > 0.005 and self._held == held:
-                    self.max_carry_tilt_deg = max(self.max_carry_tilt_deg, tilt_deg(o.T_base_obj.quat_wxyz))
+                    tilt = tilt_deg(o.T_base_obj.quat_wxyz)
+                    if tilt > self.max_carry_tilt_deg:
+                        self.max_carry_tilt_deg = tilt
+                        self.worst = (f"{held} tilted {tilt:.2f} deg while its lip moved {math.dist(p, prev) * 1000:.0f} mm "
+                                      f"between two polls, during {self._phase!r} after {self.trajectories} trajectories")
 
     def stop(self) -> None:
         self._stop.set()
@@ -149,7 +159,7 @@ def test_one_sentence_runs_to_the_end(system: tuple[Bus, pathlib.Path]) -> None:
     water = load_reagents().get("water").density_g_ml
     assert abs(contents["flask_B"].mass_g - 10.0 * water) <= 0.2, contents["flask_B"]
     assert _latest_contents(bus).spilled_ml == 0.0
-    assert watch.max_carry_tilt_deg <= 5.0 + 1e-6
+    assert watch.max_carry_tilt_deg <= 5.0 + 1e-6, watch.worst
     assert watch.stirred_s >= 10.0 - 0.5
     pour = report.steps[1].pour
     assert pour is not None and abs(pour.error_g) <= 0.2
