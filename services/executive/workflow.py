@@ -278,10 +278,13 @@ class Workflow:
         self.skills.change_tool(tool)
         log.tool_changes.append(tool)
 
-    def _plan(self, i: int, op: str, world: WorldState, goal: Goal, tool: str, log: _StepLog) -> PlanReply:
+    def _plan(self, i: int, op: str, world: WorldState, goal: Goal, tool: str, log: _StepLog | None,
+              phase: str = "plan", what: str = "") -> PlanReply:
+        """Up to PLAN_ATTEMPTS plans (each with a fresh seed), counted in ``log`` when given; raises
+        PortError (planning_failed, with the last attempt's message) when none comes."""
         last: PortError | None = None
         for attempt in range(1, PLAN_ATTEMPTS + 1):
-            self._phase(i, op, "plan", f"{type(goal).__name__} with {tool}, attempt {attempt}")
+            self._phase(i, op, phase, f"{what or f'{type(goal).__name__} with {tool}'}, attempt {attempt}")
             self.seed += 1
             t0 = self._clock()
             try:
@@ -290,8 +293,9 @@ class Workflow:
                 last = exc
                 continue
             finally:
-                log.planning_time_s += self._clock() - t0
-                log.plan_attempts += 1
+                if log is not None:
+                    log.planning_time_s += self._clock() - t0
+                    log.plan_attempts += 1
             return plan
         assert last is not None
         raise PortError(Error(code="planning_failed", message=f"no plan after {PLAN_ATTEMPTS} attempts: "
@@ -328,19 +332,12 @@ class Workflow:
         objects = tuple(msgspec.structs.replace(o, pose=self._placed[o.id])
                         if o.id in self._unseen_moved and o.id in self._placed else o for o in world.objects)
         world = msgspec.structs.replace(world, objects=objects)
-        last: PortError | None = None
-        for attempt in range(1, PLAN_ATTEMPTS + 1):
-            self._phase(i, op, "park", f"out of the cameras' view, attempt {attempt}")
-            self.seed += 1
-            try:
-                plan = self.planner.plan(world, ParkGoal(), tool or "", self.skills.joints(), self.seed)
-            except PortError as exc:
-                last = exc
-                continue
-            self.skills.execute(plan, None)
+        try:
+            plan = self._plan(i, op, world, ParkGoal(), tool or "", None, "park", "out of the cameras' view")
+        except PortError as exc:
+            self._phase(i, op, "park", f"skipped, the arm stays: {exc.error.message}")
             return
-        assert last is not None
-        self._phase(i, op, "park", f"skipped, the arm stays: no plan after {PLAN_ATTEMPTS} attempts: {last.error.message}")
+        self.skills.execute(plan, None)
 
     def _end(self, status: str, text: str, xdl: str, logs: list[_StepLog], steps: tuple[Step, ...],
              error: Error | None) -> RunReport:
