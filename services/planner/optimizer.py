@@ -24,7 +24,7 @@ from torch import Tensor
 from services.planner.costs import make_cost, upright_threshold
 from services.planner.geometry import G_TIP, G_WRIST1, G_WRIST3
 from services.planner.ik import ik_all
-from services.planner.problem import Dynamic, Params, Problem, SegmentSpec, batch_of
+from services.planner.problem import Dynamic, Params, Problem, SegmentSpec, batch_of, select
 from services.planner.robot import RobotModel
 from services.planner.seeding import recombine_blocks, score_pool, seed_keyframes, seed_vias
 from services.planner.world import WorldTensors
@@ -269,10 +269,6 @@ class Evaluator:
         return Qp, ok
 
 
-def _select(P: Params, idx: Tensor) -> Params:
-    return {k: v[idx] for k, v in P.items()}
-
-
 def optimise(
     pb: Problem,
     robot: RobotModel,
@@ -310,7 +306,7 @@ def optimise(
         V0 = seed_vias(ev, Q0)
         c0, found = score_pool(ev, pb.params, Q0, V0, ok, chunk, max_chunks=N)
     order = torch.argsort(c0)[:B]
-    P = {k: v.clone() for k, v in _select(pb.params, order).items()}
+    P = {k: v.clone() for k, v in select(pb.params, order).items()}
     Q = Q0[order].clone()
     V = V0[order].clone()
     opt_names = [k for k in P if not k.startswith("fixed:")]
@@ -351,7 +347,7 @@ def optimise(
                           excess, sat_counts)
                 if len(cand):
                     cand = cand[torch.argsort(total[cand])][: cfg.max_candidates]
-                    Ps = _select(P, cand)
+                    Ps = select(P, cand)
                     _, vd = ev.evaluate(Ps, Q[cand], V[cand], cfg.dense_samples)
                     dense_ok = torch.stack([v <= 0 for v in vd.values()]).all(0)
                     if not bool(dense_ok.any()):

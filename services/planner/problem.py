@@ -222,6 +222,11 @@ def batch_of(P: Params) -> int:
     return next(iter(P.values())).shape[0]
 
 
+def select(P: Params, idx: Tensor) -> Params:
+    """The particles ``idx`` of every parameter."""
+    return {k: v[idx] for k, v in P.items()}
+
+
 def _vec(P: Params, *xs: Tensor) -> Tensor:
     return torch.stack(list(xs), -1)
 

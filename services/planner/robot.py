@@ -49,8 +49,7 @@ class RobotModel:
         self.spheres = arm_spheres(dtype).cat(tool_spheres(tool, dtype)).to(dtype, self.device)
         self.pairs = self_collision_pairs(self.spheres, structural_contacts(self.kin, self.spheres))
         sp = self.spheres
-        self.clusters: PairClusters = cluster_pairs(sp.frame.cpu(), sp.center.cpu(), sp.radius.cpu(), self.pairs.cpu())
-        self.clusters = PairClusters(*(t.to(self.device) for t in vars(self.clusters).values()))
+        self.clusters: PairClusters = cluster_pairs(sp.frame, sp.center, sp.radius, self.pairs)
         g = self.spheres.group
         # (N,) m: the radii that count against the table top. The grip spheres do not (their finger
         # corner points, ``G_TIP``, stand in for them there; see ``geometry``).

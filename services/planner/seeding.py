@@ -23,7 +23,7 @@ import torch
 from torch import Tensor
 
 from services.planner.ik import ik_all
-from services.planner.problem import Params
+from services.planner.problem import Params, select
 
 if TYPE_CHECKING:
     from services.planner.optimizer import Evaluator
@@ -166,7 +166,7 @@ def score_pool(
             if i >= max_chunks:
                 break
             idx = torch.arange(a, min(N, a + chunk), device=Q0.device)
-            c, viol = ev.evaluate({k: v[idx] for k, v in P.items()}, Q0[idx], V0[idx], ev.cfg.samples_per_piece)
+            c, viol = ev.evaluate(select(P, idx), Q0[idx], V0[idx], ev.cfg.samples_per_piece)
             good = ok[idx] & torch.isfinite(c)
             c0[idx] = torch.where(good, c, torch.full_like(c, math.inf))
             if (good & torch.stack([v <= 0 for v in viol.values()]).all(0)).any():

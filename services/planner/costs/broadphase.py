@@ -32,7 +32,10 @@ class PairClusters:
 
 def cluster_pairs(frame: Tensor, center: Tensor, radius: Tensor, pairs: Tensor, size: int = 3) -> PairClusters:
     """Group spheres (frame (N,), center (N, 3) in their frame, radius (N,)) into clusters of at
-    most ``size`` consecutive spheres of one frame, and the checked ``pairs`` (M, 2) by cluster pair."""
+    most ``size`` consecutive spheres of one frame, and the checked ``pairs`` (M, 2) by cluster pair.
+    Built on the CPU, returned on ``center``'s device."""
+    device = center.device
+    frame, center, radius, pairs = frame.cpu(), center.cpu(), radius.cpu(), pairs.cpu()
     N = frame.shape[0]
     cluster = torch.empty(N, dtype=torch.long)
     groups: list[list[int]] = []
@@ -54,7 +57,8 @@ def cluster_pairs(frame: Tensor, center: Tensor, radius: Tensor, pairs: Tensor, 
     cl = list(key)
     sp = torch.tensor([v + [v[0]] * (m - len(v)) for v in key.values()], dtype=torch.long).reshape(len(cl), m, 2)
     mask = torch.tensor([[True] * len(v) + [False] * (m - len(v)) for v in key.values()]).reshape(len(cl), m)
-    return PairClusters(mean, bound, torch.tensor(cl, dtype=torch.long).reshape(-1, 2), sp, mask)
+    cl_pairs = torch.tensor(cl, dtype=torch.long).reshape(-1, 2)
+    return PairClusters(*(t.to(device) for t in (mean, bound, cl_pairs, sp, mask)))
 
 
 def overlapping_pairs(centers: Tensor, radii: Tensor, pc: PairClusters, margin_m: float) -> tuple[Tensor, Tensor, Tensor]:

@@ -45,23 +45,16 @@ class SelfCollision:
 
     def terms(self, centers: Tensor, radii: Tensor, pairs: Tensor) -> tuple[Tensor, Tensor]:
         """(cost (B,), worst overlap (B,)); only overlapping pairs enter the autograd graph."""
-        B = centers.shape[0]
+        B, M = centers.shape[0], pairs.shape[0]
         with torch.no_grad():
             pen = self.penetration(centers, radii, pairs)
             worst = pen.flatten(1).amax(1)
-            idx = (pen > 0).nonzero()
-        if idx.numel() == 0:
+            row, m = (pen.reshape(-1, M) > 0).nonzero(as_tuple=True)
+        if row.numel() == 0:
             return centers.new_zeros(B) + 0.0 * centers.sum(), worst
-        M = pairs.shape[0]
-        rows = pen.numel() // M
-        flat = centers.reshape(rows, centers.shape[-2], 3)
-        idx = (pen.reshape(rows, M) > 0).nonzero()
-        row, m = idx[:, 0], idx[:, 1]
-        ci, cj = flat[row, pairs[m, 0]], flat[row, pairs[m, 1]]
-        d = torch.sqrt(((ci - cj) ** 2).sum(-1) + 1e-12)
-        p = radii[pairs[m, 0]] + radii[pairs[m, 1]] + self.margin_m - d
-        b = row // (rows // B)
-        return self.weight * _per_particle(p.clamp_min(0) ** 2, b, B, "sum", 0.0), worst
+        flat = centers.reshape(-1, centers.shape[-2], 3)
+        _, cost = self._overlap_cost(flat, radii, row, pairs[m, 0], pairs[m, 1], B)
+        return cost, worst
 
     def clustered_terms(self, centers: Tensor, radii: Tensor, clusters: PairClusters) -> tuple[Tensor, Tensor]:
         """``terms`` through the broad phase (``broadphase.PairClusters`` of the pairs): the same
@@ -71,11 +64,17 @@ class SelfCollision:
         row, i, j = overlapping_pairs(flat, radii, clusters, self.margin_m)
         if row.numel() == 0:
             return centers.new_zeros(B) + 0.0 * centers.sum(), centers.new_full((B,), -1e-3)
+        p, cost = self._overlap_cost(flat, radii, row, i, j, B)
+        return cost, _per_particle(p.detach(), row // (flat.shape[0] // B), B, "amax", -1e-3)
+
+    def _overlap_cost(self, flat: Tensor, radii: Tensor, row: Tensor, i: Tensor, j: Tensor, B: int
+                      ) -> tuple[Tensor, Tensor]:
+        """The overlaps p (A,) of the sphere pairs (i, j) of configurations ``row`` of ``flat``
+        (R, N, 3), and their summed squares per particle (B,), weighted (R is B times a whole number)."""
         d = torch.sqrt(((flat[row, i] - flat[row, j]) ** 2).sum(-1) + 1e-12)
         p = radii[i] + radii[j] + self.margin_m - d
         b = row // (flat.shape[0] // B)
-        cost = self.weight * _per_particle(p.clamp_min(0) ** 2, b, B, "sum", 0.0)
-        return cost, _per_particle(p.detach(), b, B, "amax", -1e-3)
+        return p, self.weight * _per_particle(p.clamp_min(0) ** 2, b, B, "sum", 0.0)
 
     def __call__(self, centers: Tensor, radii: Tensor, pairs: Tensor) -> Tensor:
         return self.terms(centers, radii, pairs)[0]
