@@ -73,11 +73,10 @@ def seed_keyframes(ev: Evaluator, P: Params, gen: torch.Generator, prefer_clear:
     at a side grasp's low keyframes, and no gradient step changes a particle's branch)."""
     qs, valid = ik_all(ev.kin, ev.targets(P))  # (B, K, 8, 6)
     B = qs.shape[0]
-    if ev.pb.seed_near is not None:
+    near = ev.pb.seed_near if ev.pb.seed_near is not None else ev.q_start if ev.pb.seed_from_start else None
+    if near is not None:
         # a fixed first branch: the rest of the chain follows it
-        first = torch.where(_nearest(qs[:, 0], valid[:, 0], ev.pb.seed_near), 0.0, math.inf).to(qs.dtype)
-    elif ev.pb.seed_from_start:
-        first = torch.where(_nearest(qs[:, 0], valid[:, 0], ev.q_start), 0.0, math.inf).to(qs.dtype)
+        first = torch.where(_nearest(qs[:, 0], valid[:, 0], near), 0.0, math.inf).to(qs.dtype)
     else:
         first = BRANCH_NOISE_RAD * torch.rand(B, 8, generator=gen, dtype=qs.dtype).to(qs.device)
         if prefer_clear:
