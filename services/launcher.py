@@ -9,11 +9,14 @@ For each compose service, in ``depends_on`` order, the launcher runs its ``comma
 - ``python`` becomes this interpreter.
 A dependent starts once its dependencies are healthy (their compose healthcheck, run locally)
 or started, as their ``condition`` says. Output lines are prefixed with the service name.
-Stopping sends SIGTERM in reverse start order, then SIGKILL after a grace period.
+Stopping sends SIGTERM in reverse start order, then SIGKILL after a grace period. On Linux each
+service also gets SIGTERM from the kernel when the launcher dies without stopping it (killed,
+or a test runner's time-out): a dead launcher leaves no system running on its port.
 """
 
 from __future__ import annotations
 
+import ctypes
 import os
 import pathlib
 import re
@@ -31,6 +34,15 @@ import yaml
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 COMPOSE = ROOT / "compose.yaml"
 ROUTER_PORT = 7447
+
+
+PR_SET_PDEATHSIG = 1  # prctl(2)
+
+
+def _die_with_parent() -> None:
+    """In the child, before exec: SIGTERM when the thread that started it exits (Linux)."""
+    if sys.platform.startswith("linux"):
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
 
 
 class ComposeError(ValueError):
@@ -269,7 +281,8 @@ class Launcher:
     def _spawn(self, spec: ServiceSpec) -> _Proc:
         cmd = self.rewrite_for(spec).command(spec.command)
         p = subprocess.Popen(cmd, env=self.environment(spec), cwd=self.base_dir, stdin=subprocess.DEVNULL,
-                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True)
+                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True,
+                             preexec_fn=_die_with_parent)
         proc = _Proc(spec, p, time.monotonic())
         threading.Thread(target=self._pump, args=(proc,), daemon=True).start()
         return proc

@@ -102,3 +102,44 @@ def test_up_command_stops_cleanly_on_ctrl_c() -> None:
     rest, _ = p.communicate(timeout=30)
     assert p.returncode == 0, rest
     assert "stopped router=0, heartbeat=0" in rest
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for d in pathlib.Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                fields = (d / "stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[1]) == pid:
+                out.append(int(d.name))
+    return out
+
+
+def _running(pid: int) -> bool:
+    try:
+        state = pathlib.Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"  # a zombie has exited; only its parent (here init) has not reaped it yet
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the kernel's parent-death signal is Linux's")
+def test_a_killed_launcher_leaves_no_service_running() -> None:
+    port = free_port()
+    p = subprocess.Popen([sys.executable, "-m", "services", "--port", str(port), "up", "--only", "heartbeat"],
+                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=dict(os.environ))
+    assert p.stdout is not None
+    deadline = time.monotonic() + 60
+    for line in p.stdout:
+        if "services healthy" in line or time.monotonic() > deadline:
+            break
+    kids = _children(p.pid)
+    assert len(kids) == 2, kids  # router, heartbeat
+    p.kill()  # SIGKILL: no handler runs, the launcher cannot stop anything itself
+    p.wait(timeout=10)
+    deadline = time.monotonic() + 20
+    while any(_running(k) for k in kids) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not [k for k in kids if _running(k)]

@@ -142,6 +142,7 @@ def run(bus: Bus, text: str, timeout_s: float = 900.0) -> RunReport:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(1500)  # start-up (health within 180 s) + the run (900 s) + teardown; not the suite's 300 s
 def test_one_sentence_runs_to_the_end(system: tuple[Bus, pathlib.Path]) -> None:
     bus, recordings = system
     bus.call(sim.RESET, sim.ResetRequest(seed=None), timeout_s=30)
