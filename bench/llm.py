@@ -7,9 +7,11 @@ written apart from the parser; now a dev split) + 100 dev2 (services/llm/dev2.py
 chemist's phrasing, written before the parser was read) + 100 dev3 (services/llm/dev3.py: a third dev split, lab-notebook
 style, written before the parser was read) + 100 dev4 (services/llm/dev4.py: a fourth dev split, terse SOP
 style, written before the parser was read) + 100 dev5 (services/llm/dev5.py: a fifth dev split, chatty
-conversational phrasing, written before the parser was read) + 100 blind (services/llm/blind.py: written without reading
-the parser or the other splits' wording; the test split nobody tunes on) NL->XDL samples (exact match after
-unit normalisation), 100 valid + 400 injected-error protocols for the validator, 600 reasoner scenarios.
+conversational phrasing, written before the parser was read) + 100 dev6 (services/llm/dev6.py: a sixth dev split,
+experimental-section passives, key-value records, order words and gapping, written before the parser was read)
++ 100 blind (services/llm/blind.py: written without reading the parser or the other splits' wording; the test
+split nobody tunes on) NL->XDL samples (exact match after unit normalisation), 100 valid + 400 injected-error
+protocols for the validator, 600 reasoner scenarios.
 Failures and errors are counted as misses, never skipped. One CPU thread.
 
 Every generator backend that can be built here is benchmarked (``backends`` in the summary); one that cannot
@@ -35,6 +37,7 @@ from services.llm.dev2 import dev2_pairs
 from services.llm.dev3 import dev3_pairs
 from services.llm.dev4 import dev4_pairs
 from services.llm.dev5 import dev5_pairs
+from services.llm.dev6 import dev6_pairs
 from services.llm.fair import fair_pairs
 from services.llm.generator import BACKENDS, BackendUnavailable, Generator, GeneratorConfig
 from services.llm.reasoner import Reasoner, ReasonError
@@ -61,8 +64,8 @@ def _injections(pair, rng: random.Random) -> list[tuple[str, str]]:
     return out
 
 
-SPLITS: tuple[Literal["iid", "heldout", "novel", "fair", "dev2", "dev3", "dev4", "dev5", "blind"], ...] = (
-    "iid", "heldout", "novel", "fair", "dev2", "dev3", "dev4", "dev5", "blind")
+SPLITS: tuple[Literal["iid", "heldout", "novel", "fair", "dev2", "dev3", "dev4", "dev5", "dev6", "blind"], ...] = (
+    "iid", "heldout", "novel", "fair", "dev2", "dev3", "dev4", "dev5", "dev6", "blind")
 
 
 def build(names: list[str]) -> tuple[dict[str, Generator], dict[str, str]]:
@@ -95,6 +98,8 @@ def run_seed(seed: int, gens: dict[str, Generator]) -> dict:
                 pairs = dev4_pairs(seed, 100)
             elif split == "dev5":
                 pairs = dev5_pairs(seed, 100)
+            elif split == "dev6":
+                pairs = dev6_pairs(seed, 100)
             elif split == "blind":
                 pairs = blind_pairs(seed, 100)
             else:
@@ -191,6 +196,7 @@ def main() -> None:
         "xdl_exact_dev3": frac(default, "dev3"),
         "xdl_exact_dev4": frac(default, "dev4"),
         "xdl_exact_dev5": frac(default, "dev5"),
+        "xdl_exact_dev6": frac(default, "dev6"),
         "xdl_exact_blind": frac(default, "blind"),
         "validator_accuracy": (v["valid_pass"] + v["invalid_fail_right_layer"]) / (n_valid + n_bad),
         "validator_confusion": dict(v),
@@ -202,6 +208,7 @@ def main() -> None:
                          "xdl_exact_novel_verbs": frac(n, "novel"), "xdl_exact_fair": frac(n, "fair"),
                          "xdl_exact_dev2": frac(n, "dev2"), "xdl_exact_dev3": frac(n, "dev3"),
                          "xdl_exact_dev4": frac(n, "dev4"), "xdl_exact_dev5": frac(n, "dev5"),
+                         "xdl_exact_dev6": frac(n, "dev6"),
                          "xdl_exact_blind": frac(n, "blind"),
                          "ms_per_command": sum(r["backends"][n][s][2] for r in runs for s in SPLITS)
                          / (len(SPLITS) * len(runs))} for n in gens},
@@ -222,6 +229,7 @@ def main() -> None:
     print(f"| XDL exact, dev3 (dev: lab-notebook phrasing) | {s['xdl_exact_dev3']:.1%} | - |")
     print(f"| XDL exact, dev4 (dev: terse SOP phrasing) | {s['xdl_exact_dev4']:.1%} | - |")
     print(f"| XDL exact, dev5 (dev: chatty conversational phrasing) | {s['xdl_exact_dev5']:.1%} | - |")
+    print(f"| XDL exact, dev6 (dev: passives, records, order words, gapping) | {s['xdl_exact_dev6']:.1%} | - |")
     print(f"| XDL exact, blind test (written without reading the parser) | {s['xdl_exact_blind']:.1%} | - |")
     print(f"| ms per command ({default}) | {s['ms_per_command']:.2f} | 1570 |")
     print(f"| validator accuracy ({n_valid} valid + {n_bad} injected) | {s['validator_accuracy']:.1%} | "
@@ -232,14 +240,15 @@ def main() -> None:
     for k, x in s["tool_selection"].items():
         print(f"| tool selection {k} | {x:.1%} | {PAPER['tool']} |")
     print("\n| backend | iid | heldout | novel verbs | fair (dev) | dev2 (dev) | dev3 (dev) | dev4 (dev) | dev5 (dev) |"
-          " blind (test) | ms/command |\n|---|---|---|---|---|---|---|---|---|---|---|")
+          " dev6 (dev) | blind (test) | ms/command |\n|---|---|---|---|---|---|---|---|---|---|---|---|")
     for n, b in s["backends"].items():
         print(f"| {n} | {b['xdl_exact_iid']:.1%} | {b['xdl_exact_heldout']:.1%} | {b['xdl_exact_novel_verbs']:.1%} | "
               f"{b['xdl_exact_fair']:.1%} | {b['xdl_exact_dev2']:.1%} | {b['xdl_exact_dev3']:.1%} | "
-              f"{b['xdl_exact_dev4']:.1%} | {b['xdl_exact_dev5']:.1%} | {b['xdl_exact_blind']:.1%} | "
+              f"{b['xdl_exact_dev4']:.1%} | {b['xdl_exact_dev5']:.1%} | {b['xdl_exact_dev6']:.1%} | "
+              f"{b['xdl_exact_blind']:.1%} | "
               f"{b['ms_per_command']:.1f} |")
     for n, why in missing.items():
-        print(f"| {n} | unavailable: {why} | | | | | | | | | |")
+        print(f"| {n} | unavailable: {why} | | | | | | | | | | |")
 
 
 if __name__ == "__main__":

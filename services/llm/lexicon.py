@@ -28,16 +28,20 @@ def forms(*bases: str) -> list[str]:
 # Verb lexicon (base forms; VERBS adds the inflections). AMBIGUOUS verbs name more than one operator;
 # the slots decide.
 BASE_VERBS: dict[Operator, tuple[str, ...]] = {
-    "Add": ("add", "dispense", "introduce", "charge", "dose", "fill", "top up", "supplement", "inject", "deliver"),
-    "Transfer": ("pour", "decant"),
+    "Add": ("add", "dispense", "introduce", "charge", "dose", "fill", "top up", "supplement", "inject", "deliver",
+            "treat", "quench", "trickle"),
+    "Transfer": ("pour", "decant", "pump", "draw off", "drawn off", "pour off", "poured off", "pouring off",
+                 "carry over", "carried over", "carrying over", "measure out", "measured out", "measuring out"),
     "Stir": ("stir", "mix", "agitate", "shake", "swirl", "blend", "homogenize", "homogenise"),
-    "HeatChill": ("heat", "warm", "cool", "chill", "incubate", "keep", "hold", "maintain"),
+    "HeatChill": ("heat", "warm", "cool", "chill", "incubate", "keep", "hold", "maintain", "condition", "preheat",
+                  "precool", "refrigerate", "held", "kept"),
     "CleanVessel": ("clean", "wash", "rinse", "swill", "scrub", "flush", "cleanse", "empty", "purge", "sanitize", "sanitise",
                     "sterilize", "sterilise", "disinfect", "decontaminate", "swab", "wipe", "scour", "degrease"),
-    "Move": ("relocate", "carry", "shift", "transport", "position", "park"),
+    "Move": ("relocate", "carry", "shift", "transport", "position", "park", "deposit", "stage", "seat", "mount",
+             "return"),
 }
 VERBS: dict[Operator, list[str]] = {op: forms(*bases) for op, bases in BASE_VERBS.items()}
-AMBIGUOUS: list[str] = forms("move", "place", "bring", "transfer", "pipette") + [
+AMBIGUOUS: list[str] = forms("move", "place", "bring", "transfer", "pipette", "pipet", "load") + [
     "take", "took", "taken", "brought", "put", "set",
 ]
 
@@ -48,7 +52,8 @@ GENERIC = ("vessel", "container", "mixture", "solution", "contents", "sample", "
 """Nouns that refer to the focus ("the mixture"), or describe the contents of a named vessel ("the
 liquid in beaker_A")."""
 STATIONS = {"stirrer": "stirrer", "stir plate": "stirrer", "stirring plate": "stirrer", "hotplate": "stirrer",
-            "hot plate": "stirrer", "stirring station": "stirrer", "scale": "scale", "scales": "scale", "balance": "scale",
+            "hot plate": "stirrer", "stirring station": "stirrer",
+            "stirplate": "stirrer", "stir-plate": "stirrer", "scale": "scale", "scales": "scale", "balance": "scale",
             "weighing station": "scale"}
 CELL_NOUNS = ("grid cell", "grid square", "grid", "cell", "position", "slot", "spot", "square", "location", "site",
               "bay", "tile", "g")
@@ -69,7 +74,8 @@ FUNCTION_WORDS = frozenset({"the", "a", "an", "too", "as", "well", "also", "and"
 """Words allowed around a bare object in a gapped clause ("clean beaker_A and flask_B too")."""
 
 REAGENT_NAMES = {
-    "h2o": "water", "di water": "water", "etoh": "ethanol", "ethyl alcohol": "ethanol", "meoh": "methanol",
+    "h2o": "water", "dh2o": "water", "ddh2o": "water",
+    "di water": "water", "etoh": "ethanol", "ethyl alcohol": "ethanol", "meoh": "methanol",
     "methyl alcohol": "methanol", "phme": "toluene", "methylbenzene": "toluene", "me2co": "acetone",
     "propanone": "acetone", "dimethyl ketone": "acetone", "ipa": "isopropanol", "isopropyl alcohol": "isopropanol",
     "2-propanol": "isopropanol", "dcm": "dichloromethane", "methylene chloride": "dichloromethane",
@@ -79,7 +85,8 @@ REAGENT_NAMES = {
 }
 """Common abbreviations and synonyms of reagents, to the name a protocol writes ("EtOH" -> "ethanol")."""
 REAGENT_GRADES = frozenset({"deionised", "deionized", "distilled", "demineralised", "demineralized", "saturated",
-                            "anhydrous", "dry", "absolute", "pure", "fresh", "neat", "reagent-grade", "hplc-grade"})
+                            "anhydrous", "dry", "absolute", "pure", "fresh", "neat", "reagent-grade", "hplc-grade",
+                            "milli-q", "technical"})
 """Grade and purity words before a reagent's name: the protocol names the reagent ("saturated brine" -> "brine")."""
 
 

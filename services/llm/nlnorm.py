@@ -1,6 +1,7 @@
 """Text normalisation for the structured parser: number words to digits, quantity spellings to one form
 (also stopwatch times "00:02:30", "2m30s", scientific notation "1.5e1 mL", "60 oC", "600 rev min-1"), role
-nouns before an id dropped ("the donor vessel beaker_A" -> "beaker_A").
+nouns before an id dropped ("the donor vessel beaker_A" -> "beaker_A"). Written notation (key-value records,
+titles, "1′30″", decimal commas, "row 2, column 3", arrows) goes through ``notation`` first.
 
     normalise("stir it for half a minute at three hundred rpm")
     # -> "stir it for 30 s at 300 rpm"
@@ -9,6 +10,8 @@ nouns before an id dropped ("the donor vessel beaker_A" -> "beaker_A").
 from __future__ import annotations
 
 import re
+
+from services.llm.notation import arrows, rewrite_notation, rewrite_phrases
 
 _SMALL = {
     "zero": 0, "one": 1, "two": 2, "three": 3, "four": 4, "five": 5, "six": 6, "seven": 7, "eight": 8,
@@ -67,7 +70,7 @@ def _id_sub(m: re.Match[str]) -> str:
 # Unit spellings folded to one form before slot extraction: "revs per minute" -> "rpm", "degC" -> "°c".
 _UNIT_FOLDS: tuple[tuple[str, str], ...] = (
     (r"\b(?:revs?|revolutions?|rotations?|turns?|cycles?)\s*(?:per|/|a|an|each|every)\s*(?:minute|min)\b", "rpm"),
-    (r"\br\.?\s?p\.?\s?m\b\.?|\br/min\b", "rpm"),
+    (r"\br\.\s?p\.\s?m\b\.?|\br\.?\s?p\.?\s?m\b|\br/min\b", "rpm"),  # "rpm." keeps its full stop
     (r"(\d)\s*(?:°|º|\bdeg(?:ree)?s?\.?)\s*(?:c\b|celsius\b|centigrade\b)", r"\1 °c"),
     (r"(\d)\s*(?:°|º|\bdeg(?:ree)?s?\.?)\s*(?:f\b|fahrenheit\b)", r"\1 °f"),
     (r"(\d)\s*(?:celsius|centigrade)\b", r"\1 °c"),
@@ -142,12 +145,13 @@ def normalise(text: str) -> str:
     resolved, unit spellings tightened. Ids keep their upper-case letter, everything else is lower. Line
     breaks (and their bullets) become ";", arrows words ("beaker_A -> flask_B": "to"; "flask_B <- 5 mL
     water": "receives"), a heading that names nothing before a colon is dropped."""
-    t = _CLOCK_UNIT.sub(_clock_unit, _CLOCK.sub(_clock, text.strip()))
+    t = rewrite_notation(text)
+    t = _CLOCK_UNIT.sub(_clock_unit, _CLOCK.sub(_clock, t.strip()))
     t = _SCI.sub(_sci, t)
     # "2m30s", "for 7m": minutes written tight against the number (lower-case m only: "3M" is a molarity)
     t = re.sub(r"\b(\d+)m(\d+)s\b", r"\1 min \2 s", t)
     t = re.sub(r"(?<![\w.])(\d+(?:\.\d+)?)m\b(?!\.\d)", r"\1 min", t)
-    t = re.sub(r"\s*(?:->|→|=>|⟶)\s*", " to ", t)
+    t = arrows(t)
     t = re.sub(r"\s*(?:<-|←)\s*", " receives ", t)
     t = _LINE.sub(lambda m: " ; " if m.start() > 0 else "", t)
     t = _ID.sub(_id_sub, t)
@@ -184,4 +188,4 @@ def normalise(text: str) -> str:
         t = re.sub(pat, rep, t)
     t = _COMPOUND_TIME.sub(_compound_time, t)
     t = _PREFIX.sub(_heading, t)
-    return re.sub(r"[ \t]+", " ", t)
+    return re.sub(r"[ \t]+", " ", rewrite_phrases(t))

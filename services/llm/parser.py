@@ -18,7 +18,10 @@ negated alternatives) and split into clauses (``slots.split_clauses``); each cla
 - a clause that lacks a required slot takes it from the next clause when that one only adds slots
   about the same object ("bring beaker_A to 40 °C and hold it there for 20 s");
 - coordination (``coordination``): "add 3 mL of brine and 2 mL of water to flask_B" shares the destination,
-  "at the same speed" takes the previous step's value;
+  "at the same speed" takes the previous step's value; "add 5 mL of water to A and 3 mL to B" shares the reagent
+  (a volume and a destination only, after an Add); "rinse X twice" is the step two times; a Transfer that names
+  only its source, with nothing after it to complete it, goes to the focus (the shared subject of "X was heated
+  ..., then topped up with 5 mL from Y");
 - order: "before stirring X, add Y" opening a sentence puts the Add first; "stir X after adding Y" likewise,
   while "After adding Y, stir X" is already in order.
 
@@ -49,7 +52,7 @@ from services.llm.chatter import converse
 from services.llm.coordination import inherit_same, retarget, share_destination
 from services.llm.lexicon import BASE_VERBS, FUNCTION_WORDS, GENERIC, KIND_WORDS, SOLVENTS
 from services.llm.nlnorm import normalise
-from services.llm.slots import MENTION, Clause, Mention, PlaceError, fill_slots, split_clauses
+from services.llm.slots import MENTION, USES, Clause, Mention, PlaceError, fill_slots, split_clauses
 
 __all__ = ["BASE_VERBS", "GenerationError", "OperatorChooser", "StructuredParser"]
 
@@ -129,20 +132,24 @@ class StructuredParser:
             try:
                 step = self._step(c, focus, prev)
             except _MissingSlot as e:
-                if i + 1 >= len(clauses):
+                merged = None if i + 1 >= len(clauses) else self._complement(c, clauses[i + 1], ids, history, ahead,
+                                                                                e.objects, focus)
+                if merged is None and not (e.objects and focus is not None):
                     raise
-                merged = self._complement(c, clauses[i + 1], ids, history, ahead, e.objects, focus)
                 if merged is None:
-                    raise
-                step = self._step(merged, focus, prev)
-                c = merged
-                i += 1
+                    step = self._step(c, focus, prev, ellipsis=True)
+                else:
+                    step = self._step(merged, focus, prev)
+                    c = merged
+                    i += 1
             if (ordered and isinstance(step, CleanVessel) and isinstance(prev, CleanVessel) and prev.solvent is None
                     and step.solvent is not None and c.gapped):
                 # "wash beaker_A and flask_B with acetone": the solvent after the gapped object is both's
                 ordered[-1] = (ordered[-1][0], CleanVessel(vessel=prev.vessel, solvent=step.solvent))
             focus = _focus_of(step)
             ordered.append((c, step))
+            if re.search(r"\btwice\b", c.text):
+                ordered.append((c, step))  # "rinse tube_C twice with acetone": the step two times
             i += 1
         # reorder (resolution above ran in reading order): "Before X, Y" opening a sentence puts Y first;
         # "Y after X" inside one puts X first ("After X, Y" opening a sentence is already in order)
@@ -262,7 +269,7 @@ class StructuredParser:
         if known:
             # "add 5 mL from beaker_A to flask_B" names a source: the slots make it a pour; a quantity the verb's
             # operator has no use for ("empty 5 mL from beaker_A into flask_B") means the slots are right
-            if set(c.quantities) - _USES[known[0]] or (known[0] in ("Add", "Transfer") and cands[0] in ("Add", "Transfer")):
+            if set(c.quantities) - USES[known[0]] or (known[0] in ("Add", "Transfer") and cands[0] in ("Add", "Transfer")):
                 return cands[0]
             return known[0]
         if cands != ["CleanVessel"]:
@@ -290,11 +297,16 @@ class StructuredParser:
                 return "CleanVessel"
         raise GenerationError("invalid_request", f"cannot tell which operation {c.text!r} asks for")
 
-    def _step(self, c: Clause, focus: str | None, prev: Step | None) -> Step:
+    def _step(self, c: Clause, focus: str | None, prev: Step | None, ellipsis: bool = False) -> Step:
+        """The step of clause ``c``. ``ellipsis``: a Transfer that names only its source goes to ``focus`` (the
+        subject of a coordination: "... was heated ..., then topped up with 5 mL from beaker_B")."""
         q = c.quantities
         objs = [m.obj for m in c.mentions]
         src = [m.obj for m in c.mentions if m.role == "src"]
         dst = [m.obj for m in c.mentions if m.role == "dst"]
+        if (c.reagent is None and "volume" in q and isinstance(prev, Add) and dst and len(objs) == len(dst)
+                and all(v in (None, "Add") for v in c.verbs)):
+            c.reagent = prev.reagent  # "add 5 mL of water to beaker_A and 3 mL to flask_B": the same reagent
         op = self._operator(c, focus, prev)
         if not isinstance(op, str):
             return op
@@ -319,6 +331,8 @@ class StructuredParser:
         if op == "Transfer":
             a = src[0] if src else next((o for o in objs if o not in dst), focus)
             b = dst[0] if dst else next((o for o in objs if o != a), None)
+            if b is None and src and len(objs) == 1 and focus not in (None, a) and ellipsis:
+                b = focus  # "... was heated to 79 °C, then topped up with 12 mL from beaker_B": the subject's
             if a is None or b is None:
                 raise _MissingSlot(f"{where}: Transfer needs a source and a destination", objects=True)
             return Transfer(from_vessel=a, to_vessel=b, volume_ml=need("volume", "volume"))
@@ -333,11 +347,6 @@ class StructuredParser:
         if c.place is None:
             raise _MissingSlot(f"{where}: Move needs a place (G1..G12, stirrer or scale)")
         return Move(object=one(), place=c.place)
-
-
-_USES: dict[Operator, set[str]] = {"Add": {"volume"}, "Transfer": {"volume"}, "Stir": {"time", "speed"},
-                                   "HeatChill": {"temp", "time"}, "CleanVessel": set(), "Move": set()}
-"""The quantities each operator takes (``Clause.quantities`` keys)."""
 
 
 def _candidates(c: Clause, focus: str | None) -> list[Operator]:

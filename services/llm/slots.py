@@ -19,7 +19,13 @@ dropped; a device setting ("set the stirrer to 300 rpm") lends its quantities to
 with no slot ("to dissolve the solid", "so that it can be reused") is dropped; a piece of slots only after a
 sequence marker ("then for 20 s, stir it") opens the next clause; a topic or grasp ("as for flask_B, shake it",
 "pick beaker_A up and set it down in G4") lends its object to the next clause's pronoun; a verb with no object
-or slot that repeats its neighbour's operator ("empty and rinse beaker_A") joins it.
+or slot that repeats its neighbour's operator ("empty and rinse beaker_A") joins it, unless a sequence marker
+stands between them ("..., then rinse, then water-rinse it": two steps). From dev6: "Having moved X, ..." opening
+a sentence is in order (only a later "having first Xed" goes before); a slot piece that ends in "first" ("(stir
+it for 13 s, speed 500 rpm first)") sends the clause it completes first; slots after a sequence marker that repeat
+the clause before ("rinse X with acetone and then with water, then rinse Y ..."; "..., then to 44 °c for 5 s,
+then cool Y ...") are a step of their own when the clause after them has such slots itself or a verb that does
+not use them.
 
     split_clauses("before stirring it for 20 s, add 5 ml of water to beaker_A")
     # -> [Clause("stirring it for 20 s", order="before"), Clause("add 5 ml of water to beaker_A")]
@@ -47,7 +53,7 @@ from services.llm.lexicon import (
     place_name,
 )
 
-__all__ = ["MENTION", "PLACE", "QUANT", "Clause", "Mention", "PlaceError", "fill_slots", "split_clauses", "verbs_in"]
+__all__ = ["MENTION", "PLACE", "QUANT", "USES", "Clause", "Mention", "PlaceError", "fill_slots", "split_clauses", "verbs_in"]
 from services.llm.listing import split_enumeration
 from services.llm.units import UNIT_SPELLINGS, QuantityKind, parse_quantity, unit_kind
 
@@ -160,6 +166,7 @@ class Clause:
     reagent: str | None = None
     solvent: str | None = None
     gapped: bool = False  # only an object: the previous step again ("clean beaker_A and flask_B")
+    sequenced: bool = False  # after a sequence marker ("..., then rinse"): never one step with its neighbour
     initial: bool = False  # opens a sentence or list item ("After adding X, stir Y": already in order)
 
 
@@ -241,7 +248,7 @@ def split_clauses(t: str) -> list[Clause]:
         # "add water to beaker_A, but first clean it" / "..., but before that, clean it": a later clause that
         # says so goes before the one it follows (order "after" swaps a clause with the one before it)
         bm = _BEFORE_THAT.match(part)
-        if bm and clauses:
+        if bm and clauses and not (initial and part.startswith("having")):  # "Having moved X, ...": in order
             pending_order, part, strong = "after", part[bm.end():], True
         order = "after" if clauses and _FIRST.match(part) else pending_order
         late = _FIRST_LATE.search(part)
@@ -269,11 +276,17 @@ def split_clauses(t: str) -> list[Clause]:
             # one before it, unless a sequence marker ("then for 20 s, stir it") sends it to the next one
             if clauses and not strong:
                 clauses[-1].text += " " + part
+                if late:  # "(stir it for 13 s, speed 500 rpm first)": the clause it completes goes first
+                    clauses[-1].order = "after"
             else:
                 pending, pending_strong = pending + part + " ", bool(clauses)
             strong = initial = False
             continue
-        clauses.append(Clause(text=(pending + part).strip(), order=order, verbs=verbs, initial=initial))
+        if pending and pending_strong and clauses and _repeats(pending, part, clauses[-1].text):
+            clauses.append(Clause(text=pending.strip()))  # "with acetone and then with water, then rinse Y ..."
+            pending = ""
+        clauses.append(Clause(text=(pending + part).strip(), order=order, verbs=verbs, initial=initial,
+                              sequenced=strong))
         pending, pending_order, strong, initial, pending_strong = "", "", False, False, False
     if pending and clauses and pending_strong and _own_step(pending, clauses[-1].text):
         clauses.append(Clause(text=pending.strip()))
@@ -295,6 +308,22 @@ def _own_step(piece: str, last: str) -> bool:
     return (bool(_kinds(piece) & _kinds(last)) or (_SOLVENT.search(piece) is not None and _SOLVENT.search(last)
             is not None) or (PLACE.search(piece) is not None and (PLACE.search(last) is not None
                                                                   or QUANT.search(last) is not None)))
+
+
+def _repeats(piece: str, part: str, last: str) -> bool:
+    """Whether slots after a sequence marker ("..., then with water", "..., then to 44 °c for 5 s") are a step of
+    their own on the focus rather than the opening of the clause ``part`` that follows: a solvent again, or
+    quantities of kinds ``part`` already has."""
+    if QUANT.search(piece) is None and PLACE.search(piece) is None:
+        return _SOLVENT.search(piece) is not None and _SOLVENT.search(last) is not None
+    kinds = _kinds(piece)
+    foreign = bool(_ops(part)) and not any(kinds & USES[op] for op in _ops(part))  # "..., then move X to G4"
+    return (bool(kinds & _kinds(part)) or foreign) and _own_step(piece, last)
+
+
+USES: dict[Operator, set[str]] = {"Add": {"volume"}, "Transfer": {"volume"}, "Stir": {"time", "speed"},
+                                  "HeatChill": {"temp", "time"}, "CleanVessel": set(), "Move": set()}
+"""The quantities each operator takes (``Clause.quantities`` keys)."""
 
 
 def _join_fragments(clauses: list[Clause]) -> list[Clause]:
@@ -320,11 +349,12 @@ def _join_fragments(clauses: list[Clause]) -> list[Clause]:
         if _HELD.match(c.text):
             held = c
             continue
-        if out and _bare_verb(c) and not c.order and _ops(c.text) <= _ops(out[-1].text):
+        if out and _bare_verb(c) and not c.order and not c.sequenced and _ops(c.text) <= _ops(out[-1].text):
             out[-1].text += " and " + c.text
             out[-1].verbs += c.verbs
             continue
-        if out and _bare_verb(out[-1]) and not out[-1].order and _ops(out[-1].text) & _ops(c.text):
+        if (out and _bare_verb(out[-1]) and not out[-1].order and not c.sequenced
+                and _ops(out[-1].text) & _ops(c.text)):
             prev = out.pop()
             c = Clause(text=f"{prev.text} and {c.text}", order=c.order, verbs=prev.verbs + c.verbs, initial=prev.initial)
         out.append(c)
