@@ -30,7 +30,7 @@ import torch
 from schemas.planner import PlanReply, PlanRequest
 from services.planner.optimizer import OptimizerCfg
 from services.planner.planner import plan
-from services.planner.scenes import Q_HOME, START_CONFIGS, TASK_TOOLS, random_scene
+from services.planner.scenes import Q_HOME, START_CONFIGS, TASK_TOOLS, YAWS, random_scene
 from services.planner.sequential import SequentialCfg, plan_sequential
 
 PLANNERS = ("batched", "sequential")
@@ -57,8 +57,8 @@ class Trial:
 
 
 def run_trial(task: str, planner: str, seed: int, budget_s: float, cfg: OptimizerCfg,
-              q_start: tuple[float, ...] = START_CONFIGS["park"]) -> Trial:
-    world, goal, tool = random_scene(task, seed)
+              q_start: tuple[float, ...] = START_CONFIGS["park"], yaw: str = "facing") -> Trial:
+    world, goal, tool = random_scene(task, seed, yaw=yaw)
     t0 = time.perf_counter()
     if planner == "batched":
         req = PlanRequest(world=world, goal=goal, tool=tool, q_start_rad=q_start, seed=seed, time_budget_s=budget_s)  # type: ignore[arg-type]
@@ -187,6 +187,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--start", default="park", choices=tuple(START_CONFIGS),
                     help="the arm's start configuration: park (where the system plans from) or home (Q_HOME)")
+    ap.add_argument("--yaw", default="facing", choices=YAWS,
+                    help="objects' yaw: facing (tags toward the cameras +-15 deg, as the lab and the sim set them "
+                         "out; the default since session 4) or uniform (any yaw, the scenes of sessions 1-3)")
     ap.add_argument(
         "--step-timing", default="", help="also time optimiser steps for these particle counts, e.g. 256,512,1024"
     )
@@ -210,13 +213,13 @@ def main(argv: list[str] | None = None) -> int:
     # warm-up (imports, first-call allocations) so that the first trial is not charged for them
     w0 = time.perf_counter()
     q_start = START_CONFIGS[a.start]
-    run_trial(tasks[0], "batched", 10_000, a.budget_s, cfg, q_start)
+    run_trial(tasks[0], "batched", 10_000, a.budget_s, cfg, q_start, a.yaw)
     warmup_s = time.perf_counter() - w0
     trials: list[Trial] = []
     for task in tasks:
         for seed in seeds:
             for planner in planners:
-                tr = run_trial(task, planner, seed, a.budget_s, cfg, q_start)
+                tr = run_trial(task, planner, seed, a.budget_s, cfg, q_start, a.yaw)
                 trials.append(tr)
                 print(
                     f"{task:9s} {planner:10s} seed {seed:3d} {tr.status:17s} {tr.time_s:7.2f} s  {tr.detail}",
@@ -236,6 +239,7 @@ def main(argv: list[str] | None = None) -> int:
             "threads": a.threads,
             "device": a.device,
             "start": a.start,
+            "yaw": a.yaw,
             "warmup_s": warmup_s,
         },
         "step_ms": timing,

@@ -1,7 +1,9 @@
 """Seeded scenes for the workflow benchmarks (bench/rearrangement.py, bench/end_to_end.py).
 
 Objects are built with the planner's scene helpers (``services.planner.scenes.labware_object``): upright,
-at a random offset inside their cell, perception's 10 mm margin on non-targets; the receiving vessel of
+at a random offset inside their cell, their tag within 15 degrees of facing both cameras (as the lab and
+the sim set objects out; until session 4 any yaw, so tags could face away from every camera),
+perception's 10 mm margin on non-targets; the receiving vessel of
 a Transfer stands on the scale (the pour is weighed there). Congestion is placed with the Action
 Reasoner's own blocking criterion: ``blocking_cells`` probes each free cell with an obstacle at its
 centre and keeps the cells the reasoner would clear for a step, so "an obstacle where the step needs
@@ -12,14 +14,13 @@ collision.
 
 from __future__ import annotations
 
-import math
 import random
 from collections.abc import Sequence
 
 import numpy as np
 import torch
 
-from models import CELLS, load_labware, load_layout
+from models import CELLS, SET_OUT_YAW_JITTER_RAD, load_labware, load_layout
 from schemas.llm import InventoryItem, PlacedObject, ReasonRequest, Step
 from schemas.perception import ObjectState, WorldState
 from schemas.planner import ParkGoal
@@ -47,15 +48,16 @@ def free_cells(objects: Sequence[ObjectState]) -> list[str]:
 
 
 def put(rng: random.Random, oid: str, cell: str, target: bool = False) -> ObjectState:
-    """``oid`` upright in ``cell`` at a random offset and yaw; on the equipment's top face when the
+    """``oid`` upright in ``cell`` at a random offset, its tag toward the cameras; on the equipment's top face when the
     cell holds the scale or the stirrer."""
     lay = load_layout()
     cx, cy = lay.grid.centre(cell)
     on = [e for e in lay.equipment.values() if e.cell == cell]
     j = ON_EQUIPMENT_JITTER_M if on else JITTER_M
     z0 = on[0].size_m[2] if on else 0.0
-    return labware_object(oid, cx + rng.uniform(-j, j), cy + rng.uniform(-j, j), rng.uniform(-math.pi, math.pi),
-                          target, z0=z0)
+    x, y = cx + rng.uniform(-j, j), cy + rng.uniform(-j, j)
+    yaw = lay.yaw_facing_cameras(x, y) + rng.uniform(-1.0, 1.0) * SET_OUT_YAW_JITTER_RAD
+    return labware_object(oid, x, y, yaw, target, z0=z0)
 
 
 def blocking_cells(step: Step, layout: Sequence[PlacedObject], probe: str, cells: Sequence[str]) -> list[str]:

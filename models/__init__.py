@@ -24,6 +24,9 @@ FLANGE_SITE = "flange"
 ToolName = Literal["two_finger", "three_finger", "suction"]
 TOOL_NAMES: tuple[ToolName, ...] = ("two_finger", "three_finger", "suction")
 CELLS: tuple[str, ...] = tuple(f"G{i}" for i in range(1, 13))
+# the lab sets grid objects out with their tag within this much of facing both cameras
+# (``Layout.yaw_facing_cameras``): the sim's scenes and the benchmarks' scenes alike
+SET_OUT_YAW_JITTER_RAD = math.radians(15)
 
 
 class _Doc(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=False):

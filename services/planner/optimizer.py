@@ -26,7 +26,7 @@ from services.planner.geometry import G_TIP, G_WRIST1, G_WRIST3
 from services.planner.ik import ik_all
 from services.planner.problem import Dynamic, Params, Problem, SegmentSpec, batch_of, select
 from services.planner.robot import RobotModel
-from services.planner.seeding import recombine_blocks, score_pool, seed_keyframes, seed_vias
+from services.planner.seeding import condition_blocks, score_pool, seed_keyframes, seed_vias
 from services.planner.world import WorldTensors
 
 CONSTRAINTS = ("ik", "joint_limits", "self_collision", "robot_world", "held_world", "upright", "region", "stability")
@@ -54,8 +54,8 @@ class OptimizerCfg:
     # then retries with fresh particles. Measured: the failing attempts of the 10-seed runs had
     # all plateaued by step 30-50 of their 200
     stall_steps: int = 40
-    oversample: int = 16
-    min_oversample: int = 4
+    # the pool is oversample * particles draws; the B lowest-cost of them start the search
+    oversample: int = 4
     max_tilt_deg: float = 5.0
     # where every tensor of the search lives: "cpu" (the default, what the tests run) or "cuda"
     device: str = "cpu"
@@ -288,23 +288,20 @@ def optimise(
     B = cfg.particles
     Q0, ok = seed_keyframes(ev, pb.params, pb.generator)
     V0 = seed_vias(ev, Q0)
-    # constrained sampler: of the oversampled particles keep the B with an IK solution at every
-    # keyframe and the lowest initial cost. They are scored a chunk of ``min_oversample * B`` at a
-    # time, and scoring stops at the first chunk that holds a particle meeting every constraint:
-    # easy scenes pay for a small pool, hard ones draw on the whole one.
+    # constrained sampler: of the pool (``oversample * B`` particles) keep the B with an IK
+    # solution at every keyframe and the lowest initial cost
     N = Q0.shape[0]
-    chunk = max(B, cfg.min_oversample * B)
-    c0, found = score_pool(ev, pb.params, Q0, V0, ok, chunk, max_chunks=1)
+    c0, found = score_pool(ev, pb.params, Q0, V0, ok, N, max_chunks=1)
     if not found:
-        # no solution in the plain draw: condition the pool block by block on clearing the table
-        # (measured: Transfer's summed steps over 30 seeds 190 -> 45, p95 5.2 -> 2.9 s)
+        # no particle meets every constraint as drawn: condition the pool block by block on
+        # keyframes clear of the static world (seeding.condition_blocks, which draws afresh where
+        # a block is not). Its table-only first version measured Transfer's summed steps over 30
+        # seeds 190 -> 45, p95 5.2 -> 2.9 s. The test costs about 17 us per configuration on one
+        # core: on a pool of 16 * B (keyframes x branches) it was most of a plan's time.
+        pb.params, _ = condition_blocks(ev, pb.params, pb.generator)
         Q0, ok = seed_keyframes(ev, pb.params, pb.generator, prefer_clear=True)
-        params, n = recombine_blocks(ev, pb.params, Q0, ok, pb.generator)
-        if n:
-            pb.params = params
-            Q0, ok = seed_keyframes(ev, pb.params, pb.generator, prefer_clear=True)
         V0 = seed_vias(ev, Q0)
-        c0, found = score_pool(ev, pb.params, Q0, V0, ok, chunk, max_chunks=N)
+        c0, _ = score_pool(ev, pb.params, Q0, V0, ok, N, max_chunks=1)
     order = torch.argsort(c0)[:B]
     P = {k: v.clone() for k, v in select(pb.params, order).items()}
     Q = Q0[order].clone()

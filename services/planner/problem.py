@@ -163,6 +163,8 @@ class Problem:
     seed_near: Tensor | None = None
     params: Params = field(default_factory=dict)
     bounds: dict[str, tuple[float, float]] = field(default_factory=dict)
+    # how each sampled parameter is drawn: name -> n -> (n,) fresh values (constants have none)
+    samplers: dict[str, Callable[[int], Tensor]] = field(default_factory=dict)
     keyframes: list[tuple[str, PoseFn]] = field(default_factory=list)
     segments: list[SegmentSpec] = field(default_factory=list)
     regions: list[RegionTerm] = field(default_factory=list)
@@ -184,15 +186,23 @@ class Problem:
 
     # ---- parameter helpers
     def uniform(self, name: str, lo: float, hi: float, bounded: bool = True) -> None:
-        # sampled on the CPU generator, then moved: the same particles on every device
-        u = torch.rand(self.B, generator=self.generator, dtype=self.dtype).to(self.device)
-        self.params[name] = lo + (hi - lo) * u
+        def draw(n: int) -> Tensor:
+            # sampled on the CPU generator, then moved: the same particles on every device
+            return (lo + (hi - lo) * torch.rand(n, generator=self.generator, dtype=self.dtype)).to(self.device)
+
+        self.samplers[name] = draw
+        self.params[name] = draw(self.B)
         if bounded:
             self.bounds[name] = (lo, hi)
 
     def choice(self, name: str, values: tuple[float, ...]) -> None:
-        idx = torch.randint(len(values), (self.B,), generator=self.generator)
-        self.params["fixed:" + name] = torch.tensor(values, dtype=self.dtype)[idx].to(self.device)
+        table = torch.tensor(values, dtype=self.dtype)
+
+        def draw(n: int) -> Tensor:
+            return table[torch.randint(len(values), (n,), generator=self.generator)].to(self.device)
+
+        self.samplers["fixed:" + name] = draw
+        self.params["fixed:" + name] = draw(self.B)
 
     def const(self, T: Tensor) -> PoseFn:
         Tc = T.to(dtype=self.dtype, device=self.device)

@@ -1,7 +1,10 @@
 """Seeded random benchmark scenes (World State + goal) for the three tasks of the paper's Table 4.
 
 Each scene is a ``schemas.perception.WorldState`` as perception would publish it: objects stand
-upright in random free grid cells with a random offset inside the cell, targets carry no collision
+upright in random free grid cells with a random offset inside the cell and, as the lab sets them out
+(and as the sim's scenes have them), their tag within 15 degrees of facing both cameras
+(``yaw="facing"``; ``yaw="uniform"`` draws any yaw, the benchmark's scenes until session 4,
+including objects whose tag no camera could have seen), targets carry no collision
 margin and every other object perception's default 10 mm; the stirrer (G8) and the scale (G5) are
 where models/lab_layout.json puts them. The stir bar is not listed (it has no tag): the planner
 takes it from its registered home.
@@ -12,7 +15,7 @@ from __future__ import annotations
 import math
 import random
 
-from models import CELLS, load_labware, load_layout
+from models import CELLS, SET_OUT_YAW_JITTER_RAD, load_labware, load_layout
 from schemas.base import Pose
 from schemas.perception import EquipmentState, ObjectState, Primitive, WorldState
 from schemas.planner import STIR_BAR_ID, Goal, MoveGoal, StirGoal, TransferGoal
@@ -83,10 +86,16 @@ def world_state(objects: tuple[ObjectState, ...], mounted_tool: str | None) -> W
     return WorldState(objects=objects, equipment=equipment(), mounted_tool=mounted_tool, grid=grid)
 
 
-def random_scene(task: str, seed: int, n_distractors: int = 3) -> tuple[WorldState, Goal, str]:
-    """(world, goal, tool) for task transfer|move|stir. Raises ValueError listing the tasks."""
+YAWS = ("facing", "uniform")
+
+
+def random_scene(task: str, seed: int, n_distractors: int = 3, yaw: str = "facing") -> tuple[WorldState, Goal, str]:
+    """(world, goal, tool) for task transfer|move|stir. Raises ValueError listing the tasks or the
+    yaw distributions. The two yaw distributions draw the same positions for a seed."""
     if task not in TASK_TOOLS:
         raise ValueError(f"unknown task {task!r}; tasks: {', '.join(TASK_TOOLS)}")
+    if yaw not in YAWS:
+        raise ValueError(f"unknown yaw distribution {yaw!r}; yaw: {', '.join(YAWS)}")
     rng = random.Random(f"{task}:{seed}")
     lay = load_layout()
     equip = {e.cell for e in lay.equipment.values()}
@@ -97,8 +106,9 @@ def random_scene(task: str, seed: int, n_distractors: int = 3) -> tuple[WorldSta
     def put(oid: str, cell: str, target: bool) -> None:
         cx, cy = lay.grid.centre(cell)
         j = 0.025
-        x, y, yaw = cx + rng.uniform(-j, j), cy + rng.uniform(-j, j), rng.uniform(-math.pi, math.pi)
-        objs.append(labware_object(oid, x, y, yaw, target))
+        x, y, u = cx + rng.uniform(-j, j), cy + rng.uniform(-j, j), rng.uniform(-1.0, 1.0)
+        psi = u * math.pi if yaw == "uniform" else lay.yaw_facing_cameras(x, y) + u * SET_OUT_YAW_JITTER_RAD
+        objs.append(labware_object(oid, x, y, psi, target))
 
     goal: Goal
     if task == "transfer":

@@ -17,13 +17,14 @@ Two facts about the FR5 shape this module (both measured on the benchmark scenes
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 import torch
 from torch import Tensor
 
 from services.planner.ik import ik_all
-from services.planner.problem import Params, select
+from services.planner.problem import Block, Params, PoseFn, batch_of, select
 
 if TYPE_CHECKING:
     from services.planner.optimizer import Evaluator
@@ -36,23 +37,26 @@ VIA_LIFTS = (0.0, 0.5, 1.0)
 # that is a radian longer
 BRANCH_NOISE_RAD = 2.0
 CLEAR_BONUS_RAD = 10.0
+# fresh draws of a block's parameters for a particle whose block meets the static world
+CONDITION_ROUNDS = 16
+CONDITION_DRAWS = 512  # particles redrawn per round
 
 
-def branch_chain(qs: Tensor, valid: Tensor, first_cost: Tensor) -> tuple[Tensor, Tensor]:
-    """The IK branch of every keyframe minimising ``first_cost`` of the first keyframe's branch
+def branch_chain(qs: Tensor, valid: Tensor, node_cost: Tensor) -> tuple[Tensor, Tensor]:
+    """The IK branch of every keyframe minimising the summed ``node_cost`` of the chosen branches
     plus the summed L1 joint distance between consecutive keyframes.
 
-    qs (B, K, 8, 6) rad, valid (B, K, 8), first_cost (B, 8) rad -> (branch (B, K) long, ok (B,)):
+    qs (B, K, 8, 6) rad, valid (B, K, 8), node_cost (B, K, 8) rad -> (branch (B, K) long, ok (B,)):
     ok is False where some keyframe has no valid branch."""
     B, K = qs.shape[:2]
     inf = torch.full((), math.inf, dtype=qs.dtype, device=qs.device)
-    D = torch.where(valid[:, 0], first_cost, inf)  # (B, 8): best chain cost ending in branch b
+    D = torch.where(valid[:, 0], node_cost[:, 0], inf)  # (B, 8): best chain cost ending in branch b
     back = []
     for k in range(1, K):
         step = (qs[:, k - 1, :, None] - qs[:, k, None]).abs().sum(-1)  # (B, 8 from, 8 to)
         tot = D[:, :, None] + step
         best, arg = tot.min(1)
-        D = torch.where(valid[:, k], best, inf)
+        D = torch.where(valid[:, k], best + node_cost[:, k], inf)
         back.append(arg)
     ok = torch.isfinite(D).any(-1)
     b = D.argmin(-1)
@@ -68,20 +72,24 @@ def seed_keyframes(ev: Evaluator, P: Params, gen: torch.Generator, prefer_clear:
 
     The first keyframe's branch is the one nearest ``pb.seed_near`` or the start configuration
     (``pb.seed_from_start``), else random; the chain of branches is then the shortest in joint
-    space (``branch_chain``). ``prefer_clear``: first-keyframe branches whose arm clears the
-    table are preferred where there are any (half of the branches fold the arm through the table
-    at a side grasp's low keyframes, and no gradient step changes a particle's branch)."""
+    space (``branch_chain``). ``prefer_clear``: at every keyframe, branches whose arm clears the
+    static world are preferred where there are any (half of the branches fold the arm through the
+    table at a side grasp's low keyframes, others meet the equipment beside the grasp, and no
+    gradient step changes a particle's branch)."""
     qs, valid = ik_all(ev.kin, ev.targets(P))  # (B, K, 8, 6)
-    B = qs.shape[0]
+    B, K = qs.shape[:2]
     near = ev.pb.seed_near if ev.pb.seed_near is not None else ev.q_start if ev.pb.seed_from_start else None
     if near is not None:
         # a fixed first branch: the rest of the chain follows it
         first = torch.where(_nearest(qs[:, 0], valid[:, 0], near), 0.0, math.inf).to(qs.dtype)
     else:
         first = BRANCH_NOISE_RAD * torch.rand(B, 8, generator=gen, dtype=qs.dtype).to(qs.device)
-        if prefer_clear:
-            first = first - CLEAR_BONUS_RAD * table_clear(ev, qs[:, 0])
-    branch, ok = branch_chain(qs, valid, first)
+    cost = torch.cat([first[:, None], qs.new_zeros(B, K - 1, 8)], 1)
+    if prefer_clear:
+        clear = torch.zeros_like(cost)
+        clear[valid] = world_clear(ev, qs[valid])
+        cost = cost - CLEAR_BONUS_RAD * clear
+    branch, ok = branch_chain(qs, valid, cost)
     Q = torch.gather(qs, 2, branch[..., None, None].expand(*branch.shape, 1, 6))[:, :, 0]
     return Q, ok
 
@@ -101,28 +109,106 @@ def table_clear(ev: Evaluator, q: Tensor) -> Tensor:
         return ((c[..., 2] - ev.robot.floor_radii).amin(-1) >= floor).to(q.dtype)
 
 
-def recombine_blocks(ev: Evaluator, P: Params, Q: Tensor, ok: Tensor, gen: torch.Generator) -> tuple[Params, int]:
-    """Constrained initialisation: a particle whose block (pick, pour, place, ...) has a keyframe
-    without IK or through the table takes that block's parameters from a random particle whose
-    block is clear. Blocks sample their parameters independently, so the pool keeps the
-    skeleton's distribution, conditioned block by block. -> (new params, particles changed)."""
-    clear = table_clear(ev, Q).bool() & ok[:, None]  # (B, K)
+def world_clear(ev: Evaluator, q: Tensor) -> Tensor:
+    """(...,) float 1/0: at configuration q (..., 6) no robot sphere meets the static world (the
+    table top, the equipment, every object the plan leaves in place, grown by its margin), by the
+    same test as the robot-world constraint. FK and one distance test per configuration: cheap
+    enough to screen every keyframe of a whole particle pool."""
+    with torch.no_grad():
+        r = ev.robot
+        c = r.centers(r.frames(q.reshape(-1, 1, 6)))  # (M, 1, S, 3)
+        sol, tip = ev.solid_mask, ev.tip_mask
+        rw = ev.c["robot_world"]
+        _, worst = rw.terms(c[..., sol, :], r.radii[sol], ev.static, r.floor_radii[sol])
+        if ev.static.floor_z is not None and tip.any():
+            worst = torch.maximum(worst, rw.floor_terms(c[..., tip, :], r.radii[tip], ev.static.floor_z)[1])
+        return (worst <= 0).reshape(q.shape[:-1]).to(q.dtype)
+
+
+def condition_blocks(
+    ev: Evaluator, P: Params, gen: torch.Generator, rounds: int = CONDITION_ROUNDS, per_round: int = CONDITION_DRAWS
+) -> tuple[Params, int]:
+    """Constrained initialisation, block by block in skeleton order (pick, pour, place, ...): up
+    to ``rounds`` times, ``per_round`` particles whose block has a keyframe with no IK branch clear
+    of the static world (``world_clear``) draw that block's parameters afresh, given their earlier
+    blocks; the particles still not clear then take the block's parameters from a random particle
+    whose block is. A block where no particle clears the static world is conditioned instead on
+    clearing the table (``recombine_on_table``). -> (new params, particles changed).
+
+    Measured (Transfer seed 4 of the benchmark, a beaker behind the stirrer): 13 of 2010 side
+    grasps on a grid (alpha x yaw x height x branch) keep the tool off the stirrer, all within
+    alpha 290-305 deg and at the top of the height range; none of the pool's 4096 plain draws did."""
     names = list(P)
-    out = dict(P)
-    changed = torch.zeros(Q.shape[0], dtype=torch.bool, device=Q.device)
+    out = {k: v.clone() for k, v in P.items()}
+    B = batch_of(P)
+    dev = next(iter(P.values())).device
+    changed = torch.zeros(B, dtype=torch.bool, device=dev)
     for blk in ev.pb.blocks:
-        feas = clear[:, blk.kf_start : blk.kf_end].all(-1)
-        donors = torch.nonzero(feas)[:, 0]
-        bad = torch.nonzero(~feas)[:, 0]
-        if len(donors) == 0 or len(bad) == 0:
+        fns = [fn for _, fn in ev.pb.keyframes[blk.kf_start : blk.kf_end]]
+        keys = [k for k in names[blk.params_start : blk.params_end] if k in ev.pb.samplers]
+        if not fns or not keys:
             continue
-        src = donors[torch.randint(len(donors), (len(bad),), generator=gen).to(Q.device)]
-        for k in names[blk.params_start : blk.params_end]:
-            v = out[k].clone()
-            v[bad] = v[src]
-            out[k] = v
-        changed[bad] = True
+        before = {k: out[k].clone() for k in keys}
+        good = block_clear(ev, out, fns, torch.arange(B, device=dev))
+        redrawn = torch.zeros_like(changed)
+        for _ in range(rounds):
+            bad = torch.nonzero(~good)[:, 0]
+            if len(bad) == 0 or int(good.sum()) >= ev.cfg.particles:
+                break
+            bad = bad[torch.randperm(len(bad), generator=gen)[:per_round].to(dev)]
+            for k in keys:
+                out[k][bad] = ev.pb.samplers[k](len(bad))
+            good[bad] = block_clear(ev, out, fns, bad)
+            redrawn[bad] = True
+        if not bool(good.any()):
+            out.update(before)
+            changed |= recombine_on_table(ev, out, blk, gen)
+            continue
+        changed |= redrawn | _copy_block(out, keys, good, gen)
     return out, int(changed.sum())
+
+
+def block_clear(
+    ev: Evaluator, P: Params, fns: list[PoseFn], idx: Tensor, test: Callable[[Evaluator, Tensor], Tensor] | None = None
+) -> Tensor:
+    """(len(idx),) bool: particles ``idx`` have, at every keyframe ``fns``, an IK branch that passes
+    ``test`` (default ``world_clear``). Keyframe by keyframe, each tested only where the earlier ones
+    passed, and only on valid branches."""
+    test = test or world_clear
+    Ps = select(P, idx)
+    alive = torch.ones(len(idx), dtype=torch.bool, device=idx.device)
+    for fn in fns:
+        live = torch.nonzero(alive)[:, 0]
+        if len(live) == 0:
+            break
+        qs, valid = ik_all(ev.kin, fn(select(Ps, live)))  # (n, 8, 6)
+        ok = torch.zeros_like(valid)
+        ok[valid] = test(ev, qs[valid]) > 0
+        alive[live] = ok.any(-1)
+    return alive
+
+
+def recombine_on_table(ev: Evaluator, P: Params, blk: Block, gen: torch.Generator) -> Tensor:
+    """In place: a particle whose block has a keyframe with no IK branch clear of the table takes
+    the block's parameters from a random particle whose block has one. -> changed (B,) bool."""
+    fns = [fn for _, fn in ev.pb.keyframes[blk.kf_start : blk.kf_end]]
+    feas = block_clear(ev, P, fns, torch.arange(batch_of(P), device=next(iter(P.values())).device), table_clear)
+    return _copy_block(P, list(P)[blk.params_start : blk.params_end], feas, gen)
+
+
+def _copy_block(P: Params, keys: list[str], feas: Tensor, gen: torch.Generator) -> Tensor:
+    """In place: every particle not ``feas`` takes all of ``keys`` from one random feasible
+    particle (a block is never mixed from two donors). -> changed (B,) bool."""
+    donors = torch.nonzero(feas)[:, 0]
+    bad = torch.nonzero(~feas)[:, 0]
+    changed = torch.zeros_like(feas)
+    if len(donors) == 0 or len(bad) == 0:
+        return changed
+    src = donors[torch.randint(len(donors), (len(bad),), generator=gen).to(feas.device)]
+    for k in keys:
+        P[k][bad] = P[k][src]
+    changed[bad] = True
+    return changed
 
 
 def raised_via(qa: Tensor, qb: Tensor, lift: Tensor | float, lower: Tensor, upper: Tensor) -> Tensor:

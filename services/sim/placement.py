@@ -15,13 +15,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from models import CELLS, HERE, load_labware, load_layout
+from models import CELLS, HERE, SET_OUT_YAW_JITTER_RAD, load_labware, load_layout
 
 GAP_M = 0.012
 HOME_Q = load_layout().park_q_rad  # the park configuration (models/lab_layout.json)
 """Flange 0.5 m above the arm's front (x 0.2, y 0), pointing down: clear of the grid and the views."""
 ARM_JITTER_RAD = 0.15
-YAW_JITTER_RAD = math.radians(15)
+YAW_JITTER_RAD = SET_OUT_YAW_JITTER_RAD
 
 
 @dataclass(frozen=True)

@@ -22,16 +22,30 @@ def test_branch_chain_takes_the_shortest_chain_not_the_nearest_next_branch() -> 
     valid = torch.zeros(1, 3, 8, dtype=torch.bool)
     valid[0, 0, 0] = True
     valid[0, 1:, :2] = True
-    branch, ok = branch_chain(qs, valid, torch.zeros(1, 8))
+    branch, ok = branch_chain(qs, valid, torch.zeros(1, 3, 8))
     assert bool(ok[0])
     assert branch[0].tolist() == [0, 1, 0]
+
+
+def test_branch_chain_adds_each_keyframes_branch_cost() -> None:
+    # the same chain; a cost of 3 rad on keyframe 1's branch 1 makes the nearest-next chain cheaper
+    qs = torch.zeros(1, 3, 8, 6)
+    qs[0, 1, 0, :2], qs[0, 1, 1, :2] = torch.tensor([1.0, 0.0]), torch.tensor([0.0, 1.2])
+    qs[0, 2, 0, :2], qs[0, 2, 1, :2] = torch.tensor([0.0, 3.2]), torch.tensor([1.0, 5.0])
+    valid = torch.zeros(1, 3, 8, dtype=torch.bool)
+    valid[0, 0, 0] = True
+    valid[0, 1:, :2] = True
+    cost = torch.zeros(1, 3, 8)
+    cost[0, 1, 1] = 3.0
+    branch, _ = branch_chain(qs, valid, cost)
+    assert branch[0].tolist() == [0, 0, 0]  # 1 + 4.2 < 1.2 + 2.0 + 3
 
 
 def test_branch_chain_reports_a_keyframe_without_a_branch() -> None:
     qs = torch.zeros(2, 2, 8, 6)
     valid = torch.ones(2, 2, 8, dtype=torch.bool)
     valid[1, 1] = False
-    _, ok = branch_chain(qs, valid, torch.zeros(2, 8))
+    _, ok = branch_chain(qs, valid, torch.zeros(2, 2, 8))
     assert ok.tolist() == [True, False]
 
 
