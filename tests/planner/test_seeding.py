@@ -13,28 +13,28 @@ from services.planner.seeding import branch_chain, raised_via
 torch.set_num_threads(1)
 
 
-def test_branch_chain_takes_the_shortest_chain_not_the_nearest_next_branch() -> None:
-    # two joints matter; keyframe 0 has one valid branch, keyframes 1 and 2 two each. The nearest
-    # next branch (1, 0) leads to a chain of 1 + 4.2 rad; through (0, 1.2) it is 1.2 + 2.0.
+def _chain() -> tuple[torch.Tensor, torch.Tensor]:
+    """Two joints matter; keyframe 0 has one valid branch, keyframes 1 and 2 two each. The nearest
+    next branch (1, 0) leads to a chain of 1 + 4.2 rad; through (0, 1.2) it is 1.2 + 2.0."""
     qs = torch.zeros(1, 3, 8, 6)
     qs[0, 1, 0, :2], qs[0, 1, 1, :2] = torch.tensor([1.0, 0.0]), torch.tensor([0.0, 1.2])
     qs[0, 2, 0, :2], qs[0, 2, 1, :2] = torch.tensor([0.0, 3.2]), torch.tensor([1.0, 5.0])
     valid = torch.zeros(1, 3, 8, dtype=torch.bool)
     valid[0, 0, 0] = True
     valid[0, 1:, :2] = True
+    return qs, valid
+
+
+def test_branch_chain_takes_the_shortest_chain_not_the_nearest_next_branch() -> None:
+    qs, valid = _chain()
     branch, ok = branch_chain(qs, valid, torch.zeros(1, 3, 8))
     assert bool(ok[0])
     assert branch[0].tolist() == [0, 1, 0]
 
 
 def test_branch_chain_adds_each_keyframes_branch_cost() -> None:
-    # the same chain; a cost of 3 rad on keyframe 1's branch 1 makes the nearest-next chain cheaper
-    qs = torch.zeros(1, 3, 8, 6)
-    qs[0, 1, 0, :2], qs[0, 1, 1, :2] = torch.tensor([1.0, 0.0]), torch.tensor([0.0, 1.2])
-    qs[0, 2, 0, :2], qs[0, 2, 1, :2] = torch.tensor([0.0, 3.2]), torch.tensor([1.0, 5.0])
-    valid = torch.zeros(1, 3, 8, dtype=torch.bool)
-    valid[0, 0, 0] = True
-    valid[0, 1:, :2] = True
+    # a cost of 3 rad on keyframe 1's branch 1 makes the nearest-next chain the cheaper one
+    qs, valid = _chain()
     cost = torch.zeros(1, 3, 8)
     cost[0, 1, 1] = 3.0
     branch, _ = branch_chain(qs, valid, cost)
