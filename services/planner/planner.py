@@ -26,6 +26,7 @@ from schemas.planner import (
     StirGoal,
     TrajectoryPoint,
 )
+from services.planner.explain import worst_contact
 from services.planner.ik import ik_all
 from services.planner.kinematics import ArmKinematics
 from services.planner.optimizer import CONSTRAINTS, Evaluator, OptimizerCfg, Result, optimise
@@ -331,7 +332,13 @@ def _plan(req: PlanRequest, cfg: OptimizerCfg | None) -> PlanReply | Error:
             return Error(
                 code="timeout",
                 message=f"no plan within {req.time_budget_s:.0f} s after {attempt + 1} attempts; "
-                f"hardest constraint: {diagnose(last)}",
+                f"hardest constraint: {diagnose(last)}{_where(ev, res)}",
             )
-    msg = reason or f"no particle satisfied {diagnose(last)}"
+    msg = reason or f"no particle satisfied {diagnose(last)}{_where(ev, res)}"
     return Error(code="planning_failed", message=f"{type(req.goal).__name__}: {msg} after {1 + RETRIES} attempts")
+
+
+def _where(ev: Evaluator, res: Result) -> str:
+    """"; closest particle: <its deepest contact>" for an error message, or "" if it touches nothing."""
+    contact = worst_contact(ev, res)
+    return f"; closest particle: {contact}" if contact else ""

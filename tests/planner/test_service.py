@@ -81,6 +81,8 @@ def test_an_infeasible_goal_is_planning_failed_naming_the_constraint(served: tup
     assert (err.code, err.service, err.request_id) == ("planning_failed", "planner", "req-infeasible")
     assert "robot_world" in err.message or "held_world" in err.message
     assert "0 particles satisfied it" in err.message
+    # and where: the closest particle's deepest contact is with the box that fills the cell
+    assert "closest particle: the " in err.message and "mm into box_D during " in err.message, err.message
 
 
 def test_unknown_object_names_it(served: tuple[Bus, subprocess.Popen[bytes]]) -> None:
