@@ -47,7 +47,7 @@ def worst_contact(ev: Evaluator, res: Result) -> str:
             if s.held is not None:
                 T_obj = F[0, :, 7] @ s.held.T_tcp_obj(P)[0]  # (n, 4, 4)
                 H = (T_obj[:, None, :3, :3] @ s.held.sphere_centers[None, :, :, None])[..., 0] + T_obj[:, None, :3, 3]
-                hr = H.new_full((H.shape[1],), s.held.sphere_r)
+                hr = s.held.sphere_radii
                 hg = torch.full((H.shape[1],), G_HELD, device=H.device)
                 for w in worlds:
                     # the held object rests on its support at the ends of a carry: touching is no contact

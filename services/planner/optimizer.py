@@ -190,12 +190,11 @@ class Evaluator:
         if s.held is not None:
             Tto = s.held.T_tcp_obj(P)  # (B, 4, 4)
             T_obj = frames[..., 7, :, :] @ Tto[:, None]
-            hr, loc = s.held.sphere_r, s.held.sphere_centers
+            hrad, loc = s.held.sphere_radii, s.held.sphere_centers
             nh = loc.shape[0]
             H = (T_obj[..., None, :3, :3] * loc[:, None, :]).sum(-1) + T_obj[..., None, :3, 3]  # (B, n, nh, 3)
-            hrad = H.new_full((nh,), hr)
             # the rim gap of an axis-sphere model of a cylinder: (sqrt(2) - 1) r
-            hw = make_cost("held_world", cyl_margin_m=(math.sqrt(2) - 1) * hr)
+            hw = make_cost("held_world", cyl_margin_m=(math.sqrt(2) - 1) * float(hrad.max()))
             cost, worst = hw.terms(H, hrad, self.static)
             if dyn is not None:
                 c2, w2 = hw.dense_terms(H, hrad, dyn)

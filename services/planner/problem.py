@@ -48,19 +48,24 @@ GRASP_MODE = {"two_finger": "side", "three_finger": "top", "suction": "suction"}
 @dataclass
 class Held:
     """A held object: its fixed grasp ``T_tcp_obj`` (B, 4, 4), its footprint radius and height (m),
-    and its collision spheres ``sphere_centers`` (n, 3) m in the object frame, all of ``sphere_r``."""
+    and its collision spheres ``sphere_centers`` (n, 3) m in the object frame with ``sphere_radii`` (n,) m."""
 
     object_id: str
     radius_m: float
     height_m: float
     T_tcp_obj: PoseFn
     sphere_centers: Tensor
-    sphere_r: float
+    sphere_radii: Tensor
 
 
-def object_spheres(o: Body, dtype: torch.dtype, device: torch.device | str = "cpu") -> tuple[Tensor, float]:
-    """Spheres filling a cylinder (along its axis, its radius) or a box (a grid, radius = its
-    smallest half extent, spaced no more than one radius apart), in the object frame."""
+def object_spheres(o: Body, dtype: torch.dtype, device: torch.device | str = "cpu") -> tuple[Tensor, Tensor]:
+    """Collision spheres of an object, in its frame -> (centres (n, 3) m, radii (n,) m).
+
+    A cylinder: spheres of its radius along its axis. A box: a grid of spheres of its smallest half
+    extent r, no more than r apart, which leaves its edges up to (sqrt(2) - 1) r and its corners up
+    to (sqrt(3) - 1) r uncovered (22 mm for the 12 x 12 x 6 cm box: the final fcl check turned
+    down every plan that carried it close over the scale), so points of radius 0 along its twelve
+    edges, no more than r / 2 apart, corners included, complete it."""
     if o.primitive == "cylinder":
         half = (0.0, 0.0, max(o.height_m / 2 - o.radius_m, 0.0))
         r = o.radius_m
@@ -71,7 +76,30 @@ def object_spheres(o: Body, dtype: torch.dtype, device: torch.device | str = "cp
         torch.linspace(-h, h, max(1, math.ceil(2 * h / r) + 1) if h > 0 else 1, dtype=dtype, device=device) for h in half
     ]
     grid = torch.stack(torch.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
-    return grid, r
+    radii = torch.full((len(grid),), r, dtype=dtype, device=device)
+    if o.primitive == "cylinder":
+        return grid, radii
+    edges = _box_edge_points(o.size_m, r / 2, dtype, device)
+    return torch.cat([grid, edges]), torch.cat([radii, edges.new_zeros(len(edges))])
+
+
+def _box_edge_points(size: tuple[float, float, float], spacing: float, dtype: torch.dtype,
+                     device: torch.device | str) -> Tensor:
+    """Points along the twelve edges of a box of ``size`` centred at the origin, corners once each."""
+    h = torch.tensor(size, dtype=dtype, device=device) / 2
+    pts = []
+    for axis in range(3):
+        n = max(2, math.ceil(2 * float(h[axis]) / spacing) + 1)
+        t = torch.linspace(-float(h[axis]), float(h[axis]), n, dtype=dtype, device=device)
+        others = [a for a in range(3) if a != axis]
+        for sa in (-1.0, 1.0):
+            for sb in (-1.0, 1.0):
+                p = torch.zeros(n, 3, dtype=dtype, device=device)
+                p[:, axis] = t
+                p[:, others[0]] = sa * h[others[0]]
+                p[:, others[1]] = sb * h[others[1]]
+                pts.append(p)
+    return torch.unique(torch.cat(pts).round(decimals=9), dim=0)
 
 
 @dataclass
@@ -289,8 +317,8 @@ def add_pick(pb: Problem, object_id: str) -> None:
     k_grasp = pb.add_keyframe(key + "grasp", lambda P: T0(P) @ T_obj_tcp(P))
     k_lift = pb.add_keyframe(key + "lift", lambda P: up @ T0(P) @ T_obj_tcp(P))
     radius = obj.radius_m if obj.primitive == "cylinder" else min(obj.size_m[:2]) / 2
-    centers, r = object_spheres(obj, dt, pb.device)
-    held = Held(object_id, radius, h, lambda P: _inv(T_obj_tcp(P)), centers, r)
+    centers, radii = object_spheres(obj, dt, pb.device)
+    held = Held(object_id, radius, h, lambda P: _inv(T_obj_tcp(P)), centers, radii)
     dyn = pb.dynamic_obstacles()
     target = Dynamic(obj, T0)
     pb.segments.append(SegmentSpec("MoveFree", start, k_pre, None, False, 1, [*dyn, target]))

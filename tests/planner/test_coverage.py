@@ -17,8 +17,12 @@ import pytest
 import torch
 
 from models import ARM_JOINTS, ARM_MJCF, TOOL_NAMES, load_tools
+from schemas.planner import MoveGoal
 from services.planner.geometry import G_GRIP
+from services.planner.problem import object_spheres
 from services.planner.robot import RobotModel
+from services.planner.scenes import labware_object, world_state
+from services.planner.world import object_by_id, scene_from_request
 from services.sim.tools import TOOL_BUILDERS
 
 TOL_M = 1e-3
@@ -115,3 +119,34 @@ def test_grip_spheres_are_marked() -> None:
         g = RobotModel(tool).spheres.group
         assert int((g == G_GRIP).sum()) >= 1, tool
     assert int((RobotModel("").spheres.group == G_GRIP).sum()) == 0
+
+
+def _box_surface(half: torch.Tensor, n: int = 61) -> torch.Tensor:
+    """A dense grid of points on the six faces of a box of half extents ``half`` (3,)."""
+    g = torch.linspace(-1, 1, n, dtype=torch.float64)
+    A, B = torch.meshgrid(g, g, indexing="ij")
+    faces = []
+    for ax in range(3):
+        o1, o2 = [a for a in range(3) if a != ax]
+        for s in (-1.0, 1.0):
+            p = torch.zeros(A.numel(), 3, dtype=torch.float64)
+            p[:, ax], p[:, o1], p[:, o2] = s * half[ax], A.flatten() * half[o1], B.flatten() * half[o2]
+            faces.append(p)
+    return torch.cat(faces)
+
+
+def test_a_held_box_model_covers_its_edges_and_corners() -> None:
+    box = object_by_id(scene_from_request(world_state((labware_object("box_A", 0.45, 0.0, 0.0, True),), "suction"),
+                                          MoveGoal(object_id="box_A", cell="G1"), "suction"), "box_A")
+    centres, radii = object_spheres(box, torch.float64)
+    half = torch.tensor(box.size_m, dtype=torch.float64) / 2
+    corners = torch.cartesian_prod(*[torch.tensor([-h, h], dtype=torch.float64) for h in half.tolist()])
+    assert bool((torch.cdist(corners, centres) - radii).amin(1).abs().max() < 1e-9)  # every corner is a point
+    surface = _box_surface(half)
+    uncovered = (torch.cdist(surface, centres) - radii).amin(1)  # > 0: outside every sphere and point
+    grid = radii > 0
+    before = (torch.cdist(surface, centres[grid]) - radii[grid]).amin(1)
+    assert float(before.max()) > 0.02  # the inscribed grid alone: (sqrt(3) - 1) r at the corners
+    assert float(uncovered.max()) < 0.012
+    # nothing sticks out of the box
+    assert bool(((centres.abs() + radii[:, None]) <= half + 1e-9).all())
