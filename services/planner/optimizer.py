@@ -88,6 +88,8 @@ class Result:
     n_satisfied: int
     satisfied: dict[str, int]
     rejected: str = ""  # why the final check turned the last candidate down, if it did
+    # the constraints the dense re-check found violated when it last turned every candidate down
+    dense_rejected: str = ""
 
 
 def dynamic_world(dyn: list[Dynamic], P: Params, dtype: torch.dtype) -> WorldTensors | None:
@@ -323,7 +325,7 @@ def optimise(
         groups.append({"params": angle, "lr": cfg.lr_angle})
     adam = torch.optim.Adam(groups)
     sat_counts = {c: 0 for c in CONSTRAINTS}
-    rejected = ""
+    rejected = dense_rejected = ""
     step = 0
     best_excess, best_step = math.inf, 0
     while True:
@@ -353,6 +355,7 @@ def optimise(
                     if not bool(dense_ok.any()):
                         log.debug("step %d: the dense check failed every candidate: %s", step,
                                   {k: int((v <= 0).sum()) for k, v in vd.items()})
+                        dense_rejected = ", ".join(k for k, v in vd.items() if not bool((v <= 0).all()))
                     for j in torch.nonzero(dense_ok)[:, 0].tolist():
                         res = Result(
                             int(cand[j]),
@@ -384,4 +387,5 @@ def optimise(
             for k, (lo, hi) in pb.bounds.items():
                 P[k].data.clamp_(lo, hi)
         step += 1
-    return Result(-1, {k: v.detach() for k, v in P.items()}, Q.detach(), V.detach(), step, 0, sat_counts, rejected)
+    return Result(-1, {k: v.detach() for k, v in P.items()}, Q.detach(), V.detach(), step, 0, sat_counts, rejected,
+                  dense_rejected)

@@ -6,6 +6,7 @@ reply = plan(request)           # PlanReply, or schemas.base.Error naming what f
 
 from __future__ import annotations
 
+import logging
 import math
 import time
 from collections.abc import Callable
@@ -27,6 +28,7 @@ from schemas.planner import (
     TrajectoryPoint,
 )
 from services.planner.explain import worst_contact
+from services.planner.geometry import G_TIP
 from services.planner.ik import ik_all
 from services.planner.kinematics import ArmKinematics
 from services.planner.optimizer import CONSTRAINTS, Evaluator, OptimizerCfg, Result, optimise
@@ -36,8 +38,16 @@ from services.planner.robot import RobotModel
 from services.planner.se3 import R_to_quat, axis_angle, make_T, rotation_angle
 from services.planner.skeletons import build_problem, tools_for
 from services.planner.verify import Waypoint, first_collision
-from services.planner.world import RequestError, Scene, build_world, object_by_id, scene_from_request
+from services.planner.world import (
+    RequestError,
+    Scene,
+    build_world,
+    exact_where_touching,
+    object_by_id,
+    scene_from_request,
+)
 
+log = logging.getLogger("autochem.planner")
 RETRIES = 3
 MAX_JOINT_STEP_RAD = 0.02
 JOINT_SPEED_RAD_S = 0.8
@@ -273,6 +283,11 @@ def _plan(req: PlanRequest, cfg: OptimizerCfg | None) -> PlanReply | Error:
         if bad is not None:
             return bad
     q0 = torch.tensor(req.q_start_rad, dtype=robot.kin.dtype, device=robot.device)
+    solid = robot.spheres.group != G_TIP
+    scene, near = exact_where_touching(scene, robot.centers(robot.frames(q0))[solid], robot.radii[solid])
+    if near:
+        log.info("the start configuration is within the collision margin of %s: planned with their exact shapes",
+                 ", ".join(near))
     stir = req.goal.vessel if isinstance(req.goal, StirGoal) else ""
     deadline = t0 + req.time_budget_s
     last: dict[str, int] = {}
@@ -328,6 +343,9 @@ def _plan(req: PlanRequest, cfg: OptimizerCfg | None) -> PlanReply | Error:
             )
         if res.rejected:
             reason = f"the final check rejected every candidate, the last at {res.rejected}"
+        elif res.dense_rejected and not reason:
+            reason = (f"the particles that met every constraint at the sampled waypoints failed the dense re-check "
+                      f"({res.dense_rejected}){_where(ev, res)}")
         if time.perf_counter() > deadline:
             return Error(
                 code="timeout",

@@ -11,7 +11,7 @@ in the rack (every tool but the mounted one) are added as obstacles from ``model
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import torch
@@ -267,3 +267,26 @@ def object_by_id(scene: Scene, object_id: str) -> Body:
         if o.id == object_id:
             return o
     raise KeyError(f"unknown object {object_id!r}; objects: {', '.join(o.id for o in scene.objects)}")
+
+
+def exact_where_touching(scene: Scene, centres: Tensor, radii: Tensor) -> tuple[Scene, tuple[str, ...]]:
+    """The scene with the collision margin dropped from every object that spheres ``centres``
+    (S, 3) m of ``radii`` (S,) m already reach into, margin included; -> (scene, their ids).
+
+    For the arm's start configuration: an arm that has just let go of an object (and could not
+    park) starts within the margin perception gives it, and every motion out of there would
+    otherwise violate robot-world from its first waypoint (seen in the Table 8 dry runs: four
+    workflows failed so after a park found no plan). Objects are then planned with their exact
+    shapes, as a plan's own targets are."""
+    near: list[str] = []
+    for o in scene.objects:
+        if o.inflate_m <= 0:
+            continue
+        w = build_world(Scene(objects=(o,)), dtype=centres.dtype, device=centres.device)
+        d = w.signed_distance(centres)[..., 1:] - radii[:, None]  # the table's column first
+        if bool((d < 0).any()):
+            near.append(o.id)
+    if not near:
+        return scene, ()
+    objects = tuple(replace(o, inflate_m=0.0) if o.id in near else o for o in scene.objects)
+    return replace(scene, objects=objects), tuple(near)

@@ -16,7 +16,7 @@ from schemas.planner import STIR_BAR_ID, PlanRequest, StirGoal, TransferGoal
 from services.planner.optimizer import OptimizerCfg
 from services.planner.planner import plan
 from services.planner.scenes import Q_HOME, labware_object, random_scene, world_state
-from services.planner.world import RequestError, build_world, object_by_id, scene_from_request
+from services.planner.world import RequestError, build_world, exact_where_touching, object_by_id, scene_from_request
 
 torch.set_num_threads(1)
 CFG = replace(OptimizerCfg(), particles=32, max_steps=20)
@@ -81,3 +81,23 @@ def test_vessel_openings_come_from_the_registry_and_margins_from_the_world_state
     x, y, z = distractor.pose.position_m
     p = torch.tensor([[x + distractor.primitive.radius_m + 0.005, y, z]], dtype=torch.float64)
     assert float(wt.signed_distance(p)[0, wt.names.index(distractor.id)]) == pytest.approx(-0.005, abs=1e-9)
+
+
+def test_objects_the_start_already_reaches_into_are_planned_with_their_exact_shape() -> None:
+    # beaker_C (a non-target, 10 mm margin) at x = 0.45; a 20 mm sphere whose surface is 5 mm from
+    # the beaker's side is inside its margin, one 15 mm away is not, and the target has no margin
+    objs = (labware_object("beaker_C", 0.45, 0.0, 0.0, False), labware_object("beaker_A", 0.3, 0.2, 0.0, True))
+    scene = scene_from_request(world_state(objs, "two_finger"), TransferGoal(from_vessel="beaker_A", to_vessel="beaker_C"),
+                               "two_finger")
+    c = object_by_id(scene, "beaker_C")
+    assert c.inflate_m == pytest.approx(0.01)
+    z = c.pose.position_m[2]
+    r = torch.tensor([0.02])
+    inside = torch.tensor([[0.45 + c.radius_m + 0.005 + 0.02, 0.0, z]])
+    outside = torch.tensor([[0.45 + c.radius_m + 0.015 + 0.02, 0.0, z]])
+    same, none = exact_where_touching(scene, outside, r)
+    assert none == () and same is scene
+    fixed, near = exact_where_touching(scene, inside, r)
+    assert near == ("beaker_C",)
+    assert object_by_id(fixed, "beaker_C").inflate_m == 0.0
+    assert object_by_id(fixed, "beaker_A") == object_by_id(scene, "beaker_A")
