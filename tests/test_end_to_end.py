@@ -29,7 +29,10 @@ from services.runtime.config import BusConfig
 from tests.conftest import free_port
 
 SENTENCE = "move bottle_A to G4, then transfer 10 mL from beaker_A to flask_B, then stir flask_B for 10 s"
-RTF = "3"
+# the system's default (compose.yaml). At 3 the sim, the pour controller and the other services starved
+# each other on 2 cores: the sim reached 1.3x, the controller commanded the tilt a few times a second
+# of sim time instead of 50, and one pour in three runs overshot to 21 g for 10 g
+RTF = "1"
 
 
 def tilt_deg(quat_wxyz: tuple[float, float, float, float]) -> float:
@@ -64,6 +67,8 @@ class Watch:
         self.stirred_s = 0.0
         self.trajectories = 0
         self.worst = ""  # where the worst carry tilt was seen: object, lip motion, the run's phase
+        self.at_grasp: list[str] = []  # each grasped object's tilt at the first poll after the grasp
+        self.trace: list[dict[str, object]] = []  # every poll of a held object, for a failure's dump
         self._phase = ""
         self._held: str | None = None
         self._stop = threading.Event()
@@ -89,18 +94,26 @@ class Watch:
 
     def _poll(self) -> None:
         last: dict[str, tuple[float, float, float]] = {}
+        polled: str | None = None
         while not self._stop.wait(0.05):
             held = self._held
             if held is None or held == "stir_bar":
+                polled = held
                 continue
             poses = self.bus.call(sim.POSES, sim.PosesRequest(objects=(held,)), timeout_s=5)
             for o in poses.objects:
                 p = lip_m(held, o.T_base_obj)
                 prev = last.get(held)
                 last[held] = p
+                tilt = tilt_deg(o.T_base_obj.quat_wxyz)
+                if held != polled:
+                    self.at_grasp.append(f"{held} {tilt:.2f} deg")
+                    polled = held
+                self.trace.append({"t": time.monotonic(), "held": held, "tilt_deg": round(tilt, 3),
+                                   "lip_m": [round(x, 4) for x in p], "phase": self._phase,
+                                   "trajectories": self.trajectories})
                 # a carry moves the vessel, lip and all; a pour turns it about its lip (which stays)
                 if prev is not None and math.dist(p, prev) > 0.005 and self._held == held:
-                    tilt = tilt_deg(o.T_base_obj.quat_wxyz)
                     if tilt > self.max_carry_tilt_deg:
                         self.max_carry_tilt_deg = tilt
                         self.worst = (f"{held} tilted {tilt:.2f} deg while its lip moved {math.dist(p, prev) * 1000:.0f} mm "
@@ -160,7 +173,10 @@ def test_one_sentence_runs_to_the_end(system: tuple[Bus, pathlib.Path]) -> None:
     water = load_reagents().get("water").density_g_ml
     assert abs(contents["flask_B"].mass_g - 10.0 * water) <= 0.2, contents["flask_B"]
     assert _latest_contents(bus).spilled_ml == 0.0
-    assert watch.max_carry_tilt_deg <= 5.0 + 1e-6, watch.worst
+    if watch.max_carry_tilt_deg > 5.0 + 1e-6:
+        (recordings.parent / "tilt_trace.json").write_text(json.dumps(watch.trace))
+    assert watch.max_carry_tilt_deg <= 5.0 + 1e-6, (f"{watch.worst}; tilt at each grasp: {watch.at_grasp}; "
+                                                    f"trace in {recordings.parent / 'tilt_trace.json'}")
     assert watch.stirred_s >= 10.0 - 0.5
     pour = report.steps[1].pour
     assert pour is not None and abs(pour.error_g) <= 0.2

@@ -36,6 +36,12 @@ loops track planned trajectories far closer than this, so exceeding it means a c
 stall, not noise."""
 JOIN_TOL_RAD = 1e-3
 POUR_OPERATOR = "Pour"
+# Before the first degree of tilt the arm holds the pour's first point until within this of it: the
+# motion there ends with the arm up to ~0.05 rad behind (the servos' lag at speed), and a pour
+# begun at once tilted the vessel while its lip still travelled the last 13 mm to the target's
+# opening (seen in the slow end-to-end test; a lip off the opening is where a pour spills).
+POUR_START_TOL_RAD = 2e-3
+POUR_SETTLE_S = 2.0
 
 
 def trajectory(points: Sequence[TrajectoryPoint], q_now: Joints, allowed: tuple[str, ...] = ()) -> JointTrajectory:
@@ -207,6 +213,7 @@ def pour(arm: Arm, clock: Clock, sensors: Sensors, spec: PourSpec, path: Sequenc
     ctl = PourController(spec.target_g, onset, cfg)
     waypoints: tuple[Joints, ...] = tuple(tuple(float(x) for x in q) for q in q_path)  # type: ignore[misc]
     dt = 1.0 / cfg.rate_hz
+    _settle_at_start(arm, clock, waypoints, dt, spec.source)
     t_end = clock.now_s() + cfg.timeout_s + 30.0
     while not ctl.done:
         if clock.now_s() > t_end:
@@ -225,6 +232,21 @@ def pour(arm: Arm, clock: Clock, sensors: Sensors, spec: PourSpec, path: Sequenc
                    f"{cfg.timeout_s:g} s", object_id=spec.source)
     return PourOutcome(target_g=round(spec.target_g, 4), poured_g=round(poured, 4),
                        error_g=round(poured - spec.target_g, 4))
+
+
+def _settle_at_start(arm: Arm, clock: Clock, waypoints: tuple[Joints, ...], dt: float, source: str) -> None:
+    """Hold the pour path's first point until the arm is within POUR_START_TOL_RAD of it; raises
+    SkillError (execution_failed, before any tilt) when it is not there within POUR_SETTLE_S."""
+    start = np.asarray(waypoints[0], float)
+    deadline = clock.now_s() + POUR_SETTLE_S
+    while (err := float(np.max(np.abs(np.asarray(arm.joints(), float) - start)))) > POUR_START_TOL_RAD:
+        if clock.now_s() > deadline:
+            arm.stop()
+            raise fail("execution_failed", f"pour from {source}: the arm is {err:.4f} rad from the pour's start after "
+                       f"{POUR_SETTLE_S:g} s (tolerance {POUR_START_TOL_RAD:g} rad); nothing was tilted",
+                       object_id=source)
+        arm.path_rate((waypoints[0], waypoints[0]), 0.0, dt * 2)  # a path of one point: hold exactly there
+        clock.sleep_s(dt)
 
 
 def execute_plan(arm: Arm, clock: Clock, sensors: Sensors, plan: PlanReply, spec: PourSpec | None

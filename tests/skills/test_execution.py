@@ -100,3 +100,42 @@ def test_tracking_error_or_contact_aborts_and_stops_the_arm() -> None:
                                                    source_volume_ml=60, target="flask_B"))
     with pytest.raises(SkillError, match="gives no pour target"):
         execute_plan(FakeLab(PourPlant("water", seed=1)), lab, lab, plan, None)
+
+
+class LaggingLab(FakeLab):
+    """An arm that ends each motion ``lag`` rad behind on j1 and closes half the gap per sleep (or none)."""
+
+    def __init__(self, *args: object, lag: float, closes: bool = True, **kw: object) -> None:
+        super().__init__(*args, **kw)  # type: ignore[arg-type]
+        self.lag, self.closes = lag, closes
+        self.gap = 0.0
+        self.tilted_with_gap = 0.0  # the largest gap seen while a tilt rate was commanded
+
+    def run(self, trajectory):  # type: ignore[no-untyped-def]
+        r = super().run(trajectory)
+        self.gap = self.lag
+        return r
+
+    def joints(self):  # type: ignore[no-untyped-def]
+        q = list(self.q)
+        q[0] -= self.gap
+        return tuple(q)
+
+    def sleep_s(self, sim_seconds: float) -> None:
+        if self.rate > 0:
+            self.tilted_with_gap = max(self.tilted_with_gap, self.gap)
+        super().sleep_s(sim_seconds)
+        if self.closes:
+            self.gap /= 2
+
+
+def test_the_pour_starts_only_once_the_arm_is_at_its_first_point() -> None:
+    spec = PourSpec(target_g=6.0, reagent="water", source="beaker_A", source_volume_ml=60.0, target="flask_B")
+    lab = LaggingLab(PourPlant("water", seed=2, fill_ml=60.0), lag=0.05)
+    out = execute_plan(lab, lab, lab, plan_with_pour(), spec)
+    assert out is not None and abs(out.error_g) <= 0.2
+    assert lab.tilted_with_gap <= 2e-3  # no tilt commanded while the arm was still arriving
+    stuck = LaggingLab(PourPlant("water", seed=2, fill_ml=60.0), lag=0.05, closes=False)
+    with pytest.raises(SkillError, match="from the pour's start after .* nothing was tilted") as e:
+        execute_plan(stuck, stuck, stuck, plan_with_pour(), spec)
+    assert e.value.error.code == "execution_failed" and stuck.plant.tilt == 0.0 and stuck.calls[-1] == "stop"
