@@ -31,7 +31,7 @@ from tests.conftest import free_port
 SENTENCE = "move bottle_A to G4, then transfer 10 mL from beaker_A to flask_B, then stir flask_B for 10 s"
 # the system's default (compose.yaml). At 3 the sim, the pour controller and the other services starved
 # each other on 2 cores: the sim reached 1.3x, the controller commanded the tilt a few times a second
-# of sim time instead of 50, and one pour in three runs overshot to 21 g for 10 g
+# of sim time instead of 50, and one pour of six runs overshot to 21 g for 10 g
 RTF = "1"
 
 
