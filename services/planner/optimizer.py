@@ -159,6 +159,17 @@ class Evaluator:
         pieces = k[:, :-1, None] + (k[:, 1:, None] - k[:, :-1, None]) * t[None, None, :, None]
         return torch.cat([k[:, :1], pieces.flatten(1, 2)], 1)
 
+    def static_terms(self, C: Tensor) -> tuple[Tensor, Tensor]:
+        """Robot-world (cost (B,), worst violation (B,)) of robot sphere centres C (B, ..., N, 3)
+        against the static world. The finger corner points meet the table top only (the grip
+        spheres stand in for them elsewhere)."""
+        r, rw, sol, tip = self.robot, self.c["robot_world"], self.solid_mask, self.tip_mask
+        cost, worst = rw.terms(C[..., sol, :], r.radii[sol], self.static, r.floor_radii[sol])
+        if self.static.floor_z is not None and tip.any():
+            c1, w1 = rw.floor_terms(C[..., tip, :], r.radii[tip], self.static.floor_z)
+            cost, worst = cost + c1, torch.maximum(worst, w1)
+        return cost, worst
+
     def segment_terms(
         self, s: SegmentSpec, X: Tensor, P: Params, frames: Tensor | None = None
     ) -> dict[str, tuple[Tensor, Tensor]]:
@@ -172,13 +183,9 @@ class Evaluator:
         dyn = dynamic_world(s.dynamic, P, X.dtype)
         out: dict[str, tuple[Tensor, Tensor]] = {}
         rw = self.c["robot_world"]
-        # the finger corner points meet the table top only (the grip spheres stand in elsewhere)
         sol = self.solid_mask
         Cs, rs = C[..., sol, :], rad[sol]
-        cost, worst = rw.terms(Cs, rs, self.static, r.floor_radii[sol])
-        if self.static.floor_z is not None and self.tip_mask.any():
-            c1, w1 = rw.floor_terms(C[..., self.tip_mask, :], rad[self.tip_mask], self.static.floor_z)
-            cost, worst = cost + c1, torch.maximum(worst, w1)
+        cost, worst = self.static_terms(C)
         if dyn is not None:
             c2, w2 = rw.dense_terms(Cs, rs, dyn)
             cost, worst = cost + c2, torch.maximum(worst, w2)
@@ -293,10 +300,10 @@ def optimise(
     # Otherwise the whole pool is conditioned, scored, and the B with an IK solution at every
     # keyframe and the lowest initial cost start it.
     N = batch_of(pb.params)
-    first = torch.arange(min(B, N), device=pb.device)
-    Q0, ok = seed_keyframes(ev, select(pb.params, first), pb.generator)
+    P0 = select(pb.params, torch.arange(min(B, N), device=pb.device))
+    Q0, ok = seed_keyframes(ev, P0, pb.generator)
     V0 = seed_vias(ev, Q0)
-    c0, found = score_pool(ev, select(pb.params, first), Q0, V0, ok, B, max_chunks=1)
+    c0, found = score_pool(ev, P0, Q0, V0, ok)
     if not found:
         # no particle meets every constraint as drawn: condition the pool block by block on
         # keyframes clear of the static world (seeding.condition_blocks, which draws afresh where
@@ -306,7 +313,7 @@ def optimise(
         pb.params, _ = condition_blocks(ev, pb.params, pb.generator)
         Q0, ok = seed_keyframes(ev, pb.params, pb.generator, prefer_clear=True)
         V0 = seed_vias(ev, Q0)
-        c0, _ = score_pool(ev, pb.params, Q0, V0, ok, N, max_chunks=1)
+        c0, _ = score_pool(ev, pb.params, Q0, V0, ok)
     order = torch.argsort(c0)[:B]
     P = {k: v.clone() for k, v in select(pb.params, order).items()}
     Q = Q0[order].clone()

@@ -112,16 +112,10 @@ def table_clear(ev: Evaluator, q: Tensor) -> Tensor:
 def world_clear(ev: Evaluator, q: Tensor) -> Tensor:
     """(...,) float 1/0: at configuration q (..., 6) no robot sphere meets the static world (the
     table top, the equipment, every object the plan leaves in place, grown by its margin), by the
-    same test as the robot-world constraint. FK and one distance test per configuration: cheap
-    enough to screen every keyframe of a whole particle pool."""
+    same test as the robot-world constraint (``Evaluator.static_terms``). FK and one distance
+    test per configuration: cheap enough to screen every keyframe of a whole particle pool."""
     with torch.no_grad():
-        r = ev.robot
-        c = r.centers(r.frames(q.reshape(-1, 1, 6)))  # (M, 1, S, 3)
-        sol, tip = ev.solid_mask, ev.tip_mask
-        rw = ev.c["robot_world"]
-        _, worst = rw.terms(c[..., sol, :], r.radii[sol], ev.static, r.floor_radii[sol])
-        if ev.static.floor_z is not None and tip.any():
-            worst = torch.maximum(worst, rw.floor_terms(c[..., tip, :], r.radii[tip], ev.static.floor_z)[1])
+        _, worst = ev.static_terms(ev.robot.centers(ev.robot.frames(q.reshape(-1, 1, 6))))  # per (M,)
         return (worst <= 0).reshape(q.shape[:-1]).to(q.dtype)
 
 
@@ -239,21 +233,11 @@ def seed_vias(ev: Evaluator, Q: Tensor) -> Tensor:
     return torch.cat(out, 1)
 
 
-def score_pool(
-    ev: Evaluator, P: Params, Q0: Tensor, V0: Tensor, ok: Tensor, chunk: int, max_chunks: int
-) -> tuple[Tensor, bool]:
-    """Initial cost (N,) of the pool (inf: not scored or no IK), scored ``chunk`` particles at a
-    time until a chunk holds one that meets every constraint (-> True) or ``max_chunks`` ran."""
-    N = Q0.shape[0]
-    c0 = torch.full((N,), math.inf, dtype=Q0.dtype, device=Q0.device)
+def score_pool(ev: Evaluator, P: Params, Q0: Tensor, V0: Tensor, ok: Tensor) -> tuple[Tensor, bool]:
+    """Initial cost (N,) of every particle (inf: no IK at some keyframe, or not finite), and
+    whether one of them meets every constraint."""
     with torch.no_grad():
-        for i, a in enumerate(range(0, N, chunk)):
-            if i >= max_chunks:
-                break
-            idx = torch.arange(a, min(N, a + chunk), device=Q0.device)
-            c, viol = ev.evaluate(select(P, idx), Q0[idx], V0[idx], ev.cfg.samples_per_piece)
-            good = ok[idx] & torch.isfinite(c)
-            c0[idx] = torch.where(good, c, torch.full_like(c, math.inf))
-            if (good & torch.stack([v <= 0 for v in viol.values()]).all(0)).any():
-                return c0, True
-    return c0, False
+        c, viol = ev.evaluate(P, Q0, V0, ev.cfg.samples_per_piece)
+        good = ok & torch.isfinite(c)
+        c0 = torch.where(good, c, torch.full_like(c, math.inf))
+        return c0, bool((good & torch.stack([v <= 0 for v in viol.values()]).all(0)).any())
