@@ -12,6 +12,7 @@ cylinder's axis is its local z with the origin at its geometric centre (as in mo
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -45,6 +46,16 @@ class Spheres:
 
     def __len__(self) -> int:
         return int(self.frame.shape[0])
+
+    @functools.cached_property
+    def by_frame(self) -> tuple[tuple[tuple[int, Tensor], ...], Tensor]:
+        """((frame, the indices of its spheres), ...) in frame order, and the permutation that puts
+        spheres listed so back in their own order (computed once per model, for ``sphere_centers``)."""
+        groups = tuple((f, torch.nonzero(self.frame == f)[:, 0]) for f in sorted(set(self.frame.tolist())))
+        order = torch.cat([i for _, i in groups])
+        back = torch.empty_like(order)
+        back[order] = torch.arange(len(order), device=order.device)
+        return groups, back
 
     def cat(self, other: Spheres) -> Spheres:
         return Spheres(
@@ -183,16 +194,11 @@ def sphere_centers(frames: Tensor, spheres: Spheres) -> Tensor:
     One matrix product per frame over that frame's spheres, then the spheres put back in order:
     measured 3.7x faster on one core (20k configurations x 60 spheres: 37 against 134 ms) than
     gathering a 3x4 transform per sphere."""
-    idx, parts = [], []
-    for f in range(frames.shape[-3]):
-        mine = torch.nonzero(spheres.frame == f)[:, 0]
-        if len(mine):
-            T = frames[..., f, :3, :]
-            parts.append(T[..., :3] @ spheres.center[mine].to(T.dtype).T + T[..., 3:])  # (..., 3, n_f)
-            idx.append(mine)
-    order = torch.cat(idx)
-    back = torch.empty_like(order)
-    back[order] = torch.arange(len(order), device=order.device)
+    groups, back = spheres.by_frame
+    parts = []
+    for f, mine in groups:
+        T = frames[..., f, :3, :]
+        parts.append(T[..., :3] @ spheres.center[mine].to(T.dtype).T + T[..., 3:])  # (..., 3, n_f)
     return torch.cat(parts, -1)[..., back].transpose(-1, -2)
 
 
