@@ -13,7 +13,7 @@
   World State from older frames.
 - Subscribes ``sim/state/scale`` and ``sim/state/hotplate`` and publishes ``perception/state/scale``
   and ``perception/state/temperature`` at the filters' fixed rates on sim time
-  (``streams.FixedRateStream``), each stamped with the sim time of its raw sample and carrying
+  (``streams.SensorStreams``), each stamped with the sim time of its raw sample and carrying
   the filter's group delay.
 
 Environment (``PerceptionServiceConfig.from_env``; plus the bus variables of
@@ -38,25 +38,22 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from schemas.base import Error, Header
+from schemas.base import Error
 from schemas.keys import Route
 from schemas.perception import (
     SCALE,
     TEMPERATURE,
     WORLD_STATE,
     WORLD_STATE_EVENT,
-    ScaleReading,
-    TemperatureReading,
     WorldState,
     WorldStateRequest,
 )
 from schemas.sim import FrameHeader, HotplateRaw, ScaleRaw
 from schemas.table import TABLE, route_for
 from services.perception.calibration import Calibration, load_calibration
-from services.perception.filters import SCALE_FILTER, TEMPERATURE_FILTER
 from services.perception.fusion import FUSION_METHODS, FusionConfig
 from services.perception.pipeline import PerceptionConfig, PerceptionCore
-from services.perception.streams import FixedRateStream
+from services.perception.streams import SensorStreams
 from services.perception.world_state import SERVICE, WorldStateConfig
 from services.runtime import ConfigError, RpcError, ServiceContext, ServiceError
 from services.runtime.bus import Bus
@@ -203,8 +200,7 @@ class PerceptionService:
         self.cameras = tuple(sorted(self.calibration.cameras))
         self.frames = FrameStore(self.cameras)
         self.capture_route = TABLE.get("sim/rpc/capture") if config.capture else None
-        self.scale = FixedRateStream(SCALE_FILTER)
-        self.temperature = FixedRateStream(TEMPERATURE_FILTER)
+        self.streams = SensorStreams()
 
     def declare(self) -> None:
         for cam in self.cameras:
@@ -230,17 +226,12 @@ class PerceptionService:
         return handle
 
     def _on_scale(self, msg: ScaleRaw) -> None:
-        for s in self.scale.push(msg.header.stamp_ns, msg.mass_g):
-            self._scale_pub.put(
-                ScaleReading(header=Header(stamp_ns=s.stamp_ns), mass_g=s.value, raw_g=s.raw,
-                             settled=s.settled, delay_s=s.delay_s)
-            )
+        for r in self.streams.on_scale(msg):
+            self._scale_pub.put(r)
 
     def _on_hotplate(self, msg: HotplateRaw) -> None:
-        for s in self.temperature.push(msg.header.stamp_ns, msg.plate_temp_c):
-            self._temp_pub.put(
-                TemperatureReading(header=Header(stamp_ns=s.stamp_ns), temp_c=s.value, raw_c=s.raw, delay_s=s.delay_s)
-            )
+        for r in self.streams.on_hotplate(msg):
+            self._temp_pub.put(r)
 
     def _capture(self) -> None:
         """Ask the sim to render now; a sim without the rpc (or none at all) leaves the periodic frames."""

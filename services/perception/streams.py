@@ -15,7 +15,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from services.perception.filters import FilterConfig, StreamFilter
+from schemas.base import Header
+from schemas.perception import ScaleReading, TemperatureReading
+from schemas.sim import HotplateRaw, ScaleRaw
+from services.perception.filters import SCALE_FILTER, TEMPERATURE_FILTER, FilterConfig, StreamFilter
 
 
 @dataclass(frozen=True)
@@ -72,3 +75,21 @@ class FixedRateStream:
             self._next_tick += self.period_ns
         self._last = (stamp_ns, float(raw))
         return out
+
+
+class SensorStreams:
+    """The sim's raw scale and hotplate samples -> perception's filtered readings, each stamped with
+    the sim time of its raw sample and carrying the filter's group delay. The perception service
+    publishes what these return; an in-process lab (``services/skills/lab_stepped.py``) reads them."""
+
+    def __init__(self) -> None:
+        self.scale = FixedRateStream(SCALE_FILTER)
+        self.temperature = FixedRateStream(TEMPERATURE_FILTER)
+
+    def on_scale(self, msg: ScaleRaw) -> list[ScaleReading]:
+        return [ScaleReading(header=Header(stamp_ns=s.stamp_ns), mass_g=s.value, raw_g=s.raw, settled=s.settled,
+                             delay_s=s.delay_s) for s in self.scale.push(msg.header.stamp_ns, msg.mass_g)]
+
+    def on_hotplate(self, msg: HotplateRaw) -> list[TemperatureReading]:
+        return [TemperatureReading(header=Header(stamp_ns=s.stamp_ns), temp_c=s.value, raw_c=s.raw, delay_s=s.delay_s)
+                for s in self.temperature.push(msg.header.stamp_ns, msg.plate_temp_c)]
