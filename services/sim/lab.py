@@ -121,9 +121,18 @@ v: VesselShape.of_kind(self._spec[v]) for v in self.scene.vessels
                 if draws >= self.config.max_draws:
                     raise SimError("internal", f"seed {seed}: no draw with every tag visible in {draws} tries")
             self.draws = draws
+        return self._reset_reply()
+
+    def set_scene(self, plan: ScenePlan) -> ResetReply:
+        """Reset to ``plan`` exactly: its placements and arm configuration, water at ``plan.fills_ml`` in
+        each vessel (0 where not given), every tool in the rack. The manifest's seed is None."""
+        self._apply(plan, np.random.default_rng(0), None)
+        return self._reset_reply()
+
+    def _reset_reply(self) -> ResetReply:
         plan = self.plan
         cells = {p.object_id: p.cell for p in plan.placements if p.cell is not None}
-        return ResetReply(header=self._header(), seed=seed, arm_q_rad=tuple(plan.arm_q_rad), cells=cells)
+        return ResetReply(header=self._header(), seed=self.seed, arm_q_rad=tuple(plan.arm_q_rad), cells=cells)
 
     def tags_hidden(self) -> list[str]:
         """Objects whose tag neither camera's frame shows to ``cv2.aruco`` (AprilTag 36h11), in id order.

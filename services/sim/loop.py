@@ -49,6 +49,7 @@ from services.sim import cameras
 from services.sim.base import SimError
 from services.sim.config import SimConfig
 from services.sim.lab import Lab
+from services.sim.placement import ScenePlan
 from services.sim.scene import TIMESTEP_S
 
 T = TypeVar("T")
@@ -309,6 +310,14 @@ class SimLoop:
     def do_reset(self, seed: int | None) -> ResetReply:
         self.end_goals("reset")
         reply = self.lab.reset(seed)
+        self._restart_streams()
+        self.publish_tool(force=True)
+        return reply
+
+    def do_set_scene(self, plan: ScenePlan) -> ResetReply:
+        """Reset to a given scene plan (``Lab.set_scene``), as ``do_reset`` does to a seed's."""
+        self.end_goals("reset")
+        reply = self.lab.set_scene(plan)
         self._restart_streams()
         self.publish_tool(force=True)
         return reply

@@ -246,8 +246,22 @@ def _random_plan_once(rng: np.random.Generator, n_in_cells: int) -> ScenePlan | 
             return None
         x, y = cx + rng.uniform(-mx, mx), cy + rng.uniform(-my, my)
         placed.append((Placement(obj, float(x), float(y), float(yaw), cell), _corners(x, y, yaw, half, GAP_M / 2)))
+    if not _store(order[n_in_cells:], placed, rng):
+        return None
+    q = tuple(float(a) for a in np.asarray(HOME_Q) + rng.uniform(-ARM_JITTER_RAD, ARM_JITTER_RAD, 6))
+    fills = {}
+    for o in objects:
+        cap = lw.kinds[lw.kind_of(o)].capacity_ml
+        if cap > 0:
+            fills[o] = float(rng.uniform(0.2, 0.6) * cap)
+    return ScenePlan(tuple(p for p, _ in placed), q, fills, _stir_bar_home())
+
+
+def _store(objects: list[str], placed: list[tuple[Placement, np.ndarray]], rng: np.random.Generator) -> bool:
+    """Put each of ``objects`` on a random compatible storage slot clear of ``placed`` (appended to
+    it), with jitter, its tag toward the nearer camera; False when one finds no slot."""
     slots = [STORAGE_SLOTS[i] for i in rng.permutation(len(STORAGE_SLOTS))]
-    for obj in order[n_in_cells:]:
+    for obj in objects:
         half = footprint_half(obj)
         for k, (sx, sy, kind) in enumerate(slots):
             if not _fits(obj, kind):
@@ -260,11 +274,31 @@ def _random_plan_once(rng: np.random.Generator, n_in_cells: int) -> ScenePlan | 
                 del slots[k]
                 break
         else:
-            return None
-    q = tuple(float(a) for a in np.asarray(HOME_Q) + rng.uniform(-ARM_JITTER_RAD, ARM_JITTER_RAD, 6))
-    fills = {}
-    for o in objects:
-        cap = lw.kinds[lw.kind_of(o)].capacity_ml
-        if cap > 0:
-            fills[o] = float(rng.uniform(0.2, 0.6) * cap)
-    return ScenePlan(tuple(p for p, _ in placed), q, fills, _stir_bar_home())
+            return False
+    return True
+
+
+def plan_with(placements: tuple[Placement, ...], arm_q_rad: tuple[float, ...], fills_ml: dict[str, float],
+              rng: np.random.Generator, attempts: int = 50) -> ScenePlan:
+    """A plan with these grid placements; every other object on a storage slot (as ``random_plan``
+    stores them), drawn again from ``rng`` until all fit. Raises RuntimeError naming an object that
+    stands on a fixed device's cell (the sim sets objects out on the table only) or when no draw fits."""
+    layout = load_layout()
+    equip = {e.cell for e in layout.equipment.values()}
+    for p in placements:
+        if p.cell in equip:
+            raise RuntimeError(f"{p.object_id} stands in {p.cell}, a fixed device's cell: the sim sets objects out "
+                               "on the table only")
+    named = {p.object_id for p in placements}
+    # the most constrained first (boxes, then tall cylinders): with few objects on the grid, storage is
+    # nearly full and a random order would leave a box with only cylinder slots
+    kinds = ("box", "back", "front")
+    rest = sorted((o for o in load_labware().instances if o not in named), key=lambda o: sum(_fits(o, k) for k in kinds))
+    if len(rest) > len(STORAGE_SLOTS):
+        raise RuntimeError(f"{len(rest)} objects left for {len(STORAGE_SLOTS)} storage slots: place at least "
+                           f"{len(rest) - len(STORAGE_SLOTS)} more on the grid")
+    for _ in range(attempts):
+        placed = [(p, _corners(p.x_m, p.y_m, p.yaw_rad, footprint_half(p.object_id), GAP_M / 2)) for p in placements]
+        if _store(list(rest), placed, rng):
+            return ScenePlan(tuple(p for p, _ in placed), arm_q_rad, fills_ml, _stir_bar_home())
+    raise RuntimeError(f"no storage arrangement for the other {len(rest)} objects in {attempts} draws")

@@ -10,10 +10,12 @@ from services.sim.placement import (
     ARM_JITTER_RAD,
     GAP_M,
     HOME_Q,
+    Placement,
     ScenePlan,
     _corners,
     default_plan,
     footprint_half,
+    plan_with,
     random_plan,
     rects_overlap,
 )
@@ -67,3 +69,23 @@ def test_overlap_test_on_known_squares() -> None:
     # Turned 45°, a square's corner reaches 0.05 * sqrt(2) = 0.0707 from its centre.
     assert rects_overlap(a, _corners(0.12, 0.0, math.pi / 4, (0.05, 0.05), 0.0))
     assert not rects_overlap(a, _corners(0.125, 0.0, math.pi / 4, (0.05, 0.05), 0.0))
+
+
+def test_plan_with_keeps_the_given_cells_and_stores_every_other_object() -> None:
+    grid = load_layout().grid
+    given = tuple(Placement(o, *grid.centre(c), 0.0, c) for o, c in (("beaker_A", "G1"), ("flask_B", "G6")))
+    plan = plan_with(given, HOME_Q, {"beaker_A": 50.0}, np.random.default_rng(3))
+    _check(plan)
+    assert plan.placements[:2] == given
+    assert all(p.cell is None for p in plan.placements[2:])
+    assert plan.fills_ml == {"beaker_A": 50.0}
+
+
+def test_plan_with_refuses_an_object_on_a_device() -> None:
+    layout = load_layout()
+    cell = layout.equipment["scale"].cell
+    with pytest.raises(RuntimeError, match=f"flask_B stands in {cell}"):
+        plan_with((Placement("flask_B", *layout.grid.centre(cell), 0.0, cell),), HOME_Q, {}, np.random.default_rng(0))
+
+    with pytest.raises(RuntimeError, match="19 objects left for 18 storage slots"):
+        plan_with((Placement("flask_B", *layout.grid.centre("G1"), 0.0, "G1"),), HOME_Q, {}, np.random.default_rng(0))
