@@ -14,9 +14,11 @@ from services.skills.ports import Arm, Motion, fail
 
 
 def _rack_move(arm: Arm, motion: Motion, tool_slot: str, action: str, mounted: str) -> None:
+    """Plan and run a dock onto, or a retreat from, ``tool_slot``. The flange may touch the tool in
+    that slot (a dock ends on it, a retreat after a release starts on it); nothing else."""
     world = motion.ground()
     plan = motion.plan(world, RackGoal(tool=tool_slot, action=action), mounted, arm.joints())  # type: ignore[arg-type]
-    run_checked(arm, plan.points, f"{action} at the {tool_slot} slot")
+    run_checked(arm, plan.points, f"{action} at the {tool_slot} slot", allowed=(f"tool_{tool_slot}",))
 
 
 def change_tool(arm: Arm, motion: Motion, tool: str) -> list[str]:
