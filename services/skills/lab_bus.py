@@ -20,7 +20,7 @@ from schemas.planner import Goal, PlanReply, PlanRequest
 from schemas.sim import HotplateRaw, JointTrajectory, ToolState, TrajectoryResult
 from services.runtime.action import ActionClient
 from services.runtime.bus import Bus, RpcError
-from services.skills.ports import Joints, SkillError, fail
+from services.skills.ports import PUMP_OVERASK, Joints, SkillError, fail
 
 STREAM_TIMEOUT_S = 10.0  # wall time to wait for a stream's first message (or for sim time to pass)
 
@@ -146,8 +146,7 @@ class LabBus:
         return st
 
     def dispense(self, vessel: str, reagent: str, volume_ml: float) -> None:
-        # ask for more than wanted: the skill stops the pump at the mass on the scale
-        self._call(sim.DISPENSE, sim.DispenseRequest(vessel=vessel, reagent=reagent, volume_ml=volume_ml * 1.5))
+        self._call(sim.DISPENSE, sim.DispenseRequest(vessel=vessel, reagent=reagent, volume_ml=volume_ml * PUMP_OVERASK))
 
     def stop_dispense(self) -> None:
         self._call(sim.DISPENSE_STOP, sim.DispenseStop(reason="mass reached"))

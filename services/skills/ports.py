@@ -16,6 +16,7 @@ from schemas.planner import Goal, PlanReply
 from schemas.sim import HotplateRaw, JointTrajectory, ToolState, TrajectoryResult
 
 Joints = tuple[float, float, float, float, float, float]
+PUMP_OVERASK = 1.5
 
 
 class SkillError(Exception):
@@ -67,7 +68,8 @@ class Devices(Protocol):
     def hotplate_state(self) -> HotplateRaw: ...
 
     def dispense(self, vessel: str, reagent: str, volume_ml: float) -> None:
-        """Start the dosing pump into ``vessel`` on the scale; ``stop_dispense`` ends it."""
+        """Start the dosing pump into ``vessel`` on the scale; ``stop_dispense`` ends it. The pump is
+        asked for ``PUMP_OVERASK`` times ``volume_ml``: the skill stops it at the mass on the scale."""
         ...
 
     def stop_dispense(self) -> None: ...
