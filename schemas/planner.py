@@ -83,6 +83,10 @@ class ParkGoal(Message, frozen=True, kw_only=True, tag="park"):
 Goal = TransferGoal | MoveGoal | StirGoal | RackGoal | ParkGoal
 
 
+CARRY_TILT_LIMIT_DEG = 5.0
+"""A carried vessel stays within this of upright (the paper's bound; ``PlanRequest.max_tilt_deg``'s default)."""
+
+
 class PlanRequest(Message, frozen=True, kw_only=True):
     """Request of ``planner/rpc/plan``.
 
@@ -96,7 +100,7 @@ class PlanRequest(Message, frozen=True, kw_only=True):
     goal: Goal
     tool: str
     q_start_rad: tuple[float, float, float, float, float, float]
-    max_tilt_deg: float = 5.0
+    max_tilt_deg: float = CARRY_TILT_LIMIT_DEG
     particles: int = 0
     max_steps: int = 0
     seed: int = 0

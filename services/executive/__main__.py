@@ -12,10 +12,9 @@ import threading
 
 from schemas import sim
 from schemas.llm import InventoryItem
-from schemas.perception import WorldState
-from schemas.planner import Goal, PlanRequest
+from services.executive.adapters import to_plan_request
 from services.executive.notebook import Notebook
-from services.executive.ports import Joints, PortError
+from services.executive.ports import PortError
 from services.executive.service import bus_ports, wire
 from services.runtime import RpcError, ServiceContext, run_service
 
@@ -42,18 +41,6 @@ class ManifestNotebook(Notebook):
                 self.ctx.log.info("notebook loaded from the manifest of reset seed=%s (%d items)", m.seed,
                                   len(m.items))
         return super().inventory()
-
-
-# The vessel must stay within 5 deg of upright while it is carried; the plan keeps the grasped
-# pose within this, leaving the rest for what the plan cannot see: the vessel settling in the
-# fingers and the arm's tracking. Measured on the MuJoCo sim: a side-grasped beaker carried on a
-# plan whose worst planned tilt stays under 5 deg tilted 5.65 deg (the end-to-end test's watch).
-PLANNED_CARRY_TILT_DEG = 3.0
-
-
-def to_plan_request(world: WorldState, goal: Goal, tool: str, q_start: Joints, seed: int) -> PlanRequest:
-    return PlanRequest(world=world, goal=goal, tool=tool, q_start_rad=q_start, seed=seed,
-                       max_tilt_deg=PLANNED_CARRY_TILT_DEG)
 
 
 def setup(ctx: ServiceContext) -> None:

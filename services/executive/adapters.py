@@ -12,7 +12,7 @@ from schemas.executive import PourOutcome
 from schemas.keys import Route
 from schemas.llm import GenerateReply, InventoryItem, ReasonReply, ReasonRequest, ValidateReply
 from schemas.perception import WorldState
-from schemas.planner import Goal, PlanReply
+from schemas.planner import Goal, PlanReply, PlanRequest
 from services.executive.ports import Joints, PortError
 from services.runtime.action import ActionClient
 from services.runtime.bus import Bus, RpcError
@@ -26,6 +26,17 @@ GROUND_TIMEOUT_S = 20.0
 PLAN_TIMEOUT_S = 120.0  # the planner's own budget is 60 s; this only catches a planner that hangs
 TOOL_CHANGE_TIMEOUT_S = 180.0
 DEVICE_MARGIN_S = 300.0  # on top of the requested stir/heat time: spin-up, heat-up, settling
+
+# The vessel must stay within 5 deg of upright while it is carried; the plan keeps the grasped
+# pose within this, leaving the rest for what the plan cannot see: the vessel settling in the
+# fingers and the arm's tracking. Measured on the MuJoCo sim: a side-grasped beaker carried on a
+# plan whose worst planned tilt stays under 5 deg tilted 5.65 deg (the end-to-end test's watch).
+PLANNED_CARRY_TILT_DEG = 3.0
+
+
+def to_plan_request(world: WorldState, goal: Goal, tool: str, q_start: Joints, seed: int) -> PlanRequest:
+    return PlanRequest(world=world, goal=goal, tool=tool, q_start_rad=q_start, seed=seed,
+                       max_tilt_deg=PLANNED_CARRY_TILT_DEG)
 
 
 def _call(fn: Callable[[], T]) -> T:

@@ -35,7 +35,7 @@ from schemas.llm import (
     ValidateRequest,
 )
 from schemas.perception import ObjectState, WorldState
-from schemas.planner import Goal, PlanReply, PlanRequest
+from schemas.planner import CARRY_TILT_LIMIT_DEG, Goal, PlanReply, PlanRequest
 from schemas.skills import PourSpec
 from services.executive.ports import Joints, PortError
 from services.llm.service import LlmConfig, LlmCore
@@ -191,16 +191,23 @@ class PlanCall:
 @dataclass
 class InProcessPlanner:
     """The Planner port over ``services.planner.planner.plan``. ``particles``: 0 = the planner's default;
-    ``time_budget_s``: per call, as the executive's requests carry it; ``calls``: every call made."""
+    ``time_budget_s``: per call, as the executive's requests carry it; ``max_tilt_deg``: the carry
+    bound planned to (the request's default; the running executive asks for
+    ``adapters.PLANNED_CARRY_TILT_DEG``); ``calls``: every call made."""
 
     particles: int = 0
     time_budget_s: float = 60.0
+    max_tilt_deg: float = CARRY_TILT_LIMIT_DEG
     cfg: OptimizerCfg | None = None
     calls: list[PlanCall] = field(default_factory=list)
 
+    def call_log(self) -> list[dict[str, object]]:
+        """Every call so far as plain data (goal, tool, time in s to the ms, error code), for a benchmark's JSON."""
+        return [{"goal": c.goal, "tool": c.tool, "time_s": round(c.time_s, 3), "code": c.code} for c in self.calls]
+
     def plan(self, world: WorldState, goal: Goal, tool: str, q_start: Joints, seed: int) -> PlanReply:
         req = PlanRequest(world=world, goal=goal, tool=tool, q_start_rad=q_start, seed=seed,
-                          particles=self.particles, time_budget_s=self.time_budget_s)
+                          particles=self.particles, time_budget_s=self.time_budget_s, max_tilt_deg=self.max_tilt_deg)
         t0 = time.perf_counter()
         r = plan_motion(req, self.cfg)
         dt = time.perf_counter() - t0
