@@ -9,7 +9,9 @@ import os
 import pathlib
 import time
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, TypeVar
+
+T = TypeVar("T")
 
 
 def parse_seeds(spec: str) -> list[int]:
@@ -63,3 +65,22 @@ def write_partial(out: pathlib.Path, summary: dict[str, Any], config: dict[str, 
     tmp = out.with_suffix(out.suffix + ".tmp")
     tmp.write_text(json.dumps(doc, indent=1, default=lambda x: None) + "\n")
     os.replace(tmp, out)
+
+
+def read_trials(paths: Sequence[str], cls: type[T]) -> tuple[list[T], dict[str, object]]:
+    """The trials of earlier runs' JSONs (as ``write_partial`` wrote them) as ``cls`` dataclasses, in
+    file order, and a config naming the files and each one's own config: a run split over processes
+    (one per core, disjoint seed ranges) is summarised as one. Raises ValueError naming a file that
+    holds no trials or a trial ``cls`` cannot take."""
+    trials: list[T] = []
+    configs = []
+    for path in paths:
+        doc = json.loads(pathlib.Path(path).read_text())
+        if not doc.get("trials"):
+            raise ValueError(f"{path}: no trials")
+        try:
+            trials += [cls(**t) for t in doc["trials"]]
+        except TypeError as exc:
+            raise ValueError(f"{path}: {exc}") from None
+        configs.append({"file": str(path), **doc.get("config", {})})
+    return trials, {"merged_from": configs}

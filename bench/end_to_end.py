@@ -1,22 +1,27 @@
-"""Table 8 of the paper at the planning level: one sentence -> XDL -> reasoning -> planning, for
-long-horizon workflows, through the executive's Algorithm 1 on the kinematic dry-run lab.
+"""Table 8 of the paper: one sentence -> XDL -> reasoning -> planning -> execution, for long-horizon
+workflows, through the executive's Algorithm 1, in one of two modes.
 
-EXECUTION HERE IS KINEMATIC (services/executive/dryrun.py): each plan is taken as done exactly (objects
-where the plan put them, the arm at its last point, pours exact, devices recorded). The "end-to-end
-(dry run)" column is therefore XDL generation and planning together, not the paper's execution column;
-execution on the MuJoCo sim is measured by the slow system test (tests/test_end_to_end.py) and is for
-a later ``--mode system``.
+``--mode dry`` (default): EXECUTION IS KINEMATIC (services/executive/dryrun.py): each plan is taken as
+done exactly (objects where the plan put them, the arm at its last point, pours exact, devices
+recorded). Its "end-to-end" column is XDL generation and planning together.
+``--mode sim``: the paper's execution column. The trial's scene is set out in the MuJoCo sim and the
+run goes through perception on rendered frames, the planner and the skills on the stepped sim
+(services/executive/simrun.py, bench/end_to_end_sim.py), checked on the sim's ground truth.
 
 Per seed and workflow: a seeded random World State (the workflow's objects and 2 distractors in random
-cells, bench/scenes_workflow.py), a random mounted tool and a random collision-free start configuration,
-and a sentence drawn from templates (several phrasings per operator, object ids written as ``beaker_A``
-or ``beaker A``). The generator is the llm service's core in-process (``--backend``, default the
-service's default, minilm). Columns:
+cells, bench/scenes_workflow.py), a random mounted tool and a random collision-free start configuration
+(in the sim: that configuration with a bare flange, the tools racked), and a sentence drawn from
+templates (several phrasings per operator, object ids written as ``beaker_A`` or ``beaker A``). The
+generator is the llm service's core in-process (``--backend``, default the service's default, minilm).
+Columns:
   XDL gen.: a validated protocol whose steps equal the workflow's intended steps;
-  planning: the run planned (and dry-ran) every step, given a validated protocol;
-  end-to-end (dry run): both; a failure anywhere fails the trial (nothing is skipped).
+  planning: no planner failure ended the run (dry: every step planned), given a validated protocol;
+  execution (sim): the run succeeded and every ground-truth check of bench/end_to_end_sim.py held,
+    given planning;
+  end-to-end: all of them; a failure anywhere fails the trial (nothing is skipped).
 
     python bench/end_to_end.py --seeds 0-4 --out out/bench_end_to_end.json
+    python bench/end_to_end.py --mode sim --seeds 0-9 --workflows "Move -> Transfer" --out out/e2e_sim.json
     python bench/end_to_end.py --seeds 0-0 --workflows "Move -> Transfer" --particles 64 --out /tmp/e.json
 """
 
@@ -34,8 +39,10 @@ from dataclasses import dataclass, field
 
 import torch
 
-from bench.common import markdown_table, parse_seeds, write_partial
+from bench.common import markdown_table, parse_seeds, read_trials, write_partial
+from bench.end_to_end_sim import SimOutcome, run_sim_trial
 from bench.scenes_workflow import TOOLS, free_cells, inventory_of, put, robot_start
+from schemas.executive import RunReport
 from schemas.llm import Add, CleanVessel, HeatChill, Move, Step, Stir, Transfer
 from schemas.perception import WorldState
 from services.executive.dryrun import DryRunLab, InProcessLanguage, InProcessPlanner
@@ -143,57 +150,99 @@ class Trial:
     error: str = ""
     failed_step: int | None = None
     plan_calls: list[dict[str, object]] = field(default_factory=list)
+    mode: str = "dry"
+    execution_ok: bool | None = None  # sim mode: the run succeeded and every ground-truth check held
+    failed_checks: list[str] = field(default_factory=list)
+    max_carry_tilt_deg: float | None = None
+    sim_s: float | None = None
+    pour_errors_g: list[float] = field(default_factory=list)
 
 
-def run_trial(workflow: str, seed: int, language: InProcessLanguage, particles: int, budget_s: float) -> Trial:
+def _planner_failed(rep: RunReport) -> bool:
+    """Whether a planner failure ended the run (a step's plan, or a rack move the skills planned)."""
+    return rep.error is not None and (rep.error.code == "planning_failed" or rep.error.service == "planner")
+
+
+def run_trial(workflow: str, seed: int, language: InProcessLanguage, particles: int, budget_s: float,
+              mode: str = "dry") -> Trial:
     world, tool, q, text, want = trial_setup(workflow, seed)
-    lab = DryRunLab(world, q, tool=tool)  # type: ignore[arg-type]
-    planner = InProcessPlanner(particles=particles, time_budget_s=budget_s)
-    wf = Workflow(f"{workflow}/{seed}", language=language, perception=lab, planner=planner, skills=lab,
-                  lab=Notebook(inventory_of(world, CONTENTS)), progress=lambda p: None)
     t0 = time.perf_counter()
+    sim: SimOutcome | None = None
     try:
-        rep = wf.run(text)
+        if mode == "sim":
+            fills = {v: ml for v, (ml, _) in CONTENTS.items()}
+            sim = run_sim_trial(world, q, text, want, fills, language, particles, budget_s, seed, f"{workflow}/{seed}")
+            rep, calls = sim.report, sim.plan_calls
+        else:
+            lab = DryRunLab(world, q, tool=tool)  # type: ignore[arg-type]
+            planner = InProcessPlanner(particles=particles, time_budget_s=budget_s)
+            wf = Workflow(f"{workflow}/{seed}", language=language, perception=lab, planner=planner, skills=lab,
+                          lab=Notebook(inventory_of(world, CONTENTS)), progress=lambda p: None)
+            rep, calls = wf.run(text), planner.call_log()
     except Exception as exc:  # a bug must fail the trial loudly in the JSON, not vanish
         return Trial(workflow, seed, text, False, False, False, time.perf_counter() - t0, math.nan, "error",
-                     f"{type(exc).__name__}: {exc}")
+                     f"{type(exc).__name__}: {exc}", mode=mode)
     wall = time.perf_counter() - t0
     got, issues = parse(rep.xdl) if rep.xdl else ([], [])
     started = any(s.status != "not_started" for s in rep.steps)
     xdl_ok = bool(rep.xdl) and not issues and tuple(got) == want and (started or rep.status == "succeeded")
-    planned = rep.status == "succeeded"
-    calls = [{"goal": c.goal, "tool": c.tool, "time_s": round(c.time_s, 3), "code": c.code} for c in planner.calls]
+    planned = started and not _planner_failed(rep) and (sim is not None or rep.status == "succeeded")
     err = rep.error.message if rep.error else "" if xdl_ok else f"XDL differs from the intended steps: {got}"
-    return Trial(workflow, seed, text, xdl_ok, planned and started, xdl_ok and planned, wall,
-                 sum(s.planning_time_s for s in rep.steps), rep.status, err, rep.failed_step, calls)
+    tr = Trial(workflow, seed, text, xdl_ok, planned, xdl_ok and planned, wall,
+               sum(s.planning_time_s for s in rep.steps), rep.status, err, rep.failed_step, calls, mode)
+    if sim is not None:
+        tr.execution_ok = planned and rep.status == "succeeded" and not sim.failed_checks
+        tr.success = xdl_ok and tr.execution_ok
+        tr.failed_checks, tr.max_carry_tilt_deg, tr.sim_s = sim.failed_checks, sim.max_carry_tilt_deg, sim.sim_s
+        tr.pour_errors_g = sim.pour_errors_g
+        if sim.failed_checks and not tr.error:
+            tr.error = "; ".join(sim.failed_checks)
+    return tr
+
+
+def _rates(ts: list[Trial]) -> dict[str, float | int]:
+    gen = [t for t in ts if t.xdl_ok]
+    planned = [t for t in gen if t.planning_ok]
+    out: dict[str, float | int] = {
+        "n": len(ts), "xdl_success_rate": len(gen) / len(ts),
+        "planning_success_rate": len(planned) / len(gen) if gen else math.nan,
+        "success_rate": sum(t.success for t in ts) / len(ts),
+        "mean_wall_s": statistics.fmean(t.wall_s for t in ts),
+        "median_wall_s": statistics.median(t.wall_s for t in ts)}
+    if any(t.mode == "sim" for t in ts):
+        out["execution_success_rate"] = (sum(bool(t.execution_ok) for t in planned) / len(planned)
+                                         if planned else math.nan)
+        tilts = [t.max_carry_tilt_deg for t in ts if t.max_carry_tilt_deg is not None]
+        out["max_carry_tilt_deg"] = max(tilts) if tilts else math.nan
+        pours = [abs(e) for t in ts for e in t.pour_errors_g]
+        out["pour_abs_err_g_max"] = max(pours) if pours else math.nan
+        out["mean_sim_s"] = statistics.fmean(t.sim_s for t in ts if t.sim_s is not None) if ts else math.nan
+    return out
 
 
 def summary_of(trials: list[Trial]) -> dict[str, dict[str, float | int]]:
-    out: dict[str, dict[str, float | int]] = {}
-    for name in dict.fromkeys(t.workflow for t in trials):
-        ts = [t for t in trials if t.workflow == name]
-        gen = [t for t in ts if t.xdl_ok]
-        out[name] = {"n": len(ts), "xdl_success_rate": len(gen) / len(ts),
-                     "planning_success_rate": sum(t.planning_ok for t in gen) / len(gen) if gen else math.nan,
-                     "success_rate": sum(t.success for t in ts) / len(ts),
-                     "mean_wall_s": statistics.fmean(t.wall_s for t in ts),
-                     "median_wall_s": statistics.median(t.wall_s for t in ts)}
+    out = {name: _rates([t for t in trials if t.workflow == name]) for name in dict.fromkeys(t.workflow for t in trials)}
     if trials:
-        out["overall"] = {"n": len(trials), "xdl_success_rate": sum(t.xdl_ok for t in trials) / len(trials),
-                          "planning_success_rate": (sum(t.planning_ok for t in trials if t.xdl_ok) /
-                                                    max(1, sum(t.xdl_ok for t in trials))),
-                          "success_rate": sum(t.success for t in trials) / len(trials),
-                          "mean_wall_s": statistics.fmean(t.wall_s for t in trials),
-                          "median_wall_s": statistics.median(t.wall_s for t in trials)}
+        out["overall"] = _rates(trials)
     return out
 
 
 def table(summary: dict[str, dict[str, float | int]]) -> str:
-    rows = [[w, s["n"], f"{100 * s['xdl_success_rate']:.1f}", f"{100 * s['planning_success_rate']:.1f}",
-             f"{100 * s['success_rate']:.1f}", f"{s['mean_wall_s']:.1f}", f"{s['median_wall_s']:.1f}",
-             f"{PAPER[w]:.2f}" if w in PAPER else "—"] for w, s in summary.items()]
-    return markdown_table(["workflow", "n", "XDL gen. %", "planning % (of valid XDL)", "end-to-end (dry run) %",
-                           "wall s / trial", "median wall s", "paper end-to-end %"], rows)
+    sim = any("execution_success_rate" in v for v in summary.values())
+    rows = []
+    for w, s in summary.items():
+        row = [w, s["n"], f"{100 * s['xdl_success_rate']:.1f}", f"{100 * s['planning_success_rate']:.1f}"]
+        if sim:
+            row += [f"{100 * s['execution_success_rate']:.1f}"]
+        row += [f"{100 * s['success_rate']:.1f}", f"{s['mean_wall_s']:.1f}", f"{s['median_wall_s']:.1f}"]
+        if sim:
+            row += [f"{s['max_carry_tilt_deg']:.2f}", f"{s['pour_abs_err_g_max']:.3f}"]
+        rows.append([*row, f"{PAPER[w]:.2f}" if w in PAPER else "—"])
+    head = ["workflow", "n", "XDL gen. %", "planning % (of valid XDL)"]
+    head += ["execution % (of planned)", "end-to-end %"] if sim else ["end-to-end (dry run) %"]
+    head += ["wall s / trial", "median wall s"]
+    head += ["worst carry tilt deg", "worst pour |error| g"] if sim else []
+    return markdown_table([*head, "paper end-to-end %"], rows)
 
 
 def plot(trials: list[Trial], path: pathlib.Path) -> str:
@@ -212,7 +261,8 @@ def plot(trials: list[Trial], path: pathlib.Path) -> str:
             ax.scatter(i, t.wall_s, marker="o" if t.success else "x", color="tab:green" if t.success else "tab:red")
     ax.set_xticks(range(len(names)), names, rotation=15, fontsize=8)
     ax.set_ylabel("wall time per trial (s)")
-    ax.set_title("end-to-end, kinematic dry run (o success, x failure)")
+    mode = "on the MuJoCo sim" if any(t.mode == "sim" for t in trials) else "kinematic dry run"
+    ax.set_title(f"end-to-end, {mode} (o success, x failure)")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -230,8 +280,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--backend", default=DEFAULT_BACKEND, help="generator backend (services/llm/generator.py)")
     ap.add_argument("--particles", type=int, default=0, help="0: the planner's default")
     ap.add_argument("--budget-s", type=float, default=60.0, help="per planner call, as the executive asks")
+    ap.add_argument("--mode", choices=("dry", "sim"), default="dry",
+                    help="dry: kinematic dry run; sim: execution on the MuJoCo sim (the paper's execution column)")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--out", required=True)
+    ap.add_argument("--merge", nargs="+", metavar="JSON",
+                    help="run nothing: summarise the trials of these earlier runs (say, one per core) into --out")
     a = ap.parse_args(argv)
     names = a.workflows.split(",")
     for n in names:
@@ -240,20 +294,27 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(a.threads)
     out = pathlib.Path(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    language = InProcessLanguage(backend=a.backend)
+    language = InProcessLanguage(backend=a.backend) if not a.merge else None
     config = {"seeds": a.seeds, "backend": a.backend, "particles": a.particles, "budget_s": a.budget_s,
-              "threads": a.threads, "execution": "kinematic dry run (services/executive/dryrun.py), not the sim"}
+              "threads": a.threads, "mode": a.mode,
+              "execution": "kinematic dry run (services/executive/dryrun.py), not the sim" if a.mode == "dry" else
+              "the MuJoCo sim, stepped in-process (services/executive/simrun.py)"}
     trials: list[Trial] = []
-    for seed in parse_seeds(a.seeds):
+    if a.merge:
+        trials, config = read_trials(a.merge, Trial)
+        write(out, trials, config)
+    for seed in parse_seeds(a.seeds) if not a.merge else ():
         for name in names:
-            tr = run_trial(name, seed, language, a.particles, a.budget_s)
+            assert language is not None
+            tr = run_trial(name, seed, language, a.particles, a.budget_s, a.mode)
             trials.append(tr)
             write(out, trials, config)
             print(f"{name:25s} seed {seed:3d} xdl={tr.xdl_ok!s:5s} ok={tr.success!s:5s} {tr.wall_s:6.1f} s  "
                   f"{tr.text!r} {tr.error}", file=sys.stderr, flush=True)
     why = plot(trials, out.with_suffix(".png"))
-    print("### End-to-end workflows (Table 8), planning level: execution is a KINEMATIC DRY RUN, "
-          "not the sim (the sim's execution column is the slow system test)\n")
+    sim = any(t.mode == "sim" for t in trials)
+    print("### End-to-end workflows (Table 8), " + ("executed on the MuJoCo sim\n" if sim else
+          "planning level: execution is a KINEMATIC DRY RUN, not the sim (--mode sim executes)\n"))
     print(table(summary_of(trials)))
     print(f"\n(wrote {out}" + (f"; {why})" if why else f" and {out.with_suffix('.png')})"))
     return 0

@@ -41,7 +41,7 @@ from dataclasses import dataclass, field
 import msgspec
 import torch
 
-from bench.common import markdown_table, parse_seeds, write_partial
+from bench.common import markdown_table, parse_seeds, read_trials, write_partial
 from bench.scenes_workflow import blocking_cells, congest, free_cells, inventory_of, put
 from schemas.llm import (
     GenerateReply,
@@ -168,7 +168,7 @@ def run_trial(sequence: str, condition: str, seed: int, particles: int, budget_s
     except Exception as exc:  # a bug must fail the trial loudly in the JSON, not vanish
         return Trial(sequence, condition, seed, "error", False, False, math.nan, time.perf_counter() - t0, [],
                      f"{type(exc).__name__}: {exc}")
-    calls = [{"goal": c.goal, "tool": c.tool, "time_s": round(c.time_s, 3), "code": c.code} for c in planner.calls]
+    calls = planner.call_log()
     err = rep.error.message if rep.error else ""
     status = rep.status if rep.status == "succeeded" else "timeout" if "no plan within" in err else "failed"
     return Trial(sequence, condition, seed, status, rep.steps[0].status == "succeeded", rep.status == "succeeded",
@@ -223,6 +223,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--obstacles", type=int, default=4)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--out", required=True)
+    ap.add_argument("--merge", nargs="+", metavar="JSON",
+                    help="run nothing: summarise the trials of these earlier runs (say, one per core) into --out")
     a = ap.parse_args(argv)
     seqs, conds = a.sequences.split(","), a.conditions.split(",")
     for s in seqs:
@@ -237,7 +239,10 @@ def main(argv: list[str] | None = None) -> int:
     config = {"seeds": a.seeds, "particles": a.particles, "budget_s": a.budget_s, "obstacles": a.obstacles,
               "threads": a.threads, "execution": "kinematic dry run (services/executive/dryrun.py)"}
     trials: list[Trial] = []
-    for seed in parse_seeds(a.seeds):
+    if a.merge:
+        trials, config = read_trials(a.merge, Trial)
+        write(out, trials, config)
+    for seed in parse_seeds(a.seeds) if not a.merge else ():
         for seq in seqs:
             for cond in conds:
                 tr = run_trial(seq, cond, seed, a.particles, a.budget_s, a.obstacles)

@@ -135,3 +135,21 @@ def test_end_to_end_sentences_vary_and_name_the_intended_steps() -> None:
         assert tool in ("two_finger", "three_finger", "suction") and len(q) == 6
         assert steps[0].place in free_cells(world.objects)  # type: ignore[union-attr]
     assert len(texts) == 4
+
+
+def test_a_run_split_over_processes_merges_into_one_summary(tmp_path: pathlib.Path,
+                                                             monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(dryrun, "plan_motion", stand_in(fail=StirGoal))
+    flows = ["--workflows", "Move -> Transfer,Add -> Stir", "--backend", "parser"]
+    parts = [tmp_path / "a.json", tmp_path / "b.json"]
+    for seeds, part in zip(("0-0", "1-1"), parts, strict=True):
+        assert end_to_end.main(["--seeds", seeds, *flows, "--out", str(part)]) == 0
+    out = tmp_path / "all.json"
+    assert end_to_end.main(["--merge", *map(str, parts), "--out", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    assert [t["seed"] for t in doc["trials"]] == [0, 0, 1, 1]
+    assert doc["summary"]["overall"]["n"] == 4 and doc["summary"]["Add -> Stir"]["success_rate"] == 0.0
+    assert [c["seeds"] for c in doc["config"]["merged_from"]] == ["0-0", "1-1"]
+    with pytest.raises(ValueError, match="no trials"):
+        (tmp_path / "empty.json").write_text('{"trials": []}')
+        end_to_end.main(["--merge", str(tmp_path / "empty.json"), "--out", str(out)])
