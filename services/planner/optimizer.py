@@ -22,7 +22,7 @@ import torch
 from torch import Tensor
 
 from services.planner.costs import make_cost, upright_threshold
-from services.planner.geometry import G_TIP, G_WRIST1, G_WRIST3
+from services.planner.geometry import G_TIP, G_WRIST1, G_WRIST3, INFLATE_M
 from services.planner.ik import ik_all
 from services.planner.problem import Dynamic, Params, Problem, SegmentSpec, batch_of, select
 from services.planner.robot import RobotModel
@@ -135,6 +135,18 @@ class Evaluator:
         self.tip_mask = robot.spheres.group == G_TIP
         self.solid_mask = ~self.tip_mask
         self.arm_only_mask = robot.spheres.group <= G_WRIST3
+        # The start is given. Where it already reaches into the robot's own margin of the static world
+        # (the spheres' INFLATE_M; an arm left at the edge of the table's margin by the last Place, its
+        # joints a hair off the plan's end), every motion out of it starts inside that margin and no
+        # particle could satisfy robot-world (seen as rack moves failing on the sim, "wrist3 reaches
+        # 0.1 mm into table"). That depth, up to the margin, is allowed for this problem; the exact
+        # shapes stay out of bounds (the final fcl check uses them).
+        with torch.no_grad():
+            _, w0 = self.static_terms(robot.centers(robot.frames(self.q_start))[None])
+        depth = float(w0[0])
+        self.start_allowance_m = depth + 1e-4 if 0.0 < depth <= INFLATE_M else 0.0
+        if self.start_allowance_m:
+            log.info("the start configuration reaches %.1f mm into the robot's margin: allowed", depth * 1000)
 
     def targets(self, P: Params) -> Tensor:
         """(B, K, 4, 4) T_base_tcp of every keyframe."""
@@ -194,7 +206,7 @@ class Evaluator:
             keep = self.arm_only_mask if s.reach_tool else self.rigid_mask
             c3, w3 = rw.dense_terms(C[..., keep, :], rad[keep], reach)
             cost, worst = cost + c3, torch.maximum(worst, w3)
-        out["robot_world"] = (cost, worst)
+        out["robot_world"] = (cost, worst - self.start_allowance_m)
         out["self_collision"] = self.c["self_collision"].clustered_terms(C, rad, r.clusters)
         if s.held is not None:
             Tto = s.held.T_tcp_obj(P)  # (B, 4, 4)

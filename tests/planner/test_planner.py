@@ -5,16 +5,20 @@ from __future__ import annotations
 import math
 from dataclasses import replace
 
+import msgspec
 import numpy as np
 import pytest
 import torch
 
 from models import load_labware, load_layout
 from schemas.base import Error
+from schemas.perception import ObjectState
 from schemas.planner import STIR_BAR_ID, MoveGoal, ParkGoal, PlanReply, PlanRequest
+from services.planner.geometry import G_TIP, G_WRIST1, INFLATE_M
 from services.planner.optimizer import OptimizerCfg
 from services.planner.planner import plan
-from services.planner.scenes import Q_HOME, random_scene, walled_cell
+from services.planner.robot import RobotModel
+from services.planner.scenes import Q_HOME, labware_object, random_scene, walled_cell, world_state
 from services.planner.world import Scene, object_by_id, scene_from_request
 from tests.planner.mj import MjArm, T_of
 
@@ -187,3 +191,42 @@ def test_park_ends_at_the_park_configuration() -> None:
     assert [s.operator for s in r.segments] == ["MoveFree"]
     assert np.allclose(r.points[-1].q_rad, load_layout().park_q_rad, atol=1e-6)
     assert np.allclose(r.points[0].q_rad, Q_HOME, atol=1e-9)
+
+
+def _start_by_a_box(tool: str, into_margin_m: float) -> tuple[tuple[float, ...], ObjectState]:
+    """A start 0.1 rad of the shoulder from the park, leaning forward, and box_A in front (+x) of the
+    wrist or tool sphere reaching furthest forward there (not a finger's corner point), its near
+    face ``into_margin_m`` inside that sphere's inflated radius (clear of the exact sphere when less
+    than INFLATE_M). The park lies behind, away from the box."""
+    robot = RobotModel(tool, dtype=torch.float64)
+    g = robot.spheres.group
+    front = ((g >= G_WRIST1) & (g != G_TIP)).nonzero()[:, 0]
+
+    def reach(q: tuple[float, ...]) -> tuple[float, int, torch.Tensor]:
+        c = robot.centers(robot.frames(torch.tensor(q, dtype=torch.float64)))
+        x = c[front, 0] + robot.radii[front]
+        k = int(x.argmax())
+        return float(x[k]), int(front[k]), c
+
+    park = tuple(load_layout().park_q_rad)
+    starts = [tuple(v + (d if j == 1 else 0.0) for j, v in enumerate(park)) for d in (0.1, -0.1)]
+    q = max(starts, key=lambda s: reach(s)[0])
+    _, i, c = reach(q)
+    x, y, z = c[i].tolist()
+    sx, _, h = load_labware().kinds["box"].size_m
+    box = labware_object("box_A", x + float(robot.radii[i]) - into_margin_m + sx / 2, y, 0.0, False, z0=z - h / 2)
+    return q, msgspec.structs.replace(box, inflate_m=0.0)
+
+
+def test_a_start_inside_the_robots_own_margin_can_still_leave() -> None:
+    """The start reaches 2 mm into the 5 mm margin of an obstacle (exactly clear of it): the park is
+    planned out of there; 2 mm beyond the margin (in contact) it is refused."""
+    tool = "two_finger"
+    for into, ok in ((0.002, True), (INFLATE_M + 0.002, False)):
+        q, box = _start_by_a_box(tool, into)
+        r = plan(PlanRequest(world=world_state((box,), tool), goal=ParkGoal(), tool=tool, q_start_rad=q, seed=0), CFG)
+        if ok:
+            assert isinstance(r, PlanReply), r
+            assert np.allclose(r.points[-1].q_rad, load_layout().park_q_rad, atol=1e-6)
+        else:
+            assert isinstance(r, Error) and "robot_world" in r.message, r
