@@ -132,7 +132,10 @@ class SteppedLab:
         return float(self.sim.d.time)
 
     def sleep_s(self, sim_seconds: float) -> None:
+        """Step until ``sim_seconds`` have passed: whole chunks, at least one (as a wait on the bus
+        lasts until the next clock message), so a loop sleeping a rounding error still advances."""
         end = self.now_s() + sim_seconds
+        self._tick()
         while self.now_s() < end - 1e-9:
             self._tick()
 

@@ -30,6 +30,9 @@ def test_sim_time_passes_only_while_a_skill_waits(lab: SteppedLab) -> None:
     assert lab.now_s() == t0  # nothing steps behind the caller's back
     lab.sleep_s(0.5)
     assert 0.5 <= lab.now_s() - t0 < 0.5 + 0.021  # whole 20 ms chunks
+    t1 = lab.now_s()
+    lab.sleep_s(1e-12)  # a loop's rounding error: still one chunk, or a loop on sim time would spin
+    assert lab.now_s() - t1 == pytest.approx(0.02, abs=1e-9)
     r = lab.scale()
     assert abs(r.header.stamp_ns * 1e-9 - lab.now_s()) < 0.1 and r.delay_s > 0  # perception's filter
     assert lab.temperature().temp_c == pytest.approx(lab.hotplate_state().plate_temp_c, abs=1.0)
