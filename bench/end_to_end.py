@@ -156,6 +156,7 @@ class Trial:
     max_carry_tilt_deg: float | None = None
     sim_s: float | None = None
     pour_errors_g: list[float] = field(default_factory=list)
+    scene_notes: list[str] = field(default_factory=list)
 
 
 def _planner_failed(rep: RunReport) -> bool:
@@ -194,7 +195,7 @@ def run_trial(workflow: str, seed: int, language: InProcessLanguage, particles: 
         tr.execution_ok = planned and rep.status == "succeeded" and not sim.failed_checks
         tr.success = xdl_ok and tr.execution_ok
         tr.failed_checks, tr.max_carry_tilt_deg, tr.sim_s = sim.failed_checks, sim.max_carry_tilt_deg, sim.sim_s
-        tr.pour_errors_g = sim.pour_errors_g
+        tr.pour_errors_g, tr.scene_notes = sim.pour_errors_g, sim.scene_notes
         if sim.failed_checks and not tr.error:
             tr.error = "; ".join(sim.failed_checks)
     return tr

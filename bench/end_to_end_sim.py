@@ -12,7 +12,9 @@ step's first progress event comes, and at the end):
   POUR_TOLERANCE_G;  Add: the vessel gained the reagent's mass within ADD_TOLERANCE_G;  Stir: the
   vessel sat on the turning plate for the time asked, less STIR_SLACK_S;  HeatChill: the vessel
   is within HEAT_TOLERANCE_C of the setpoint when the step ends;  CleanVessel: it is empty;
-and over the run: nothing spilled, and no carried vessel tilted beyond 5 degrees.
+and over the run: nothing spilled, and no carried vessel tilted beyond 5 degrees. A trial object
+whose tag faces neither camera once the scene is set out is noted (``scene_notes``), not failed:
+it fails the trial where it makes the run fail (perception cannot ground it, or the arm hits it).
 """
 
 from __future__ import annotations
@@ -55,7 +57,8 @@ class Snapshot:
 
 @dataclass
 class SimOutcome:
-    """What the sim run did: the report, the checks that failed, the worst carry tilt, sim seconds."""
+    """What the sim run did: the report, its planner calls, the checks that failed, the worst carry
+    tilt, sim seconds, the pours' errors, and notes on the scene (a tag that faces neither camera)."""
 
     report: RunReport
     plan_calls: list[dict[str, object]] = field(default_factory=list)
@@ -63,6 +66,7 @@ class SimOutcome:
     max_carry_tilt_deg: float = 0.0
     sim_s: float = 0.0
     pour_errors_g: list[float] = field(default_factory=list)
+    scene_notes: list[str] = field(default_factory=list)
 
 
 def _snapshot(lab: SteppedLab) -> Snapshot:
@@ -128,8 +132,8 @@ def run_sim_trial(world: WorldState, q: tuple[float, ...], text: str, want: tupl
             pours = [s.pour.error_g for s in report.steps if s.pour is not None]
             out = SimOutcome(report, planner.call_log(), max_carry_tilt_deg=round(lab.watch.max_carry_tilt_deg, 3),
                              sim_s=round(lab.now_s(), 2), pour_errors_g=pours)
-            if hidden:
-                out.failed_checks.append(f"scene: the tag of {', '.join(hidden)} faces neither camera")
+            if hidden:  # noted, not failed: it fails the trial only where it made the run fail
+                out.scene_notes.append(f"the tag of {', '.join(hidden)} faces neither camera")
             if report.status == "succeeded":
                 for k, step in enumerate(want, start=1):
                     after = snaps.get(k + 1, end)
