@@ -44,6 +44,7 @@ from schemas.sim import (
     FrameHeader,
     JointTrajectory,
     ResetReply,
+    ToolState,
 )
 from services.sim import cameras
 from services.sim.base import SimError
@@ -321,6 +322,13 @@ class SimLoop:
         self._restart_streams()
         self.publish_tool(force=True)
         return reply
+
+    def do_tool(self, change: Callable[[Lab], object]) -> ToolState:
+        """A gripper, suction or tool-change command: ``change(lab)``, then the tool state, published
+        at once (not at its next period) and returned."""
+        change(self.lab)
+        self.publish_tool(force=True)
+        return self.lab.tool_state()
 
     def do_trajectory(self, goal_id: str, traj: JointTrajectory) -> Accepted:
         if self.traj_goal is not None:

@@ -297,8 +297,9 @@ def plan_with(placements: tuple[Placement, ...], arm_q_rad: tuple[float, ...], f
     if len(rest) > len(STORAGE_SLOTS):
         raise RuntimeError(f"{len(rest)} objects left for {len(STORAGE_SLOTS)} storage slots: place at least "
                            f"{len(rest) - len(STORAGE_SLOTS)} more on the grid")
+    given = [(p, _corners(p.x_m, p.y_m, p.yaw_rad, footprint_half(p.object_id), GAP_M / 2)) for p in placements]
     for _ in range(attempts):
-        placed = [(p, _corners(p.x_m, p.y_m, p.yaw_rad, footprint_half(p.object_id), GAP_M / 2)) for p in placements]
-        if _store(list(rest), placed, rng):
+        placed = list(given)
+        if _store(rest, placed, rng):
             return ScenePlan(tuple(p for p, _ in placed), arm_q_rad, fills_ml, _stir_bar_home())
     raise RuntimeError(f"no storage arrangement for the other {len(rest)} objects in {attempts} draws")

@@ -109,11 +109,7 @@ class SimService:
             raise ServiceError(to_error(exc)) from None
 
     def _tool(self, change: Callable[[Lab], object]) -> ToolState:
-        def job(lab: Lab) -> ToolState:
-            change(lab)
-            self.loop.publish_tool(force=True)
-            return lab.tool_state()
-        return self.run(job)
+        return self.run(lambda _: self.loop.do_tool(change))
 
     def serve(self, bus: Bus) -> None:
         loop = self.loop

@@ -188,24 +188,20 @@ class SteppedLab:
         assert isinstance(st, ToolState)
         return st
 
-    def _tool(self, change: Callable[[], object]) -> ToolState:
-        def job() -> ToolState:
-            change()
-            self.loop.publish_tool(force=True)
-            return self.sim.tool_state()
-        return _sim(job)
+    def _tool(self, change: Callable[[Lab], object]) -> ToolState:
+        return _sim(lambda: self.loop.do_tool(change))
 
     def grip(self, close: bool) -> ToolState:
-        return self._tool(lambda: self.sim.gripper("close" if close else "open"))
+        return self._tool(lambda lab: lab.gripper("close" if close else "open"))
 
     def suction(self, on: bool) -> ToolState:
-        return self._tool(lambda: self.sim.suction(on))
+        return self._tool(lambda lab: lab.suction(on))
 
     def couple(self, tool: str) -> ToolState:
-        return self._tool(lambda: self.sim.tool("couple", tool))
+        return self._tool(lambda lab: lab.tool("couple", tool))
 
     def release(self, tool: str) -> ToolState:
-        return self._tool(lambda: self.sim.tool("release", tool))
+        return self._tool(lambda lab: lab.tool("release", tool))
 
     # Devices
     def hotplate(self, temp_c: float | None, rpm: float) -> None:
