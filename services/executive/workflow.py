@@ -37,7 +37,7 @@ from schemas.llm import (
     Stir,
     Transfer,
 )
-from schemas.perception import WorldState
+from schemas.perception import ObjectState, WorldState
 from schemas.planner import Goal, MoveGoal, ParkGoal, PlanReply, StirGoal, TransferGoal
 from schemas.skills import PourSpec
 from services.executive.ports import Lab, Language, Perception, Planner, PortError, Skills
@@ -317,20 +317,22 @@ class Workflow:
         World State with every object allowed its last validated pose (the arm may hide some);
         an object the run moved and no camera has seen since stands where its plan put it.
 
-        The objects the last plan put down are grounded as targets (no collision margin), as that
-        plan saw them: the arm has just let go of them and starts inside the margin perception
-        gives other objects (in the dry-run benchmarks 6 of 10 failed workflows failed so).
+        The objects the last plan put down are planned around as targets (no collision margin), as
+        that plan saw them: the arm has just let go of them and starts inside the margin perception
+        gives other objects (in the dry-run benchmarks 6 of 10 failed workflows failed so). They
+        are not asked of perception as targets, which must be seen now: the hand that just let go
+        often hides the tag (on the sim 3 of 30 runs of the paper's workflows and 1 of 30 of the
+        others stopped so, the fingers still around the beaker a pour had put back).
         Planned up to PLAN_ATTEMPTS times; when no plan comes the arm stays where it is (the
         progress says why) and the run goes on: the park only keeps the cameras' view clear, and
         an object the arm then hides keeps the pose its plan gave it (a required one that no
         camera sees stops the run with its own error). Seen: a park from beside the tool rack
         that every attempt routed through a hanging tool."""
         tool = self.skills.mounted_tool()
-        world = self.perception.ground(released, (), tool)
+        world = self.perception.ground((), (), tool)
         if world.errors:
             raise PortError(world.errors[0])
-        objects = tuple(msgspec.structs.replace(o, pose=self._placed[o.id])
-                        if o.id in self._unseen_moved and o.id in self._placed else o for o in world.objects)
+        objects = tuple(self._as_planned(o, o.id in released) for o in world.objects)
         world = msgspec.structs.replace(world, objects=objects)
         try:
             plan = self._plan(i, op, world, ParkGoal(), tool or "", None, "park", "out of the cameras' view")
@@ -338,6 +340,13 @@ class Workflow:
             self._phase(i, op, "park", f"skipped, the arm stays: {exc.error.message}")
             return
         self.skills.execute(plan, None)
+
+    def _as_planned(self, o: ObjectState, released: bool) -> ObjectState:
+        """``o`` where the last plan that moved it put it, when no camera has seen it since; with no
+        margin, as a target, when the last plan let go of it."""
+        if o.id in self._unseen_moved and o.id in self._placed:
+            o = msgspec.structs.replace(o, pose=self._placed[o.id])
+        return msgspec.structs.replace(o, inflate_m=0.0, is_target=True) if released else o
 
     def _end(self, status: str, text: str, xdl: str, logs: list[_StepLog], steps: tuple[Step, ...],
              error: Error | None) -> RunReport:

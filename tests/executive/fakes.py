@@ -58,15 +58,16 @@ class FakePerception:
     def ground(self, targets: tuple[str, ...], required: tuple[str, ...], mounted_tool: str | None) -> WorldState:
         self.calls.append(targets)
         self.required.append(required)
-        # an unseen object keeps its last validated pose ("tracked") unless a boundary requires it
+        # an unseen object keeps its last validated pose ("tracked") unless a boundary targets or requires it
         objects = tuple(
             ObjectState(id=o, kind=o.rsplit("_", 1)[0], pose=Pose(position_m=(0.4, 0.0, 0.05)),
-                        primitive=Primitive(kind="cylinder", radius_m=0.03, height_m=0.1), inflate_m=0.0,
+                        primitive=Primitive(kind="cylinder", radius_m=0.03, height_m=0.1),
+                        inflate_m=0.0 if o in targets else 0.01,
                         is_target=o in targets, cell=c, source="tracked" if o in self.unseen else "fused",
                         cameras=() if o in self.unseen else ("cam1", "cam2"), seen_ns=0)
             for o, c in self.cells.items())
         errors = tuple(Error(code="unavailable", object_id=o, message=f"{o} is not seen by either camera")
-                       for o in required if o in self.unseen)
+                       for o in sorted(set(targets) | set(required)) if o in self.unseen)
         return WorldState(objects=objects, equipment=(), mounted_tool=mounted_tool,
                           grid={c: o for o, c in self.cells.items()}, errors=errors)
 

@@ -42,10 +42,10 @@ def test_three_step_sentence_follows_algorithm_1() -> None:
                                   ("TransferGoal", "two_finger"), ("ParkGoal", "two_finger"),
                                   ("StirGoal", "three_finger"), ("ParkGoal", "three_finger")]
     assert p["language"].calls == ["generate", "validate", "reason Move", "reason Transfer", "reason Stir"]
-    # ground before reasoning and again before planning, for every step, and before each park with the
-    # objects the last plan put down as targets (the fake plans put down what they held)
-    assert p["perception"].calls == ([("bottle_A",)] * 3 + [("beaker_A", "flask_B"), ("flask_B",), ("flask_B",),
-                                     ("beaker_A", "flask_B"), ("beaker_A",)] + [("flask_B",)] * 2 + [()])
+    # ground before reasoning and again before planning, for every step, and before each park with no
+    # targets: the hand that just let go may hide what it put down
+    assert p["perception"].calls == ([("bottle_A",)] * 2 + [()] + [("beaker_A", "flask_B"), ("flask_B",), (),
+                                     ("beaker_A", "flask_B"), ()] + [("flask_B",)] * 2 + [()])
     phases = [(e.step, e.phase) for e in events]
     assert phases[:2] == [(0, "generate"), (0, "validate")] and phases[-1] == (0, "finish")
     assert phases[2:8] == [(1, "ground"), (1, "reason"), (1, "tool_change"), (1, "ground"), (1, "plan"),
@@ -158,6 +158,8 @@ def test_the_park_is_planned_where_the_last_plan_put_an_unseen_object() -> None:
     park_world = p["planner"].worlds[1]
     bottle = next(o for o in park_world.objects if o.id == "bottle_A")
     assert bottle.pose.position_m == (0.3, -0.27, 0.07)  # the Move's planned placement, not a stale pose
+    assert bottle.is_target and bottle.inflate_m == 0.0  # just let go of: no margin, as the Move's plan saw it
+    assert p["perception"].calls[2] == ()  # the park asked for no fresh view of what the hand may hide
 
 
 def test_a_park_is_planned_again_when_a_plan_fails_and_skipped_when_none_comes() -> None:
