@@ -180,6 +180,12 @@ class FusionConfig:
         degrees with a 5 degree threshold, and one halted an end-to-end run); 10 degrees still rejects a
         flipped planar-ambiguity solution, which is off by tens of degrees.
     upright_prior: resolve a single view's planar ambiguity by the tag's upright mounting.
+    upright_outlier_deg: with ``upright_prior``, of two views that disagree in rotation, one with no
+        PnP candidate within this of upright is set aside when the other has one and their
+        positions agree: the pose is the upright view's alone. Seen on the sim: a grazing view whose
+        one surviving candidate was 104 degrees from upright against the other camera's 0.2 degree
+        one stopped a run (its box had not moved). 20 degrees is above a good view's error (about 3)
+        plus a carried vessel's tilt (5), and below a planar-ambiguity flip's tens of degrees.
     min_ray_angle_deg: ``triangulate`` falls back to eq. 2 below this angle between the rays.
     eps: eq. 2's regulariser.
     """
@@ -188,6 +194,7 @@ class FusionConfig:
     max_pos_disagreement_m: float = 0.015
     max_rot_disagreement_deg: float = 10.0
     upright_prior: bool = True
+    upright_outlier_deg: float = 20.0
     min_ray_angle_deg: float = 10.0
     eps: float = EPS
 
@@ -204,7 +211,9 @@ class FusedTag:
     that a consumer with a prior on the tag's height can re-place it along the viewing ray;
     view_rays: per view used, (optical centre (3,), that view's PnP tag centre (3,)) in base,
     in ``cameras`` order: the viewing rays, for the same prior with two views; views: each
-    view's corner measurements (``cameras`` order), for the joint reprojection refinement."""
+    view's corner measurements (``cameras`` order), for the joint reprojection refinement;
+    set_aside: the camera whose view was left out as an upright outlier
+    (``FusionConfig.upright_outlier_deg``), or ""."""
 
     tag_id: int
     T_base_tag: F64
@@ -216,6 +225,7 @@ class FusedTag:
     ray_origin_m: F64 | None = None
     view_rays: tuple[tuple[F64, F64], ...] = ()
     views: tuple[ViewCorners, ...] = ()
+    set_aside: str = ""
 
 
 RejectReason = Literal["views_disagree_position", "views_disagree_rotation"]
@@ -268,6 +278,23 @@ FUSION_METHODS: dict[str, Callable[[ViewPose, ViewPose, F64, FusionConfig], tupl
 ``reprojection`` starts from ``triangulate``'s and refines the whole pose (``fuse_views``)."""
 
 
+def _single(view: ViewPose, cfg: FusionConfig, set_aside: str = "") -> FusedTag:
+    v = resolve_single(view, cfg.upright_prior)
+    return FusedTag(
+        tag_id=v.tag_id,
+        T_base_tag=v.T_base_tag.copy(),
+        cameras=(v.camera,),
+        weights=(1.0,),
+        pos_disagreement_m=0.0,
+        rot_disagreement_deg=0.0,
+        method="single",
+        ray_origin_m=v.cam_position_m.copy(),
+        view_rays=((v.cam_position_m.copy(), v.T_base_tag[:3, 3].copy()),),
+        views=() if v.corners is None else (v.corners,),
+        set_aside=set_aside,
+    )
+
+
 def fuse_views(views: Sequence[ViewPose], cfg: FusionConfig = FusionConfig()) -> FusedTag | FusionRejected:
     """Fuse the valid views (1 or 2, of one tag). Raises ValueError for 0 or more than 2 views
     (eq. 2 is written for the lab's two cameras) or for views of different tags."""
@@ -278,19 +305,7 @@ def fuse_views(views: Sequence[ViewPose], cfg: FusionConfig = FusionConfig()) ->
             f"views must be of one tag from distinct cameras: {[(v.camera, v.tag_id) for v in views]}"
         )
     if len(views) == 1:
-        v = resolve_single(views[0], cfg.upright_prior)
-        return FusedTag(
-            tag_id=v.tag_id,
-            T_base_tag=v.T_base_tag.copy(),
-            cameras=(v.camera,),
-            weights=(1.0,),
-            pos_disagreement_m=0.0,
-            rot_disagreement_deg=0.0,
-            method="single",
-            ray_origin_m=v.cam_position_m.copy(),
-            view_rays=((v.cam_position_m.copy(), v.T_base_tag[:3, 3].copy()),),
-            views=() if v.corners is None else (v.corners,),
-        )
+        return _single(views[0], cfg)
     a, b = resolve_pair(views[0], views[1])
     rot_gap = rot_angle_deg(a.T_base_tag[:3, :3], b.T_base_tag[:3, :3])
     w = inverse_square_weights([a.distance_m, b.distance_m], cfg.eps)
@@ -299,6 +314,10 @@ def fuse_views(views: Sequence[ViewPose], cfg: FusionConfig = FusionConfig()) ->
     if pos_gap > cfg.max_pos_disagreement_m:
         return FusionRejected(a.tag_id, "views_disagree_position", cams, pos_gap, rot_gap)
     if rot_gap > cfg.max_rot_disagreement_deg:
+        upright = [min(upright_error_deg(T) for T in v.candidates) <= cfg.upright_outlier_deg for v in (a, b)]
+        if cfg.upright_prior and upright.count(True) == 1:
+            keep, drop = (a, b) if upright[0] else (b, a)
+            return _single(keep, cfg, set_aside=drop.camera)
         return FusionRejected(a.tag_id, "views_disagree_rotation", cams, pos_gap, rot_gap)
     q = slerp(R_to_quat(a.T_base_tag[:3, :3]), R_to_quat(b.T_base_tag[:3, :3]), float(w[1]))
     T = make_T(quat_to_R(q), t)

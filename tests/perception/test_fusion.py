@@ -92,6 +92,26 @@ def test_disagreeing_views_are_rejected_with_a_reason() -> None:
     assert isinstance(fuse_views([a, ok], FusionConfig(method="eq2")), FusedTag)
 
 
+def test_a_view_far_from_upright_is_set_aside_when_the_other_is_upright() -> None:
+    up = axis_angle_R((1, 0, 0), math.pi / 2)  # the tag's y axis along the world's z: mounted upright
+    a = _view("cam1", (0.5, 0.0, 0.0), up, (1, 0.5, 0.7))
+    wrong = _view("cam2", (0.502, 0.0, 0.0), axis_angle_R((0, 1, 0), math.radians(100)) @ up, (1, -0.5, 0.7))
+    r = fuse_views([a, wrong], FusionConfig(method="eq2"))
+    assert isinstance(r, FusedTag) and r.method == "single" and r.cameras == ("cam1",) and r.set_aside == "cam2"
+    assert np.array_equal(r.T_base_tag, a.T_base_tag)
+    r = fuse_views([wrong, a], FusionConfig(method="eq2"))  # either order
+    assert isinstance(r, FusedTag) and r.cameras == ("cam1",) and r.set_aside == "cam2"
+    # without the prior, or with both views upright (turned 12 deg about the vertical), they are rejected
+    assert isinstance(fuse_views([a, wrong], FusionConfig(method="eq2", upright_prior=False)), FusionRejected)
+    turned = _view("cam2", (0.5, 0.0, 0.0), axis_angle_R((0, 0, 1), math.radians(12)) @ up, (1, -0.5, 0.7))
+    r = fuse_views([a, turned], FusionConfig(method="eq2"))
+    assert isinstance(r, FusionRejected) and r.reason == "views_disagree_rotation"
+    # and views whose positions disagree are rejected whatever their rotations
+    far = _view("cam2", (0.52, 0.0, 0.0), axis_angle_R((0, 1, 0), math.radians(100)) @ up, (1, -0.5, 0.7))
+    r = fuse_views([a, far], FusionConfig(method="eq2"))
+    assert isinstance(r, FusionRejected) and r.reason == "views_disagree_position"
+
+
 def test_triangulate_rays_by_hand() -> None:
     # Rays along +x from (0,0,0) and along +y from (1,-1,0.002) pass 2 mm apart at x=1, y=0.
     p, gap = triangulate_rays(
