@@ -41,7 +41,7 @@ import torch
 
 from bench.common import markdown_table, parse_seeds, read_trials, write_partial
 from bench.end_to_end_sim import SimOutcome, run_sim_trial
-from bench.scenes_workflow import TOOLS, free_cells, inventory_of, put, robot_start
+from bench.scenes_workflow import START_BASES, TOOLS, free_cells, inventory_of, put, robot_start
 from schemas.executive import RunReport
 from schemas.llm import Add, CleanVessel, HeatChill, Move, Step, Stir, Transfer
 from schemas.perception import WorldState
@@ -117,8 +117,10 @@ CONTENTS = {"beaker_A": (50.0, "water"), "flask_B": (20.0, "water"), "flask_A": 
 DISTRACTORS = ("beaker_C", "flask_C", "tube_C", "bottle_C", "box_A")
 
 
-def trial_setup(workflow: str, seed: int) -> tuple[WorldState, str, tuple[float, ...], str, tuple[Step, ...]]:
-    """(world, start tool, start joints, sentence, intended steps) of one seeded trial."""
+def trial_setup(workflow: str, seed: int, start: str = "park"
+                ) -> tuple[WorldState, str, tuple[float, ...], str, tuple[Step, ...]]:
+    """(world, start tool, start joints, sentence, intended steps) of one seeded trial; the arm
+    starts around ``START_BASES[start]``."""
     rng = random.Random(f"end_to_end:{workflow}:{seed}")
     names, draws = WORKFLOWS[workflow]
     objs: list = []
@@ -126,7 +128,7 @@ def trial_setup(workflow: str, seed: int) -> tuple[WorldState, str, tuple[float,
         objs.append(put(rng, oid, rng.choice(free_cells(objs)), oid in names))
     world = world_state(tuple(objs), None)
     tool = rng.choice(TOOLS)
-    q = robot_start(rng, world, tool)
+    q = robot_start(rng, world, tool, start=start)
     free = free_cells(objs)
     clauses, steps = zip(*(d(rng, free) for d in draws), strict=True)
     text = clauses[0]
@@ -165,8 +167,8 @@ def _planner_failed(rep: RunReport) -> bool:
 
 
 def run_trial(workflow: str, seed: int, language: InProcessLanguage, particles: int, budget_s: float,
-              mode: str = "dry") -> Trial:
-    world, tool, q, text, want = trial_setup(workflow, seed)
+              mode: str = "dry", start: str = "park") -> Trial:
+    world, tool, q, text, want = trial_setup(workflow, seed, start)
     t0 = time.perf_counter()
     sim: SimOutcome | None = None
     try:
@@ -283,6 +285,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--budget-s", type=float, default=60.0, help="per planner call, as the executive asks")
     ap.add_argument("--mode", choices=("dry", "sim"), default="dry",
                     help="dry: kinematic dry run; sim: execution on the MuJoCo sim (the paper's execution column)")
+    ap.add_argument("--start", choices=tuple(START_BASES), default="park",
+                    help="where the arm starts: park (the sim's reset, the default) or mixed (home or park; "
+                         "every run until session 6). From home a near-row object in the shoulder's sweep can "
+                         "shut the arm out of the grid")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--out", required=True)
     ap.add_argument("--merge", nargs="+", metavar="JSON",
@@ -297,7 +303,7 @@ def main(argv: list[str] | None = None) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     language = InProcessLanguage(backend=a.backend) if not a.merge else None
     config = {"seeds": a.seeds, "backend": a.backend, "particles": a.particles, "budget_s": a.budget_s,
-              "threads": a.threads, "mode": a.mode,
+              "threads": a.threads, "mode": a.mode, "start": a.start,
               "execution": "kinematic dry run (services/executive/dryrun.py), not the sim" if a.mode == "dry" else
               "the MuJoCo sim, stepped in-process (services/executive/simrun.py)"}
     trials: list[Trial] = []
@@ -307,7 +313,7 @@ def main(argv: list[str] | None = None) -> int:
     for seed in parse_seeds(a.seeds) if not a.merge else ():
         for name in names:
             assert language is not None
-            tr = run_trial(name, seed, language, a.particles, a.budget_s, a.mode)
+            tr = run_trial(name, seed, language, a.particles, a.budget_s, a.mode, a.start)
             trials.append(tr)
             write(out, trials, config)
             print(f"{name:25s} seed {seed:3d} xdl={tr.xdl_ok!s:5s} ok={tr.success!s:5s} {tr.wall_s:6.1f} s  "

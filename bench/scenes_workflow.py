@@ -29,7 +29,7 @@ from services.executive.workflow import layout_of
 from services.llm.reasoner import Reasoner, ReasonError
 from services.planner.geometry import INFLATE_M
 from services.planner.robot import RobotModel
-from services.planner.scenes import Q_HOME, labware_object, world_state
+from services.planner.scenes import START_CONFIGS, labware_object, world_state
 from services.planner.verify import Waypoint, first_collision
 from services.planner.world import scene_from_request
 
@@ -100,16 +100,26 @@ def congest(rng: random.Random, objects: list[ObjectState], steps: Sequence[Step
     return objects
 
 
-def robot_start(rng: random.Random, world: WorldState, tool: str, tries: int = 50) -> Joints:
-    """A random arm configuration free of self- and world collision with ``tool`` mounted: the
-    planner's home or the layout's park, each joint moved by up to START_NOISE_RAD. Raises
-    RuntimeError when ``tries`` draws all collide."""
+START_BASES: dict[str, tuple[str, ...]] = {"park": ("park",), "mixed": ("home", "park")}
+"""``--start`` of the workflow benchmarks -> the START_CONFIGS a trial's start is drawn around.
+park: where the sim's reset leaves the arm (``services/sim/placement.py``) and the executive after
+every plan; mixed: Q_HOME or park, each with even odds (every workflow run until session 6)."""
+
+
+def robot_start(rng: random.Random, world: WorldState, tool: str, tries: int = 50, start: str = "park") -> Joints:
+    """A random arm configuration free of self- and world collision with ``tool`` mounted: one of
+    ``START_BASES[start]`` (the planner's home or the layout's park), each joint moved by up to
+    START_NOISE_RAD. Raises RuntimeError when ``tries`` draws all collide, KeyError for an unknown
+    ``start``."""
     robot = RobotModel(tool, dtype=torch.float64)
     scene = scene_from_request(world, ParkGoal(), tool)
     radii = (robot.spheres.radius - INFLATE_M).clamp_min(1e-3)
-    bases = (Q_HOME, tuple(load_layout().park_q_rad))
+    allowed = START_BASES[start]
     for _ in range(tries):
-        base = rng.choice(bases)
+        # drawn from both in every mode: a seed's draws (and so mostly its scene and sentence) stay
+        # those of the runs before ``start`` existed
+        name = rng.choice(START_BASES["mixed"])
+        base = START_CONFIGS[name if name in allowed else allowed[0]]
         q = tuple(b + rng.uniform(-START_NOISE_RAD, START_NOISE_RAD) for b in base)
         c = robot.centers(robot.frames(torch.tensor(q, dtype=torch.float64)))
         i, j = robot.pairs[:, 0], robot.pairs[:, 1]

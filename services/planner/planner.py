@@ -27,6 +27,7 @@ from schemas.planner import (
     StirGoal,
     TrajectoryPoint,
 )
+from services.planner.capture import record_failure
 from services.planner.explain import worst_contact
 from services.planner.geometry import G_TIP
 from services.planner.ik import ik_all
@@ -254,7 +255,8 @@ def plan(req: PlanRequest, cfg: OptimizerCfg | None = None) -> PlanReply | Error
     id and ``service`` are filled in)."""
     r = _plan(req, cfg)
     if isinstance(r, Error):
-        return msgspec.structs.replace(r, service=r.service or "planner", request_id=r.request_id or req.header.request_id)
+        r = msgspec.structs.replace(r, service=r.service or "planner", request_id=r.request_id or req.header.request_id)
+        record_failure(req, r)
     return r
 
 

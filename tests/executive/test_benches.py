@@ -8,6 +8,7 @@ import pathlib
 import random
 
 import msgspec
+import numpy as np
 import pytest
 
 from bench import end_to_end, rearrangement
@@ -28,6 +29,7 @@ from schemas.planner import (
 )
 from services.executive import dryrun
 from services.executive.workflow import layout_of
+from services.planner.scenes import START_CONFIGS
 
 STIRRER = load_layout().equipment["stirrer"].cell
 
@@ -135,6 +137,20 @@ def test_end_to_end_sentences_vary_and_name_the_intended_steps() -> None:
         assert tool in ("two_finger", "three_finger", "suction") and len(q) == 6
         assert steps[0].place in free_cells(world.objects)  # type: ignore[union-attr]
     assert len(texts) == 4
+
+
+def test_end_to_end_starts_around_park_unless_told_mixed() -> None:
+    park = np.asarray(START_CONFIGS["park"])
+    home = np.asarray(START_CONFIGS["home"])
+    bases = {"park": 0, "home": 0}
+    for seed in range(8):
+        w_park, _, q_park, _, _ = end_to_end.trial_setup("Move -> Transfer", seed)
+        w_mixed, _, q_mixed, _, _ = end_to_end.trial_setup("Move -> Transfer", seed, "mixed")
+        assert np.abs(np.asarray(q_park) - park).max() <= 0.15 + 1e-9
+        near_home = np.abs(np.asarray(q_mixed) - home).max() <= 0.15 + 1e-9
+        bases["home" if near_home else "park"] += 1
+        assert w_park.objects == w_mixed.objects  # the scene does not depend on the start
+    assert bases["home"] > 0 and bases["park"] > 0
 
 
 def test_a_run_split_over_processes_merges_into_one_summary(tmp_path: pathlib.Path,
