@@ -182,6 +182,18 @@ class Evaluator:
             cost, worst = cost + c1, torch.maximum(worst, w1)
         return cost, worst
 
+    def floor_clear(self, C: Tensor) -> Tensor:
+        """(B,) bool: the table-top part of ``static_terms`` holds for sphere centres C (B, ..., N, 3):
+        the cheap test to screen configurations with before the objects' distances."""
+        r, rw, sol, tip = self.robot, self.c["robot_world"], self.solid_mask, self.tip_mask
+        z = self.static.floor_z
+        if z is None:
+            return torch.ones(C.shape[0], dtype=torch.bool, device=C.device)
+        ok = (rw.margin_m - (C[..., sol, 2] - r.floor_radii[sol] - z)).flatten(1).amax(1) <= 0
+        if tip.any():
+            ok &= rw.floor_terms(C[..., tip, :], r.radii[tip], z)[1] <= 0
+        return ok
+
     def segment_terms(
         self, s: SegmentSpec, X: Tensor, P: Params, frames: Tensor | None = None
     ) -> dict[str, tuple[Tensor, Tensor]]:

@@ -279,7 +279,7 @@ def _plan(req: PlanRequest, cfg: OptimizerCfg | None) -> PlanReply | Error:
     if req.max_steps:
         cfg = replace(cfg, max_steps=req.max_steps)
     cfg = replace(cfg, max_tilt_deg=req.max_tilt_deg)
-    robot = RobotModel(req.tool, device=cfg.device)
+    robot = RobotModel.shared(req.tool, str(cfg.device))
     if isinstance(req.goal, RackGoal) and req.goal.action == "retreat":
         bad = _retreat_start_error(req, robot)
         if bad is not None:

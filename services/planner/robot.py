@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import torch
 from torch import Tensor
 
@@ -56,6 +58,14 @@ class RobotModel:
         self.floor_radii = torch.where(g == G_GRIP, -1.0, self.spheres.radius)
         # (N,) bool: the spheres and points of the tool's gripping part
         self.grip_mask = (g == G_GRIP) | (g == G_TIP)
+
+    @staticmethod
+    @functools.lru_cache(maxsize=16)
+    def shared(tool: str, device: str = "cpu") -> RobotModel:
+        """The one float32 model per (tool, device), built once per process (building it tests
+        2,000 random configurations for the structural contacts: about 0.1 s, which a plan paid
+        every time). Callers must not change it."""
+        return RobotModel(tool, device=device)
 
     def frames(self, q: Tensor) -> Tensor:
         """link1..6, flange, TCP poses in the base frame. q: (..., 6) rad -> (..., 8, 4, 4)."""

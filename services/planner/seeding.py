@@ -115,8 +115,13 @@ def world_clear(ev: Evaluator, q: Tensor) -> Tensor:
     same test as the robot-world constraint (``Evaluator.static_terms``). FK and one distance
     test per configuration: cheap enough to screen every keyframe of a whole particle pool."""
     with torch.no_grad():
-        _, worst = ev.static_terms(ev.robot.centers(ev.robot.frames(q.reshape(-1, 1, 6))))  # per (M,)
-        return (worst <= 0).reshape(q.shape[:-1]).to(q.dtype)
+        C = ev.robot.centers(ev.robot.frames(q.reshape(-1, 1, 6)))  # (M, 1, N, 3)
+        # the table first: about half of the IK branches fold the arm through it, and the height
+        # test is a fraction of the objects' distances (the same verdict as static_terms alone)
+        ok = ev.floor_clear(C)
+        if bool(ok.any()):
+            ok[ok.clone()] = ev.static_terms(C[ok])[1] <= 0
+        return ok.reshape(q.shape[:-1]).to(q.dtype)
 
 
 def condition_blocks(

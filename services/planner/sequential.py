@@ -67,7 +67,7 @@ def plan_sequential(
     scene = scene_from_request(world, goal, tool)
     deadline = t0 + cfg.budget_s
     rng = random.Random(seed)
-    robot = RobotModel(tool)
+    robot = RobotModel.shared(tool)
     q0 = torch.tensor(q_start, dtype=robot.kin.dtype)
     ocfg = OptimizerCfg(max_tilt_deg=cfg.max_tilt_deg)
     samples = 0

@@ -8,7 +8,7 @@ import torch
 
 from services.planner.costs import make_cost
 from services.planner.robot import RobotModel
-from services.planner.seeding import branch_chain, raised_via
+from services.planner.seeding import branch_chain, raised_via, world_clear
 
 torch.set_num_threads(1)
 
@@ -82,3 +82,26 @@ def test_the_broad_phase_gives_the_dense_self_collision_cost_gradient_and_verdic
         assert torch.equal(w1 > 0, w2 > 0)
         hit = w1 > 0
         assert torch.allclose(w1[hit], w2[hit], atol=1e-7)
+
+
+def test_world_clear_screens_on_the_table_first_with_the_same_verdict() -> None:
+    from services.planner.optimizer import Evaluator, OptimizerCfg
+    from services.planner.scenes import START_CONFIGS, random_scene
+    from services.planner.skeletons import build_problem
+    from services.planner.world import build_world, scene_from_request
+
+    world, goal, tool = random_scene("transfer", 1)
+    scene = scene_from_request(world, goal, tool)
+    robot = RobotModel.shared(tool)
+    pb = build_problem(scene, goal, tool, 64, seed=1, dtype=robot.kin.dtype, device=robot.device)
+    static = build_world(scene, exclude=pb.moved, dtype=robot.kin.dtype, device=robot.device)
+    ev = Evaluator(pb, robot, static, torch.tensor(START_CONFIGS["park"], dtype=robot.kin.dtype), OptimizerCfg())
+    g = torch.Generator().manual_seed(0)
+    q = robot.kin.lower + (robot.kin.upper - robot.kin.lower) * torch.rand(2, 1500, 6, generator=g)
+    got = world_clear(ev, q)
+    with torch.no_grad():
+        _, worst = ev.static_terms(robot.centers(robot.frames(q.reshape(-1, 1, 6))))
+    assert got.shape == (2, 1500) and torch.equal(got.reshape(-1), (worst <= 0).to(got.dtype))
+    floor = ev.floor_clear(robot.centers(robot.frames(q.reshape(-1, 1, 6))))
+    assert 0 < int(got.sum()) < int(floor.sum()) < q.shape[0] * q.shape[1]  # both stages turn some down
+    assert RobotModel.shared(tool) is robot  # built once per tool
