@@ -193,7 +193,7 @@ class Workflow:
         op = log.operator
         targets = step_objects(step)
         self._phase(i, op, "ground", "before reasoning")
-        world = self._ground(targets)
+        world = self._ground(i, op, targets)
         self._phase(i, op, "reason")
         decision = self.language.reason(ReasonRequest(current=step, next=nxt, objects=layout_of(world)))
         log.decision = decision
@@ -201,7 +201,7 @@ class Workflow:
             for r in decision.rearrangements:
                 self._tool(i, op, r.tool, log)
                 self._phase(i, op, "ground", f"before moving {r.object_id}")
-                world = self._ground((r.object_id,))
+                world = self._ground(i, op, (r.object_id,))
                 self._phase(i, op, "rearrange", f"{r.object_id} -> {r.target_cell} ({r.category})")
                 plan = self._plan(i, op, world, MoveGoal(object_id=r.object_id, cell=r.target_cell), r.tool, log)
                 self._execute(i, op, plan, None)
@@ -211,7 +211,7 @@ class Workflow:
         if decision.main_tool is not None:
             self._tool(i, op, decision.main_tool, log)
         self._phase(i, op, "ground", "before planning")
-        world = self._ground(targets)
+        world = self._ground(i, op, targets)
         goal = goal_for(step, world)
         if goal is not None:
             if decision.main_tool is None:
@@ -240,7 +240,7 @@ class Workflow:
     def _onto_scale(self, i: int, op: str, vessel: str, log: _StepLog) -> None:
         """Carry ``vessel`` onto the scale unless it stands there already."""
         self._phase(i, op, "ground", f"is {vessel} on the scale?")
-        world = self._ground((vessel,))
+        world = self._ground(i, op, (vessel,))
         goal = _onto(vessel, "scale", world)
         if goal is None:
             return
@@ -262,9 +262,25 @@ class Workflow:
         return PourSpec(target_g=round(step.volume_ml * density, 6), reagent=reagent, source=step.from_vessel,
                         source_volume_ml=src.volume_ml, target=step.to_vessel)
 
-    def _ground(self, targets: tuple[str, ...]) -> WorldState:
-        required = tuple(sorted(set(targets) | self._unseen_moved))
-        world = self.perception.ground(targets, required, self.skills.mounted_tool())
+    def _ground(self, i: int, op: str, targets: tuple[str, ...]) -> WorldState:
+        """The World State with ``targets`` and every object the run moved seen now; raises PortError
+        with perception's error otherwise. One exception: an object the run put down and no camera
+        sees now, which this step does not touch, is planned around where its plan put it (a
+        neighbour or the stirrer often hides the tag of a vessel put back at a new yaw: 1 of 90
+        sim runs of the paper's workflows stopped so); the progress says so, and it stays required
+        until a camera sees it again."""
+        tool = self.skills.mounted_tool()
+        required = set(targets) | self._unseen_moved
+        world = self.perception.ground(targets, tuple(sorted(required)), tool)
+        hidden = {e.object_id for e in world.errors if e.code == "unavailable" and e.object_id
+                  and e.object_id in self._unseen_moved and e.object_id in self._placed and e.object_id not in targets}
+        if world.errors and len(hidden) == len(world.errors):
+            self._phase(i, op, "ground", f"{', '.join(sorted(hidden))} not seen since put down (its tag is hidden "
+                        "now): planned around where it was put")
+            world = self.perception.ground(targets, tuple(sorted(required - hidden)), tool)
+            if not world.errors:
+                world = msgspec.structs.replace(
+                    world, objects=tuple(self._as_planned(o, False) if o.id in hidden else o for o in world.objects))
         if world.errors:
             raise PortError(world.errors[0])
         self._unseen_moved -= {o.id for o in world.objects if o.source != "tracked"}

@@ -147,12 +147,12 @@ def test_an_object_the_run_moved_must_be_seen_again() -> None:
     assert "bottle_A" not in req[2] and "bottle_A" in req[3] and all("bottle_A" not in r for r in req[4:])
 
 
-def test_the_park_is_planned_where_the_last_plan_put_an_unseen_object() -> None:
+def test_an_object_the_run_put_down_and_no_camera_sees_is_planned_around_where_it_was_put() -> None:
     perception = FakePerception(dict(CELLS))
     skills = FakeSkills(on_execute=lambda: perception.unseen.add("bottle_A"))  # hidden once the Move is done
-    wf, p, _ = make(SENTENCE, perception=perception, skills=skills)
+    wf, p, events = make(SENTENCE, perception=perception, skills=skills)
     report = wf.run("x")
-    assert report.failed_step == 2 and report.error is not None and "bottle_A" in report.error.message
+    assert report.status == "succeeded"  # no later step touches bottle_A
     names = [g for g, _ in p["planner"].goals]
     assert names[:2] == ["MoveGoal", "ParkGoal"]
     park_world = p["planner"].worlds[1]
@@ -160,6 +160,34 @@ def test_the_park_is_planned_where_the_last_plan_put_an_unseen_object() -> None:
     assert bottle.pose.position_m == (0.3, -0.27, 0.07)  # the Move's planned placement, not a stale pose
     assert bottle.is_target and bottle.inflate_m == 0.0  # just let go of: no margin, as the Move's plan saw it
     assert p["perception"].calls[2] == ()  # the park asked for no fresh view of what the hand may hide
+    # every later plan sees it where the Move put it, as an obstacle with its margin
+    for w in p["planner"].worlds[2:]:
+        b = next(o for o in w.objects if o.id == "bottle_A")
+        assert b.pose.position_m == (0.3, -0.27, 0.07) and not b.is_target and b.inflate_m == 0.01
+    # it stayed required (each boundary asked for it first), and the progress said what stood in
+    req = perception.required
+    calls = perception.calls
+    retries = [k for k in range(len(req) - 1) if calls[k] == calls[k + 1] and "bottle_A" in req[k]
+               and set(req[k + 1]) == set(req[k]) - {"bottle_A"}]
+    assert len(retries) == 5  # the five groundings of steps 2 and 3 (the parks require nothing)
+    notes = [e for e in events if e.phase == "ground" and "bottle_A not seen since put down" in e.detail]
+    assert notes and notes[0].step == 2
+
+
+def test_a_hidden_object_the_step_itself_touches_stops_the_run_by_name() -> None:
+    perception = FakePerception(dict(CELLS))
+    moved: list[str] = []
+
+    def hide_flask_once_carried() -> None:  # flask_B is carried onto the scale in step 2
+        moved.append("x")
+        if len(moved) == 3:  # the Move, its park, then the carry onto the scale
+            perception.unseen.add("flask_B")
+
+    wf, p, _ = make(SENTENCE, perception=perception, skills=FakeSkills(on_execute=hide_flask_once_carried))
+    report = wf.run("x")
+    assert report.status == "failed" and report.failed_step == 2
+    assert report.error is not None and report.error.object_id == "flask_B"
+    assert "TransferGoal" not in [g for g, _ in p["planner"].goals]  # stopped before planning the pour
 
 
 def test_a_park_is_planned_again_when_a_plan_fails_and_skipped_when_none_comes() -> None:
