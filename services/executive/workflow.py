@@ -264,23 +264,28 @@ class Workflow:
 
     def _ground(self, i: int, op: str, targets: tuple[str, ...]) -> WorldState:
         """The World State with ``targets`` and every object the run moved seen now; raises PortError
-        with perception's error otherwise. One exception: an object the run put down and no camera
-        sees now, which this step does not touch, is planned around where its plan put it (a
-        neighbour or the stirrer often hides the tag of a vessel put back at a new yaw: 1 of 90
-        sim runs of the paper's workflows stopped so); the progress says so, and it stays required
-        until a camera sees it again."""
+        with perception's error otherwise. One exception: an object this run put down that no
+        camera has seen since and none sees now stands where its plan put it (as a target, with no
+        margin, where the step handles it): the freshest knowledge of it there is. A neighbour or
+        the stirrer often hides the tag of a vessel put back at a new yaw (8 of 90 sim runs of the
+        paper's workflows stopped on such an object; of 5 re-run with only non-targets taken so, 4
+        still stopped: a rearrangement or the step itself handled it). The progress
+        says so; it stays required until a camera sees it again; if it is not where it was put,
+        the grasp finds nothing and the skills stop the arm with that error. An object the run
+        never moved must be seen."""
         tool = self.skills.mounted_tool()
         required = set(targets) | self._unseen_moved
         world = self.perception.ground(targets, tuple(sorted(required)), tool)
         hidden = {e.object_id for e in world.errors if e.code == "unavailable" and e.object_id
-                  and e.object_id in self._unseen_moved and e.object_id in self._placed and e.object_id not in targets}
+                  and e.object_id in self._unseen_moved and e.object_id in self._placed}
         if world.errors and len(hidden) == len(world.errors):
             self._phase(i, op, "ground", f"{', '.join(sorted(hidden))} not seen since put down (its tag is hidden "
-                        "now): planned around where it was put")
-            world = self.perception.ground(targets, tuple(sorted(required - hidden)), tool)
+                        "now): taken where it was put")
+            world = self.perception.ground(tuple(t for t in targets if t not in hidden),
+                                           tuple(sorted(required - hidden)), tool)
             if not world.errors:
-                world = msgspec.structs.replace(
-                    world, objects=tuple(self._as_planned(o, False) if o.id in hidden else o for o in world.objects))
+                world = msgspec.structs.replace(world, objects=tuple(
+                    self._as_planned(o, o.id in targets) if o.id in hidden else o for o in world.objects))
         if world.errors:
             raise PortError(world.errors[0])
         self._unseen_moved -= {o.id for o in world.objects if o.source != "tracked"}

@@ -234,13 +234,18 @@ class ObjectTracker:
             pts = [o + (pt - o) * (z - o[2]) / (pt[2] - o[2]) for o, pt in rays]
             return np.asarray(sum(wi * p for wi, p in zip(w, pts, strict=True)), dtype=np.float64)
 
-        p = cut(table + above)
-        for eq in self.layout.equipment.values():
-            if eq.cell == self.layout.grid.cell_at(float(p[0]), float(p[1])):
-                p = cut(table + eq.size_m[2] + above)
-                break
         out = T_base_tag.copy()
-        out[:3, 3] = p
+        out[:3, 3] = cut(table + above)
+        # the object stands on a piece of equipment when its centre (not its tag, which sits a
+        # radius and a standoff toward the cameras and may lie over the next cell) is over the
+        # equipment's top: seen on the sim, a bottle on the table beside the scale whose tag lay
+        # over the scale's cell was put 35 mm higher and 36 mm off along the viewing ray
+        centre = (out @ np.linalg.inv(self.registry.T_obj_tag(obj)))[:2, 3]
+        for eq in self.layout.equipment.values():
+            ex, ey = self.layout.grid.centre(eq.cell)
+            if abs(centre[0] - ex) <= eq.size_m[0] / 2 and abs(centre[1] - ey) <= eq.size_m[1] / 2:
+                out[:3, 3] = cut(table + eq.size_m[2] + above)
+                break
         return out
 
     def last(self, object_id: str) -> TrackedPose | None:

@@ -174,19 +174,30 @@ def test_an_object_the_run_put_down_and_no_camera_sees_is_planned_around_where_i
     assert notes and notes[0].step == 2
 
 
-def test_a_hidden_object_the_step_itself_touches_stops_the_run_by_name() -> None:
+def test_a_hidden_object_the_run_put_down_is_taken_where_it_was_put_even_by_the_step_that_uses_it() -> None:
     perception = FakePerception(dict(CELLS))
-    moved: list[str] = []
+    n_exec: list[str] = []
 
     def hide_flask_once_carried() -> None:  # flask_B is carried onto the scale in step 2
-        moved.append("x")
-        if len(moved) == 3:  # the Move, its park, then the carry onto the scale
+        n_exec.append("x")
+        if len(n_exec) == 3:  # the Move, its park, then the carry onto the scale
             perception.unseen.add("flask_B")
 
-    wf, p, _ = make(SENTENCE, perception=perception, skills=FakeSkills(on_execute=hide_flask_once_carried))
+    wf, p, events = make(SENTENCE, perception=perception, skills=FakeSkills(on_execute=hide_flask_once_carried))
+    assert wf.run("x").status == "succeeded"
+    transfer_world = p["planner"].worlds[p["planner"].goals.index(("TransferGoal", "two_finger"))]
+    flask = next(o for o in transfer_world.objects if o.id == "flask_B")
+    assert flask.is_target and flask.inflate_m == 0.0 and flask.source == "tracked"  # the pour's target, unseen
+    assert flask.pose.position_m == (0.3, -0.27, 0.07)  # where the carry onto the scale put it
+    assert any("flask_B not seen since put down" in e.detail for e in events)
+
+
+def test_a_hidden_object_the_run_never_moved_stops_the_run_by_name() -> None:
+    perception = FakePerception(dict(CELLS), unseen={"beaker_A"})
+    wf, p, _ = make(SENTENCE, perception=perception)
     report = wf.run("x")
     assert report.status == "failed" and report.failed_step == 2
-    assert report.error is not None and report.error.object_id == "flask_B"
+    assert report.error is not None and report.error.object_id == "beaker_A"
     assert "TransferGoal" not in [g for g, _ in p["planner"].goals]  # stopped before planning the pour
 
 
