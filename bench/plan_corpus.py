@@ -1,7 +1,7 @@
 """Replay captured plan requests that failed in a real run: does the planner solve them now?
 
     AUTOCHEM_PLANNER_CAPTURE=out/failed.jsonl python bench/end_to_end.py --mode sim ...   # capture
-    python bench/plan_corpus.py --corpus bench/corpus/sim_failures.jsonl --seeds 0-4 --out out/corpus.json
+    python bench/plan_corpus.py --corpus bench/corpus/sim_home_start.jsonl --seeds 0-4 --out out/corpus.json
 
 Each captured request (``services/planner/capture.py``: the World State, goal, tool and start the
 run planned from, and the error it got) is planned again once per seed (the request's ``seed``
@@ -26,7 +26,7 @@ sys.path.insert(0, str(REPO))
 
 from bench.common import parse_seeds, write_report  # noqa: E402
 
-DEFAULT_CORPUS = REPO / "bench" / "corpus" / "sim_failures.jsonl"
+DEFAULT_CORPUS = REPO / "bench" / "corpus" / "sim_park_start.jsonl"
 
 
 def main(argv: list[str] | None = None) -> int:

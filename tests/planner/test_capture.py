@@ -11,7 +11,7 @@ from schemas.planner import MoveGoal, PlanRequest
 from services.planner import capture
 from services.planner.scenes import START_CONFIGS, random_scene
 
-CORPUS = Path(__file__).resolve().parents[2] / "bench" / "corpus" / "sim_failures.jsonl"
+CORPORA = sorted((Path(__file__).resolve().parents[2] / "bench" / "corpus").glob("*.jsonl"))
 
 
 def _request() -> PlanRequest:
@@ -47,8 +47,10 @@ def test_a_bad_line_is_named_and_the_shipped_corpus_loads(tmp_path: Path) -> Non
     bad.write_text('{"request": 1}\n')
     with pytest.raises(ValueError, match="bad.jsonl:1"):
         capture.load_corpus(bad)
-    corpus = capture.load_corpus(CORPUS)
-    assert len(corpus) >= 5 and all(c.source and c.error.message for c in corpus)
+    assert len(CORPORA) >= 2
+    for path in CORPORA:
+        corpus = capture.load_corpus(path)
+        assert len(corpus) >= 5 and all(c.source and c.error.message for c in corpus)
 
 
 def test_the_corpus_benchmark_counts_a_time_out_as_a_failure(tmp_path: Path) -> None:
