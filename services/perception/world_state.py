@@ -234,18 +234,31 @@ class ObjectTracker:
             pts = [o + (pt - o) * (z - o[2]) / (pt[2] - o[2]) for o, pt in rays]
             return np.asarray(sum(wi * p for wi, p in zip(w, pts, strict=True)), dtype=np.float64)
 
+        # Which support: each surface (the table, each piece of equipment) is a hypothesis that holds
+        # when the object's centre (not its tag, a radius and a standoff toward the cameras) would
+        # then stand over it; of those that hold, the one whose tag height is nearest the measured
+        # one wins. Seen on the sim: deciding by the cell under the tag put a bottle on the table
+        # beside the scale 35 mm high and 36 mm off along the ray (a suction grasp found nothing),
+        # and deciding by the centre of the table cut missed a flask on the stirrer.
+        T_tag_obj = np.linalg.inv(self.registry.T_obj_tag(obj))
+
+        def centre(p: F64) -> F64:
+            T = T_base_tag.copy()
+            T[:3, 3] = p
+            return (T @ T_tag_obj)[:2, 3]
+
+        def over(eq_cell: str, size: tuple[float, float, float], c: F64) -> bool:
+            ex, ey = self.layout.grid.centre(eq_cell)
+            return abs(float(c[0]) - ex) <= size[0] / 2 and abs(float(c[1]) - ey) <= size[1] / 2
+
+        on_table = cut(table + above)
+        held = [] if any(over(e.cell, e.size_m, centre(on_table)) for e in self.layout.equipment.values()) else [on_table]
+        for e in self.layout.equipment.values():
+            p = cut(table + e.size_m[2] + above)
+            if over(e.cell, e.size_m, centre(p)):
+                held.append(p)
         out = T_base_tag.copy()
-        out[:3, 3] = cut(table + above)
-        # the object stands on a piece of equipment when its centre (not its tag, which sits a
-        # radius and a standoff toward the cameras and may lie over the next cell) is over the
-        # equipment's top: seen on the sim, a bottle on the table beside the scale whose tag lay
-        # over the scale's cell was put 35 mm higher and 36 mm off along the viewing ray
-        centre = (out @ np.linalg.inv(self.registry.T_obj_tag(obj)))[:2, 3]
-        for eq in self.layout.equipment.values():
-            ex, ey = self.layout.grid.centre(eq.cell)
-            if abs(centre[0] - ex) <= eq.size_m[0] / 2 and abs(centre[1] - ey) <= eq.size_m[1] / 2:
-                out[:3, 3] = cut(table + eq.size_m[2] + above)
-                break
+        out[:3, 3] = min(held, key=lambda p: abs(float(p[2] - T_base_tag[2, 3]))) if held else on_table
         return out
 
     def last(self, object_id: str) -> TrackedPose | None:

@@ -20,12 +20,13 @@ def _tag_on(tracker: ObjectTracker, obj: str, x: float, y: float, support_z: flo
     return T_obj @ tracker.registry.T_obj_tag(obj)
 
 
-def _placed(tracker: ObjectTracker, obj: str, T_true: np.ndarray, depth_error_m: float) -> np.ndarray:
-    """What the prior makes of a view whose depth along the ray is off by ``depth_error_m``."""
-    ray = (T_true[:3, 3] - CAM) / np.linalg.norm(T_true[:3, 3] - CAM)
+def _placed(tracker: ObjectTracker, obj: str, T_true: np.ndarray, depth_error_m: float,
+            cam: np.ndarray = CAM) -> np.ndarray:
+    """What the prior makes of a view from ``cam`` whose depth along the ray is off by ``depth_error_m``."""
+    ray = (T_true[:3, 3] - cam) / np.linalg.norm(T_true[:3, 3] - cam)
     seen = T_true.copy()
     seen[:3, 3] = T_true[:3, 3] + depth_error_m * ray
-    return tracker._on_support_plane(obj, seen, ((CAM, seen[:3, 3]),), (1.0,))
+    return tracker._on_support_plane(obj, seen, ((cam, seen[:3, 3]),), (1.0,))
 
 
 def test_an_object_beside_the_scale_whose_tag_lies_over_its_cell_stays_on_the_table() -> None:
@@ -48,3 +49,26 @@ def test_an_object_on_the_scale_is_put_at_the_scale_top() -> None:
     T = _tag_on(tracker, "flask_B", sx, sy, table_top_z_m(LAYOUT) + eq.size_m[2])
     out = _placed(tracker, "flask_B", T, -0.03)
     assert np.abs(out[:3, 3] - T[:3, 3]).max() < 1e-6
+
+
+def test_an_object_on_the_stirrer_is_put_at_its_top_whatever_the_depth_error() -> None:
+    tracker = ObjectTracker()
+    eq = LAYOUT.equipment["stirrer"]
+    sx, sy = LAYOUT.grid.centre(eq.cell)
+    room = eq.size_m[0] / 2 - tracker.registry.kind("flask_B").radius_m
+    for dx, dy in ((0.0, 0.0), (room, 0.0), (room, -room), (-room, room), (room, room)):
+        T = _tag_on(tracker, "flask_B", sx + dx, sy + dy, table_top_z_m(LAYOUT) + eq.size_m[2])
+        for cam in (CAM, np.array([1.0, -0.5, 0.72]), np.array([1.0, 0.5, 0.72])):  # and the lab's two mounts
+            for err in (-0.03, -0.01, 0.0, 0.01, 0.03):
+                out = _placed(tracker, "flask_B", T, err, cam)
+                assert np.abs(out[:3, 3] - T[:3, 3]).max() < 1e-6, (dx, dy, cam, err)
+
+
+def test_an_object_on_the_table_in_front_of_the_stirrer_stays_on_the_table() -> None:
+    tracker = ObjectTracker()
+    sx, sy = LAYOUT.grid.centre(LAYOUT.equipment["stirrer"].cell)
+    half = LAYOUT.equipment["stirrer"].size_m[0] / 2
+    T = _tag_on(tracker, "beaker_A", sx + half + 0.045, sy, table_top_z_m(LAYOUT))  # beside it, camera side
+    for err in (-0.02, 0.0, 0.02):
+        out = _placed(tracker, "beaker_A", T, err)
+        assert np.abs(out[:3, 3] - T[:3, 3]).max() < 1e-6, err
