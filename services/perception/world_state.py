@@ -251,14 +251,16 @@ class ObjectTracker:
             ex, ey = self.layout.grid.centre(eq_cell)
             return abs(float(c[0]) - ex) <= size[0] / 2 and abs(float(c[1]) - ey) <= size[1] / 2
 
+        equipment = self.layout.equipment.values()
         on_table = cut(table + above)
-        held = [] if any(over(e.cell, e.size_m, centre(on_table)) for e in self.layout.equipment.values()) else [on_table]
-        for e in self.layout.equipment.values():
+        c = centre(on_table)
+        holds = [] if any(over(e.cell, e.size_m, c) for e in equipment) else [on_table]
+        for e in equipment:
             p = cut(table + e.size_m[2] + above)
             if over(e.cell, e.size_m, centre(p)):
-                held.append(p)
+                holds.append(p)
         out = T_base_tag.copy()
-        out[:3, 3] = min(held, key=lambda p: abs(float(p[2] - T_base_tag[2, 3]))) if held else on_table
+        out[:3, 3] = min(holds, key=lambda p: abs(float(p[2] - T_base_tag[2, 3]))) if holds else on_table
         return out
 
     def last(self, object_id: str) -> TrackedPose | None:

@@ -22,21 +22,21 @@ log = logging.getLogger(__name__)
 
 
 class Captured(msgspec.Struct, frozen=True, kw_only=True):
-    """One failed request as it was asked, the error it got, and where it came from."""
+    """One failed request as it was asked, the error it got, and where it came from (written by
+    whoever curates a corpus: the capture leaves it empty)."""
 
     request: PlanRequest
     error: Error
     source: str = ""
 
 
-def record_failure(req: PlanRequest, err: Error, source: str = "") -> None:
+def record_failure(req: PlanRequest, err: Error) -> None:
     """Append ``req`` and ``err`` to the capture file, if one is configured. A file that cannot be
     written is logged, never raised: capture must not change what the planner answers."""
     path = os.environ.get(CAPTURE_ENV, "").strip()
     if not path:
         return
-    line = msgspec.json.encode(Captured(request=req, error=err, source=source or os.environ.get(
-        CAPTURE_ENV + "_SOURCE", "")))
+    line = msgspec.json.encode(Captured(request=req, error=err))
     try:
         with open(path, "ab") as f:
             f.write(line + b"\n")

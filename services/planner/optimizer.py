@@ -189,7 +189,7 @@ class Evaluator:
         z = self.static.floor_z
         if z is None:
             return torch.ones(C.shape[0], dtype=torch.bool, device=C.device)
-        ok = (rw.margin_m - (C[..., sol, 2] - r.floor_radii[sol] - z)).flatten(1).amax(1) <= 0
+        ok = rw.floor_terms(C[..., sol, :], r.floor_radii[sol], z)[1] <= 0
         if tip.any():
             ok &= rw.floor_terms(C[..., tip, :], r.radii[tip], z)[1] <= 0
         return ok
