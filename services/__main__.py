@@ -17,6 +17,7 @@ import sys
 import threading
 
 from services.launcher import COMPOSE, ROUTER_PORT, ComposeError, Launcher
+from services.runtime.service import on_signals
 
 
 def _up(args: argparse.Namespace) -> int:
@@ -34,8 +35,7 @@ def _up(args: argparse.Namespace) -> int:
         print(f"autochem: {exc or 'interrupted'}; stopping", file=sys.stderr)
         launcher.stop()
         return 1
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    on_signals(stop.set)
     print(f"autochem: {len(launcher.order)} services healthy ({', '.join(launcher.order)}); Ctrl-C stops them",
           flush=True)
     launcher.watch(stop)

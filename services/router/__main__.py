@@ -7,7 +7,6 @@ Environment: AUTOCHEM_ROUTER_LISTEN (default ``tcp/127.0.0.1:7447``; compose use
 from __future__ import annotations
 
 import os
-import signal
 import sys
 import threading
 
@@ -15,6 +14,7 @@ import zenoh
 
 from services.runtime.config import BusConfig, ConfigError, zenoh_config
 from services.runtime.log import setup_logging
+from services.runtime.service import on_signals
 
 
 def main() -> int:
@@ -26,8 +26,7 @@ def main() -> int:
         log.error("bad configuration: %s", exc)
         return 2
     stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    on_signals(stop.set)
     try:
         session = zenoh.open(zenoh_config(cfg))
     except zenoh.ZError as exc:

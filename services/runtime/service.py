@@ -51,6 +51,16 @@ Setup = Callable[[ServiceContext], Tick | None]
 HEALTH_PERIOD_S = 1.0
 
 
+def on_signals(fn: Callable[[], object], signals: tuple[int, ...] = (signal.SIGINT, signal.SIGTERM)) -> None:
+    """Run ``fn`` on a fresh thread when one of ``signals`` arrives. Not in the handler itself: a
+    handler runs in the main thread between two bytecodes, and one that sets a ``threading.Event``
+    while the main thread is inside that event's ``wait`` needs the lock the main thread holds:
+    seen as a heartbeat service that never exited after its launcher was killed (py-spy: the
+    handler blocked in ``Event.set`` above ``Event.wait``)."""
+    for sig in signals:
+        signal.signal(sig, lambda *_: threading.Thread(target=fn, name="on-signal", daemon=True).start())
+
+
 def run_service(name: str, setup: Setup, env: Mapping[str, str] | None = None) -> int:
     """Run service ``name`` until SIGINT/SIGTERM. Returns the process exit code.
 
@@ -64,8 +74,7 @@ def run_service(name: str, setup: Setup, env: Mapping[str, str] | None = None) -
         return 2
     log = setup_logging(name, cfg.log_level)
     stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    on_signals(stop.set)
     try:
         bus = Bus.open(cfg)
     except BusUnavailable as exc:

@@ -12,7 +12,6 @@ reply, so a refused one is reported on ``sim/event/error``.
 
 from __future__ import annotations
 
-import signal
 from collections.abc import Callable
 from typing import Any, TypeVar, cast, get_args
 
@@ -55,6 +54,7 @@ from schemas.sim import (
 from services.runtime import ServiceContext, ServiceError, run_service
 from services.runtime.bus import Bus, new_request_id
 from services.runtime.log import current_request_id
+from services.runtime.service import on_signals
 from services.sim.base import SimError
 from services.sim.config import SimConfig
 from services.sim.lab import Lab
@@ -171,14 +171,13 @@ def setup(ctx: ServiceContext, started: list[SimLoop] | None = None) -> Callable
     if started is not None:
         started.append(loop)
 
-    def on_signal(*_: object) -> None:
+    def on_signal() -> None:
         # The sim thread must be out of every publisher before the shell closes the bus (an undeclare
         # racing a put aborts the process), so it stops first; then the shell's own stop.
         loop.join(10.0)
         ctx.stop.set()
 
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, on_signal)
+    on_signals(on_signal)
     loop.start()
     if ctx.stop.is_set():  # a signal that came before the handler above
         loop.join(10.0)
