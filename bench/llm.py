@@ -24,7 +24,9 @@ from __future__ import annotations
 import argparse
 import collections
 import json
+import pathlib
 import random
+import sys
 import time
 from typing import Literal
 
@@ -82,35 +84,39 @@ def build(names: list[str]) -> tuple[dict[str, Generator], dict[str, str]]:
     return gens, missing
 
 
-def run_seed(seed: int, gens: dict[str, Generator]) -> dict:
+PAIRS = {"fair": fair_pairs, "dev2": dev2_pairs, "dev3": dev3_pairs, "dev4": dev4_pairs, "dev5": dev5_pairs,
+         "dev6": dev6_pairs, "blind": blind_pairs}
+
+
+def split_pairs(split: str, seed: int, n: int) -> list:
+    """The ``n`` samples of ``split`` for ``seed``, as every backend sees them."""
+    return PAIRS[split](seed, n) if split in PAIRS else xdl_pairs(seed, n, split)  # type: ignore[arg-type]
+
+
+def _model_answered(gen: Generator) -> bool:
+    """A combined backend (services/llm/fallback.py) handed the last command to its model."""
+    second = getattr(gen.backend, "second", None)
+    return second is not None and getattr(gen.backend, "last_source", "") == second.name
+
+
+def run_seed(seed: int, gens: dict[str, Generator], splits: tuple[str, ...] = SPLITS, n: int = 100,
+             log=lambda *_: None) -> dict:
     val = Validator()
     res: dict = {}
     for name, gen in gens.items():
         row = {}
-        for split in SPLITS:
-            if split == "fair":
-                pairs = fair_pairs(seed, 100)
-            elif split == "dev2":
-                pairs = dev2_pairs(seed, 100)
-            elif split == "dev3":
-                pairs = dev3_pairs(seed, 100)
-            elif split == "dev4":
-                pairs = dev4_pairs(seed, 100)
-            elif split == "dev5":
-                pairs = dev5_pairs(seed, 100)
-            elif split == "dev6":
-                pairs = dev6_pairs(seed, 100)
-            elif split == "blind":
-                pairs = blind_pairs(seed, 100)
-            else:
-                pairs = xdl_pairs(seed, 100, split)
-            hits, t = 0, 0.0
+        for split in splits:
+            pairs = split_pairs(split, seed, n)
+            hits, t, second = 0, 0.0, 0
             for p in pairs:
                 t0 = time.perf_counter()
                 r = gen.generate(p.text, p.inventory)
                 t += time.perf_counter() - t0
                 hits += r.protocol is not None and list(r.protocol.steps) == list(p.steps)
-            row[split] = (hits, len(pairs), t * 1e3 / len(pairs))
+                second += _model_answered(gen)
+            row[split] = (hits, len(pairs), t * 1e3 / len(pairs), second)
+            log(f"seed {seed} {name:>16} {split:>8}: {hits}/{len(pairs)} exact, {t * 1e3 / len(pairs):.1f} ms/command"
+                + (f", {second} answered by the model" if second else ""))
         res.setdefault("backends", {})[name] = row
     # validator: 100 valid + 400 injected
     rng = random.Random(seed)
@@ -167,88 +173,92 @@ def run_seed(seed: int, gens: dict[str, Generator]) -> dict:
     return res
 
 
+LABELS = {"iid": "iid", "heldout": "held-out phrasing", "novel": "verbs outside the parser lexicon",
+          "fair": "fair (dev: verbs/templates written apart from the parser)",
+          "dev2": "dev2 (dev: another chemist's phrasing)", "dev3": "dev3 (dev: lab-notebook phrasing)",
+          "dev4": "dev4 (dev: terse SOP phrasing)", "dev5": "dev5 (dev: chatty conversational phrasing)",
+          "dev6": "dev6 (dev: passives, records, order words, gapping)",
+          "blind": "blind test (written without reading the parser)"}
+KEYS = {"novel": "xdl_exact_novel_verbs"}
+
+
+def _key(split: str) -> str:
+    return KEYS.get(split, f"xdl_exact_{split}")
+
+
 def main() -> None:
     torch.set_num_threads(1)
     ap = argparse.ArgumentParser()
     ap.add_argument("--seeds", default="0-0")
-    ap.add_argument("--out", required=True)
+    ap.add_argument("--out", required=True, help="JSON file; the Markdown table goes beside it (.md) and to stdout")
     ap.add_argument("--backends", default=",".join(BACKENDS), help="comma-separated subset of the registry")
+    ap.add_argument("--splits", default=",".join(SPLITS), help="comma-separated subset of " + ",".join(SPLITS))
+    ap.add_argument("--per-split", type=int, default=100, help="samples per split and seed")
     a = ap.parse_args()
     lo, hi = (int(x) for x in a.seeds.split("-"))
+    splits = tuple(x for x in a.splits.split(",") if x)
+    if unknown := [x for x in splits if x not in SPLITS]:
+        raise SystemExit(f"unknown splits {unknown}; splits: {', '.join(SPLITS)}")
     gens, missing = build([b for b in a.backends.split(",") if b])
-    runs = [run_seed(s, gens) for s in range(lo, hi + 1)]
+    if not gens:
+        raise SystemExit(f"no backend can be built here: {missing}")
+    runs = [run_seed(s, gens, splits, a.per_split, log=lambda m: print(m, file=sys.stderr, flush=True))
+            for s in range(lo, hi + 1)]
 
     def frac(name: str, split: str) -> float:
         return sum(r["backends"][name][split][0] for r in runs) / sum(r["backends"][name][split][1] for r in runs)
+
+    def ms(name: str) -> float:
+        return sum(r["backends"][name][x][2] for r in runs for x in splits) / (len(splits) * len(runs))
+
+    def model_share(name: str) -> float:
+        return (sum(r["backends"][name][x][3] for r in runs for x in splits)
+                / sum(r["backends"][name][x][1] for r in runs for x in splits))
 
     v: collections.Counter[str] = collections.Counter()
     for r in runs:
         v.update(r["validator"])
     n_valid = v["valid_pass"] + v["valid_fail"]
     n_bad = v["invalid_pass"] + v["invalid_fail_right_layer"] + v["invalid_fail_wrong_layer"]
-    default = DEFAULT_BACKEND if DEFAULT_BACKEND in gens else "parser"
+    default = DEFAULT_BACKEND if DEFAULT_BACKEND in gens else next(iter(gens))
     summary = {
-        "xdl_exact_iid": frac(default, "iid"),
-        "xdl_exact_heldout": frac(default, "heldout"),
-        "xdl_exact_novel_verbs": frac(default, "novel"),
-        "xdl_exact_fair": frac(default, "fair"),
-        "xdl_exact_dev2": frac(default, "dev2"),
-        "xdl_exact_dev3": frac(default, "dev3"),
-        "xdl_exact_dev4": frac(default, "dev4"),
-        "xdl_exact_dev5": frac(default, "dev5"),
-        "xdl_exact_dev6": frac(default, "dev6"),
-        "xdl_exact_blind": frac(default, "blind"),
+        **{_key(x): frac(default, x) for x in splits},
         "validator_accuracy": (v["valid_pass"] + v["invalid_fail_right_layer"]) / (n_valid + n_bad),
         "validator_confusion": dict(v),
         "reasoner": {m: sum(r["reasoner"][m] for r in runs) / len(runs) for m in runs[0]["reasoner"]},
         "reasoner_ms": sum(r["reasoner_ms"] for r in runs) / len(runs),
         "tool_selection": {k: sum(r["tool_pairs"].get(k, 0) for r in runs) / len(runs) for k in runs[0]["tool_pairs"]},
-        "ms_per_command": sum(r["backends"][default][s][2] for r in runs for s in SPLITS) / (len(SPLITS) * len(runs)),
-        "backends": {n: {"xdl_exact_iid": frac(n, "iid"), "xdl_exact_heldout": frac(n, "heldout"),
-                         "xdl_exact_novel_verbs": frac(n, "novel"), "xdl_exact_fair": frac(n, "fair"),
-                         "xdl_exact_dev2": frac(n, "dev2"), "xdl_exact_dev3": frac(n, "dev3"),
-                         "xdl_exact_dev4": frac(n, "dev4"), "xdl_exact_dev5": frac(n, "dev5"),
-                         "xdl_exact_dev6": frac(n, "dev6"),
-                         "xdl_exact_blind": frac(n, "blind"),
-                         "ms_per_command": sum(r["backends"][n][s][2] for r in runs for s in SPLITS)
-                         / (len(SPLITS) * len(runs))} for n in gens},
+        "ms_per_command": ms(default),
+        "backends": {n: {**{_key(x): frac(n, x) for x in splits}, "ms_per_command": ms(n),
+                         "model_share": model_share(n)} for n in gens},
         "backends_unavailable": missing,
         "default_backend": default,
         "seeds": a.seeds,
+        "splits": list(splits),
+        "per_split": a.per_split,
         "paper": PAPER,
     }
     with open(a.out, "w") as f:
         json.dump({"summary": summary, "runs": runs}, f, indent=2)
     s = summary
-    print("| metric | here | paper |\n|---|---|---|")
-    print(f"| XDL exact, iid | {s['xdl_exact_iid']:.1%} | {PAPER['xdl_valid']} |")
-    print(f"| XDL exact, held-out phrasing | {s['xdl_exact_heldout']:.1%} | - |")
-    print(f"| XDL exact, verbs outside the parser lexicon | {s['xdl_exact_novel_verbs']:.1%} | - |")
-    print(f"| XDL exact, fair (dev: verbs/templates written apart from the parser) | {s['xdl_exact_fair']:.1%} | - |")
-    print(f"| XDL exact, dev2 (dev: another chemist's phrasing) | {s['xdl_exact_dev2']:.1%} | - |")
-    print(f"| XDL exact, dev3 (dev: lab-notebook phrasing) | {s['xdl_exact_dev3']:.1%} | - |")
-    print(f"| XDL exact, dev4 (dev: terse SOP phrasing) | {s['xdl_exact_dev4']:.1%} | - |")
-    print(f"| XDL exact, dev5 (dev: chatty conversational phrasing) | {s['xdl_exact_dev5']:.1%} | - |")
-    print(f"| XDL exact, dev6 (dev: passives, records, order words, gapping) | {s['xdl_exact_dev6']:.1%} | - |")
-    print(f"| XDL exact, blind test (written without reading the parser) | {s['xdl_exact_blind']:.1%} | - |")
-    print(f"| ms per command ({default}) | {s['ms_per_command']:.2f} | 1570 |")
-    print(f"| validator accuracy ({n_valid} valid + {n_bad} injected) | {s['validator_accuracy']:.1%} | "
-          f"{PAPER['validator']} |")
-    for m, x in s["reasoner"].items():
-        print(f"| reasoner {m} | {x:.1%} | {'76.5%' if m == 'grid_exact' else '100%'} |")
-    print(f"| reasoner ms per call | {s['reasoner_ms']:.3f} | 66.5 |")
-    for k, x in s["tool_selection"].items():
-        print(f"| tool selection {k} | {x:.1%} | {PAPER['tool']} |")
-    print("\n| backend | iid | heldout | novel verbs | fair (dev) | dev2 (dev) | dev3 (dev) | dev4 (dev) | dev5 (dev) |"
-          " dev6 (dev) | blind (test) | ms/command |\n|---|---|---|---|---|---|---|---|---|---|---|---|")
-    for n, b in s["backends"].items():
-        print(f"| {n} | {b['xdl_exact_iid']:.1%} | {b['xdl_exact_heldout']:.1%} | {b['xdl_exact_novel_verbs']:.1%} | "
-              f"{b['xdl_exact_fair']:.1%} | {b['xdl_exact_dev2']:.1%} | {b['xdl_exact_dev3']:.1%} | "
-              f"{b['xdl_exact_dev4']:.1%} | {b['xdl_exact_dev5']:.1%} | {b['xdl_exact_dev6']:.1%} | "
-              f"{b['xdl_exact_blind']:.1%} | "
-              f"{b['ms_per_command']:.1f} |")
-    for n, why in missing.items():
-        print(f"| {n} | unavailable: {why} | | | | | | | | | | |")
+    lines = ["| metric | here | paper |", "|---|---|---|"]
+    lines += [f"| XDL exact, {LABELS[x]} | {s[_key(x)]:.1%} | {PAPER['xdl_valid'] if x == 'iid' else '-'} |"
+              for x in splits]
+    lines += [f"| ms per command ({default}) | {s['ms_per_command']:.2f} | 1570 |",
+              f"| validator accuracy ({n_valid} valid + {n_bad} injected) | {s['validator_accuracy']:.1%} | "
+              f"{PAPER['validator']} |"]
+    lines += [f"| reasoner {m} | {x:.1%} | {'76.5%' if m == 'grid_exact' else '100%'} |" for m, x in s["reasoner"].items()]
+    lines.append(f"| reasoner ms per call | {s['reasoner_ms']:.3f} | 66.5 |")
+    lines += [f"| tool selection {k} | {x:.1%} | {PAPER['tool']} |" for k, x in s["tool_selection"].items()]
+    head = {x: x + (" (dev)" if "(dev" in LABELS[x] else " (test)" if x == "blind" else "") for x in splits}
+    lines += ["", "| backend | " + " | ".join(head[x] for x in splits)
+              + " | ms/command | answered by the model |", "|---|" + "---|" * (len(splits) + 2)]
+    lines += [f"| {n} | " + " | ".join(f"{b[_key(x)]:.1%}" for x in splits)
+              + f" | {b['ms_per_command']:.1f} | {b['model_share']:.1%} |" for n, b in s["backends"].items()]
+    lines += [f"| {n} | unavailable: {why} |" for n, why in missing.items()]
+    text = "\n".join(lines) + "\n"
+    print(text, end="")
+    pathlib.Path(a.out).with_suffix(".md").write_text(text)
 
 
 if __name__ == "__main__":

@@ -68,12 +68,21 @@ class GenerationError(Exception):
         self.step = step
 
 
-class _MissingSlot(GenerationError):
+class NotUnderstood(GenerationError):
+    """A refusal about the wording, not the world: no verb or slot decides the operation, or a step's slot
+    was not found. (An unknown or ambiguous object is a plain GenerationError.) A combined backend may ask
+    a model instead (services/llm/fallback.py)."""
+
+    def __init__(self, message: str) -> None:
+        super().__init__("invalid_request", message)
+
+
+class _MissingSlot(NotUnderstood):
     """A clause names an operator but lacks one of its slots (it may come from the next clause).
     ``objects``: the missing slot is an object (a Transfer's destination)."""
 
     def __init__(self, message: str, objects: bool = False) -> None:
-        super().__init__("invalid_request", message)
+        super().__init__(message)
         self.objects = objects
 
 
@@ -295,7 +304,7 @@ class StructuredParser:
             # with water") or the verb itself clearly means cleaning; "paint beaker_A", "then leave it" are refused
             if (c.solvent in SOLVENTS or self.chooser.confirms(_verb_phrase(c), "CleanVessel")):
                 return "CleanVessel"
-        raise GenerationError("invalid_request", f"cannot tell which operation {c.text!r} asks for")
+        raise NotUnderstood(f"cannot tell which operation {c.text!r} asks for")
 
     def _step(self, c: Clause, focus: str | None, prev: Step | None, ellipsis: bool = False) -> Step:
         """The step of clause ``c``. ``ellipsis``: a Transfer that names only its source goes to ``focus`` (the
@@ -321,7 +330,7 @@ class StructuredParser:
             pool = list(dst or objs) if op == "Add" else list(objs)
             o = pool[0] if pool else focus
             if o is None:
-                raise GenerationError("invalid_request", f"{where}: {op} names no object")
+                raise NotUnderstood(f"{where}: {op} names no object")
             return o
 
         if op == "Add":

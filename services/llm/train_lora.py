@@ -13,6 +13,11 @@ bitsandbytes and a GPU; on a CPU the same run uses fp32 weights and torch's Adam
 
 Targets are the JSON form of services/llm/jsonform.py (``encode_steps``); prompts are
 ``hf_backend.lora_prompt``, so training and inference see the same text. Loss is on the answer tokens only.
+
+Training data (``training_pairs``): the ``train`` split, or with ``mix="dev"`` half of it and half the six
+development splits' generators (fair, dev2-dev6) on seeds from 1000 on, which ``bench/llm.py`` never draws
+(it uses 0-99); the LLM's figures on those splits are then training-phrasing figures. The ``heldout``,
+``novel`` and ``blind`` splits are never trained on.
 """
 
 from __future__ import annotations
@@ -52,21 +57,49 @@ class LoraSftConfig:
     optim: str = "adamw"
     max_minutes: float | None = None
     threads: int = 1
+    mix: str = "train"
 
     def __post_init__(self) -> None:
         if self.batch_size % self.micro_batch:
             raise ValueError(f"batch_size {self.batch_size} is not a multiple of micro_batch {self.micro_batch}")
         if self.optim not in OPTIMS:
             raise ValueError(f"unknown optim {self.optim!r}; optims: {', '.join(sorted(OPTIMS))}")
+        if self.mix not in MIXES:
+            raise ValueError(f"unknown mix {self.mix!r}; mixes: {', '.join(MIXES)}")
 
 
 OPTIMS = ("adamw", "adamw_8bit")
+MIXES = ("train", "dev")
+TRAIN_SEED_BASE = 1000  # development-split seeds for training start here; the benchmark draws below it
 PRESETS: dict[str, LoraSftConfig] = {
     # the paper's generator recipe
     "llama-3.2-1b": LoraSftConfig(base="meta-llama/Llama-3.2-1B-Instruct", quantize_4bit=True, optim="adamw_8bit"),
     # what ships offline: the same LoRA, on 1,200 pairs, 15 minutes on 2 CPU cores
     "smollm2-135m": LoraSftConfig(base="smollm2", n_train=1200, epochs=1, lr=1e-3, max_minutes=15.0, threads=2),
 }
+
+
+def training_pairs(seed: int, n: int, mix: str = "train") -> list[XdlPair]:
+    """``n`` training pairs, shuffled: the ``train`` split alone, or (``mix="dev"``) half of it and the rest
+    spread over the development splits' generators on seeds ``TRAIN_SEED_BASE + seed`` and up."""
+    from services.llm.dev2 import dev2_pairs
+    from services.llm.dev3 import dev3_pairs
+    from services.llm.dev4 import dev4_pairs
+    from services.llm.dev5 import dev5_pairs
+    from services.llm.dev6 import dev6_pairs
+    from services.llm.fair import fair_pairs
+
+    if mix not in MIXES:
+        raise ValueError(f"unknown mix {mix!r}; mixes: {', '.join(MIXES)}")
+    if mix == "train":
+        return xdl_pairs(seed, n, "train")
+    dev = (fair_pairs, dev2_pairs, dev3_pairs, dev4_pairs, dev5_pairs, dev6_pairs)
+    per, extra = divmod(n - n // 2, len(dev))
+    out = xdl_pairs(seed, n // 2, "train")
+    for k, fn in enumerate(dev):
+        out += fn(TRAIN_SEED_BASE + seed, per + (k < extra))
+    random.Random(f"mix/{seed}").shuffle(out)
+    return out
 
 
 def examples(tok: Any, pairs: Sequence[XdlPair], max_len: int = 384) -> list[tuple[list[int], list[int]]]:
@@ -111,7 +144,7 @@ def train(cfg: LoraSftConfig, out: str, pairs: Sequence[XdlPair] | None = None, 
     model, tok = load_base(base)
     model = get_peft_model(model, LoraConfig(r=cfg.rank, lora_alpha=cfg.alpha, lora_dropout=cfg.dropout,
                                              target_modules=list(cfg.target_modules), task_type="CAUSAL_LM"))
-    data = examples(tok, pairs if pairs is not None else xdl_pairs(cfg.seed, cfg.n_train, "train"))
+    data = examples(tok, pairs if pairs is not None else training_pairs(cfg.seed, cfg.n_train, cfg.mix))
     params = [p for p in model.parameters() if p.requires_grad]
     opt = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=0.0)
     accum = cfg.batch_size // cfg.micro_batch
@@ -160,12 +193,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--n-train", type=int)
     ap.add_argument("--epochs", type=int)
     ap.add_argument("--max-minutes", type=float)
+    ap.add_argument("--mix", choices=MIXES, help="training data: the train split, or half of it plus the dev splits")
+    ap.add_argument("--threads", type=int)
     ap.add_argument("--no-quantize", action="store_true", help="fp32 weights instead of the preset's 4-bit")
     ap.add_argument("--optim", choices=OPTIMS)
     a = ap.parse_args(argv)
     cfg = PRESETS[a.preset]
     changes: dict[str, Any] = {k: v for k, v in (("base", a.base), ("n_train", a.n_train), ("epochs", a.epochs),
-                                                ("max_minutes", a.max_minutes), ("optim", a.optim)) if v is not None}
+                                                ("max_minutes", a.max_minutes), ("optim", a.optim), ("mix", a.mix),
+                                                ("threads", a.threads)) if v is not None}
     if a.no_quantize:
         changes["quantize_4bit"] = False
     stats = train(dataclasses.replace(cfg, **changes), a.out)

@@ -105,3 +105,18 @@ def test_paper_preset() -> None:
     assert p.quantize_4bit and p.optim == "adamw_8bit"
     with pytest.raises(ValueError, match="not a multiple"):
         LoraSftConfig(base="x", batch_size=10, micro_batch=4)
+
+
+def test_the_dev_mix_trains_on_seeds_the_benchmark_never_draws() -> None:
+    from services.llm.dev6 import dev6_pairs
+    from services.llm.fair import fair_pairs
+    from services.llm.train_lora import training_pairs
+
+    mix = training_pairs(0, 60, "dev")
+    assert len(mix) == 60 and mix == training_pairs(0, 60, "dev")
+    assert sum(p.split == "train" for p in mix) == 30  # half the train split, half the six dev generators
+    bench_texts = {p.text for s in range(6) for fn in (fair_pairs, dev6_pairs) for p in fn(s, 100)}
+    assert not bench_texts & {p.text for p in mix}
+    assert training_pairs(0, 10) == xdl_pairs(0, 10, "train")
+    with pytest.raises(ValueError, match="unknown mix 'blind'"):
+        training_pairs(0, 10, "blind")

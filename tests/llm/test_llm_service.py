@@ -137,7 +137,7 @@ def test_config_from_env() -> None:
                               "AUTOCHEM_LLM_MAX_ROUNDS": "5"})
     assert (cfg.backend, cfg.max_rounds, cfg.settings.openai_url) == ("openai", 5, "http://127.0.0.1:1/v1")
     with pytest.raises(ConfigError, match="AUTOCHEM_LLM_BACKEND='gpt' is not a backend; choices: hf-lora, minilm, "
-                                          "openai, parser, smollm2-lora"):
+                                          r"minilm\+smollm2, openai, parser, smollm2-lora"):
         LlmConfig.from_env({"AUTOCHEM_LLM_BACKEND": "gpt"})
     with pytest.raises(ConfigError, match="AUTOCHEM_LLM_MAX_ROUNDS='x' is not an integer"):
         LlmConfig.from_env({"AUTOCHEM_LLM_MAX_ROUNDS": "x"})

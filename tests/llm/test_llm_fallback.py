@@ -1,0 +1,109 @@
+"""The combined backend (services/llm/fallback.py): which refusals go to the model, and the grounding check
+that keeps the model from inventing values, objects or places."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import pytest
+
+from schemas.llm import Add, CleanVessel, HeatChill, InventoryItem, Move, Step, Stir, Transfer, ValidationIssue
+from services.llm.fallback import FallbackBackend, grounding_issue
+from services.llm.generator import Generator, GeneratorConfig
+from services.llm.parser import GenerationError, NotUnderstood, StructuredParser
+
+INV = tuple(InventoryItem(id=i, kind=i.split("_")[0], volume_ml=v) for i, v in
+            [("beaker_A", 50.0), ("flask_B", 0.0), ("bottle_A", 80.0), ("bottle_B", 80.0)])
+
+
+class Canned:
+    """A stand-in model: always answers ``steps``, and records what it was asked."""
+
+    name = "canned"
+
+    def __init__(self, steps: list[Step]) -> None:
+        self.steps, self.calls = steps, []  # type: list[Step], list[tuple[str, int]]
+
+    def generate(self, text: str, inventory: Sequence[InventoryItem],
+                 feedback: Sequence[ValidationIssue] = ()) -> list[Step]:
+        self.calls.append((text, len(feedback)))
+        return list(self.steps)
+
+
+@pytest.mark.parametrize(("steps", "text"), [
+    ([Stir(vessel="flask_B", time_s=30.0)], "agitate the flask for half a minute"),
+    ([Stir(vessel="flask_B", time_s=120.0, stir_speed_rpm=400.0)], "whirl flask B 2 min at 400 rpm"),
+    ([Transfer(from_vessel="beaker_A", to_vessel="flask_B", volume_ml=1500.0)], "decant 1.5 L of beaker A to the flask"),
+    ([HeatChill(vessel="flask_B", temp_c=60.0, time_s=300.0)], "warm the flask to sixty degrees for five minutes"),
+    ([HeatChill(vessel="flask_B", temp_c=26.85, time_s=60.0)], "hold the flask at 300 K for 1 min"),
+    ([Add(vessel="beaker_A", reagent="ethanol", volume_ml=5.0)], "dose ethanol, 5 mL, into the beaker"),
+    ([Move(object="flask_B", place="G4"), CleanVessel(vessel="beaker_A", solvent="water")],
+     "shift the flask over to cell 4, then swill the beaker out with water"),
+    ([Move(object="flask_B", place="stirrer")], "bring the flask onto the stir plate"),
+    ([Move(object="beaker_A", place="scale")], "set the beaker on the balance"),
+])
+def test_grounded_answers_pass(steps: list[Step], text: str) -> None:
+    assert grounding_issue(steps, text) is None
+
+
+@pytest.mark.parametrize(("steps", "text", "message"), [
+    ([Stir(vessel="flask_B", time_s=30.0)], "agitate the flask", "step 1 (Stir): the time 30 is not in the instruction"),
+    ([Stir(vessel="flask_B", time_s=20.0, stir_speed_rpm=600.0)], "whirl the flask for 20 s",
+     "step 1 (Stir): the stir speed 600 is not in the instruction"),
+    ([Stir(vessel="beaker_A", time_s=20.0)], "whirl the flask for 20 s",
+     "step 1 (Stir): beaker_A is not named in the instruction"),
+    ([Transfer(from_vessel="beaker_A", to_vessel="flask_B", volume_ml=12.0)], "decant 5 mL of beaker A to flask B",
+     "step 1 (Transfer): the volume 12 is not in the instruction"),
+    ([Move(object="flask_B", place="G7")], "shift the flask to cell 4", "step 1 (Move): cell G7 is not in the instruction"),
+    ([Move(object="flask_B", place="scale")], "shift the flask to the stirrer",
+     "step 1 (Move): the scale is not named in the instruction"),
+    ([Add(vessel="beaker_A", reagent="acetone", volume_ml=5.0)], "dose 5 mL of ethanol into the beaker",
+     "step 1 (Add): acetone is not in the instruction"),
+    ([CleanVessel(vessel="beaker_A", solvent="water")], "swill the beaker",
+     "step 1 (CleanVessel): water is not in the instruction"),
+])
+def test_ungrounded_answers_are_named(steps: list[Step], text: str, message: str) -> None:
+    assert grounding_issue(steps, text) == message
+
+
+def test_the_model_answers_only_what_the_parser_does_not_understand() -> None:
+    model = Canned([CleanVessel(vessel="flask_B")])
+    both = FallbackBackend(StructuredParser(), model, name="both")
+    # understood by the parser: the model is not asked
+    assert both.generate("stir flask_B for 30 s", INV) == [Stir(vessel="flask_B", time_s=30.0)]
+    assert model.calls == [] and both.last_source == "parser"
+    # only an object and a verb no lexicon knows: the model's grounded answer is kept
+    with pytest.raises(NotUnderstood):
+        StructuredParser().generate("frobnicate flask_B", INV)
+    assert both.generate("frobnicate flask_B", INV) == [CleanVessel(vessel="flask_B")]
+    assert model.calls == [("frobnicate flask_B", 0)] and both.last_source == "canned"
+
+
+@pytest.mark.parametrize(("text", "message"), [
+    ("stir the bottle for 30 s", "is ambiguous"),  # two bottles: a refusal about the world stands
+    ("stir vial_C for 30 s", "vial_C is not in the inventory"),
+])
+def test_refusals_about_the_world_never_reach_the_model(text: str, message: str) -> None:
+    model = Canned([Stir(vessel="bottle_A", time_s=30.0)])
+    with pytest.raises(GenerationError, match=message):
+        FallbackBackend(StructuredParser(), model, name="both").generate(text, INV)
+    assert model.calls == []
+
+
+def test_an_ungrounded_model_answer_is_refused_with_both_reasons() -> None:
+    model = Canned([Stir(vessel="flask_B", time_s=30.0)])
+    with pytest.raises(GenerationError) as e:
+        FallbackBackend(StructuredParser(), model, name="canned").generate("frobnicate flask_B", INV)
+    assert "cannot tell which operation" in e.value.message
+    assert e.value.message.endswith("canned answered, but step 1 (Stir): the time 30 is not in the instruction")
+
+
+def test_a_refused_model_answer_gets_its_repair_round_in_the_generator() -> None:
+    # cleaning flask_B is fine; stirring the empty flask_B is not (validator): the model is asked again with
+    # the validator's issues, repeats itself, and the generator stops with the validator's error
+    model = Canned([Stir(vessel="flask_B", time_s=30.0)])
+    gen = Generator(GeneratorConfig(max_rounds=3), backend=FallbackBackend(StructuredParser(), model, name="both"))
+    reply = gen.generate("frobnicate flask_B, you know, 30 s of it", INV)
+    assert reply.protocol is None and reply.error is not None and reply.error.code == "infeasible"
+    assert "cannot stir empty vessel flask_B" in reply.error.message
+    assert model.calls == [("frobnicate flask_B, you know, 30 s of it", 0), ("frobnicate flask_B, you know, 30 s of it", 1)]
