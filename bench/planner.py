@@ -10,6 +10,10 @@ particle satisfied every constraint.
     python bench/planner.py --seeds 0-29 --tasks transfer,move,stir --planners batched,sequential --out bench.json
     python bench/planner.py --seeds 0-2 --tasks move --particles 128 --out /tmp/quick.json
     python bench/planner.py --seeds 0-29 --planners batched --device cuda --out gpu.json   # untested here
+    python bench/planner.py --merge a.json b.json --out all.json   # one summary of runs split over cores
+
+The JSON (``summary``, ``config``, ``trials``) is rewritten after every trial, so a killed run keeps what it
+measured; the Markdown table goes to stdout and beside the JSON (``.md``).
 
 ``--device`` places the batched planner's tensors (cpu or cuda); the sequential baseline binds one
 sample at a time and runs on the CPU either way.
@@ -18,15 +22,16 @@ sample at a time and runs on the CPU either way.
 from __future__ import annotations
 
 import argparse
-import json
 import math
+import pathlib
 import statistics
 import sys
 import time
-from dataclasses import asdict, dataclass, replace
+from dataclasses import dataclass, replace
 
 import torch
 
+from bench.common import parse_seeds, read_trials, write_partial
 from schemas.planner import PlanReply, PlanRequest
 from services.planner.optimizer import OptimizerCfg
 from services.planner.planner import plan
@@ -167,12 +172,21 @@ def step_timing(tasks: list[str], sizes: list[int], device: str, steps: int = 10
     return out
 
 
-def parse_seeds(text: str) -> list[int]:
-    """'A-B' (inclusive) or 'A' -> seeds."""
-    if "-" in text:
-        a, b = text.split("-", 1)
-        return list(range(int(a), int(b) + 1))
-    return [int(text)]
+def summarise_all(trials: list[Trial], budget_s: float) -> dict[str, dict[str, dict[str, float | int]]]:
+    """summary[task][planner] over ``trials``, tasks and planners in order of first appearance."""
+    tasks = list(dict.fromkeys(t.task for t in trials))
+    planners = list(dict.fromkeys(t.planner for t in trials))
+    return {t: {p: summarise([x for x in trials if x.task == t and x.planner == p], budget_s) for p in planners
+                if any(x.task == t and x.planner == p for x in trials)} for t in tasks}
+
+
+def report(out: pathlib.Path, trials: list[Trial], config: dict[str, object], budget_s: float) -> None:
+    """The final JSON and the Markdown table (stdout and ``out`` with suffix .md)."""
+    summary = summarise_all(trials, budget_s)
+    write_partial(out, summary, config, trials)
+    text = table(summary)
+    out.with_suffix(".md").write_text(text + "\n")
+    print(text)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -194,7 +208,20 @@ def main(argv: list[str] | None = None) -> int:
         "--step-timing", default="", help="also time optimiser steps for these particle counts, e.g. 256,512,1024"
     )
     ap.add_argument("--out", required=True)
+    ap.add_argument("--merge", nargs="+", default=[], metavar="JSON",
+                    help="summarise these earlier runs' trials as one (no planning)")
     a = ap.parse_args(argv)
+    out = pathlib.Path(a.out)
+    if a.merge:
+        try:
+            merged, merged_config = read_trials(a.merge, Trial)
+        except (OSError, ValueError) as exc:
+            ap.error(str(exc))
+        budgets = {c.get("budget_s") for c in merged_config["merged_from"]}  # type: ignore[attr-defined]
+        if len(budgets) != 1:
+            ap.error(f"the runs have different budgets: {sorted(map(str, budgets))}")
+        report(out, merged, merged_config, float(budgets.pop()))
+        return 0
     if a.device == "cuda" and not torch.cuda.is_available():
         print("--device cuda: torch sees no CUDA device here", file=sys.stderr)
         return 2
@@ -208,13 +235,19 @@ def main(argv: list[str] | None = None) -> int:
         if p not in PLANNERS:
             ap.error(f"unknown planner {p!r}; planners: {', '.join(PLANNERS)}")
     cfg = replace(OptimizerCfg(), particles=a.particles, max_steps=a.steps, device=a.device)
-    seeds = parse_seeds(a.seeds)
+    try:
+        seeds = parse_seeds(a.seeds)
+    except ValueError as exc:
+        ap.error(str(exc))
     timing = step_timing(tasks, [int(b) for b in a.step_timing.split(",")], a.device) if a.step_timing else {}
     # warm-up (imports, first-call allocations) so that the first trial is not charged for them
     w0 = time.perf_counter()
     q_start = START_CONFIGS[a.start]
     run_trial(tasks[0], "batched", 10_000, a.budget_s, cfg, q_start, a.yaw)
     warmup_s = time.perf_counter() - w0
+    config: dict[str, object] = {"seeds": a.seeds, "particles": a.particles, "max_steps": a.steps,
+                                  "budget_s": a.budget_s, "threads": a.threads, "device": a.device, "start": a.start,
+                                  "yaw": a.yaw, "warmup_s": warmup_s, "step_ms": timing}
     trials: list[Trial] = []
     for task in tasks:
         for seed in seeds:
@@ -226,28 +259,8 @@ def main(argv: list[str] | None = None) -> int:
                     file=sys.stderr,
                     flush=True,
                 )
-    summary = {
-        t: {p: summarise([x for x in trials if x.task == t and x.planner == p], a.budget_s) for p in planners} for t in tasks
-    }
-    out = {
-        "summary": summary,
-        "config": {
-            "seeds": a.seeds,
-            "particles": a.particles,
-            "max_steps": a.steps,
-            "budget_s": a.budget_s,
-            "threads": a.threads,
-            "device": a.device,
-            "start": a.start,
-            "yaw": a.yaw,
-            "warmup_s": warmup_s,
-        },
-        "step_ms": timing,
-        "trials": [asdict(t) for t in trials],
-    }
-    with open(a.out, "w") as f:
-        json.dump(out, f, indent=1, default=lambda x: None)
-    print(table(summary))
+                write_partial(out, summarise_all(trials, a.budget_s), config, trials)
+    report(out, trials, config, a.budget_s)
     return 0
 
 

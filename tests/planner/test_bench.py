@@ -42,3 +42,22 @@ def test_bench_rejects_unknown_task(tmp_path: pathlib.Path) -> None:
     cmd = [sys.executable, str(ROOT / "bench" / "planner.py"), "--tasks", "juggle", "--out", str(tmp_path / "x.json")]
     p = subprocess.run(cmd, capture_output=True, text=True, timeout=60, cwd=ROOT)
     assert p.returncode != 0 and "transfer" in p.stderr
+
+
+def test_runs_split_over_cores_merge_into_one_summary(tmp_path: pathlib.Path) -> None:
+    def run(*args: str) -> subprocess.CompletedProcess[str]:
+        return subprocess.run([sys.executable, str(ROOT / "bench" / "planner.py"), *args], capture_output=True,
+                              text=True, timeout=120, cwd=ROOT)
+
+    for seeds in ("0", "1"):
+        p = run("--seeds", seeds, "--tasks", "move", "--planners", "batched", "--particles", "64",
+                "--out", str(tmp_path / f"s{seeds}.json"))
+        assert p.returncode == 0, p.stderr
+    p = run("--merge", str(tmp_path / "s0.json"), str(tmp_path / "s1.json"), "--out", str(tmp_path / "all.json"))
+    assert p.returncode == 0, p.stderr
+    doc = json.loads((tmp_path / "all.json").read_text())
+    assert [t["seed"] for t in doc["trials"]] == [0, 1] and doc["summary"]["move"]["batched"]["n"] == 2
+    assert [c["seeds"] for c in doc["config"]["merged_from"]] == ["0", "1"]
+    assert "| move | batched | 2 |" in (tmp_path / "all.md").read_text()
+    bad = run("--merge", str(tmp_path / "nothing.json"), "--out", str(tmp_path / "x.json"))
+    assert bad.returncode != 0 and "nothing.json" in bad.stderr
