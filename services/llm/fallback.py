@@ -15,7 +15,8 @@ instruction that lacks a stirring time is refused, not completed with a plausibl
 from __future__ import annotations
 
 import re
-from collections.abc import Sequence
+import threading
+from collections.abc import Callable, Sequence
 
 from models import CELLS
 from schemas.llm import (
@@ -30,7 +31,7 @@ from schemas.llm import (
     Transfer,
     ValidationIssue,
 )
-from services.llm.generator import Backend
+from services.llm.generator import Backend, BackendUnavailable
 from services.llm.nlnorm import normalise
 from services.llm.parser import GenerationError, NotUnderstood
 
@@ -90,6 +91,23 @@ def grounding_issue(steps: Sequence[Step], text: str) -> str | None:
     return None
 
 
+class LazyBackend:
+    """A backend built on its first call (a model that takes seconds to load and is rarely needed).
+    A factory that raises BackendUnavailable raises it again on every call, naming what is missing."""
+
+    def __init__(self, factory: Callable[[], Backend], name: str) -> None:
+        self.name, self._factory = name, factory
+        self._backend: Backend | None = None
+        self._lock = threading.Lock()
+
+    def generate(self, text: str, inventory: Sequence[InventoryItem],
+                 feedback: Sequence[ValidationIssue] = ()) -> list[Step]:
+        with self._lock:
+            if self._backend is None:
+                self._backend = self._factory()
+        return self._backend.generate(text, inventory, feedback)
+
+
 class FallbackBackend:
     """``first`` (the parser); ``second`` (a model) where ``first`` raises NotUnderstood, its answer kept
     only when grounded. ``last_source``: which of the two answered the last call (for the benchmark)."""
@@ -111,7 +129,10 @@ class FallbackBackend:
             except NotUnderstood as e:
                 reason = e.message
             self.last_source = self.second.name
-            steps = self.second.generate(text, inventory)
+            try:
+                steps = self.second.generate(text, inventory)
+            except BackendUnavailable as exc:
+                raise GenerationError("unavailable", f"{reason}; {self.second.name} cannot answer: {exc}") from None
         issue = grounding_issue(steps, text)
         if issue is not None:
             raise GenerationError("invalid_request", f"{reason}; {self.second.name} answered, but {issue}")

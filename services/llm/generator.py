@@ -120,9 +120,14 @@ def _smollm2_lora(s: BackendSettings) -> Backend:
 
 
 def _minilm_smollm2(s: BackendSettings) -> Backend:
-    from services.llm.fallback import FallbackBackend
+    from services.llm.fallback import FallbackBackend, LazyBackend
+    from services.llm.hf_backend import shipped_adapter, smollm2_gguf
 
-    return FallbackBackend(_minilm(s), _smollm2_lora(s), name="minilm+smollm2")
+    if not s.hf_adapter:
+        shipped_adapter()  # a missing file or package is said now, not at the first unclear instruction
+    smollm2_gguf()
+    # the model (about 16 s to load, 600 MB) is loaded at the first instruction the parser does not understand
+    return FallbackBackend(_minilm(s), LazyBackend(lambda: _smollm2_lora(s), "smollm2-lora"), name="minilm+smollm2")
 
 
 BACKENDS: dict[str, Callable[[BackendSettings], Backend]] = {
