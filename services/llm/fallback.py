@@ -8,8 +8,10 @@ slot decides, a step whose slot the parser could not find) goes to the second ba
 The second backend's answer is kept only when it is grounded in the text (``grounding_issue``): every
 number it wrote (volume, time, temperature, speed, grid cell) is a number of the instruction, up to a unit
 factor; every object's kind or id is written in the instruction; a station is named by a word for it; a
-reagent or solvent appears in it. So the model can choose the structure but not invent a value: an
-instruction that lacks a stirring time is refused, not completed with a plausible 30 s.
+reagent or solvent appears in it; a CleanVessel, which has no value to check, needs a solvent or a
+cleaning verb of the lexicon in the instruction (so "paint beaker_A" stays refused, as the parser refuses
+it). So the model can choose the structure but not invent a value or an operation: an instruction that
+lacks a stirring time is refused, not completed with a plausible 30 s.
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ from schemas.llm import (
 from services.llm.generator import Backend, BackendUnavailable
 from services.llm.nlnorm import normalise
 from services.llm.parser import GenerationError, NotUnderstood
+from services.llm.slots import verbs_in
 
 _NUMBER = re.compile(r"(?<![\w.])\d+(?:\.\d+)?")
 _FACTORS = (1.0, 60.0, 3600.0, 1000.0, 1e-3, 1 / 60)  # s<-min<-h, mL<-L<-uL, and back
@@ -85,6 +88,8 @@ def grounding_issue(steps: Sequence[Step], text: str) -> str | None:
                     return f"{where}: cell {s.place} is not in the instruction"
             elif not any(w in t for w in _STATION_WORDS.get(s.place, (s.place,))):
                 return f"{where}: the {s.place} is not named in the instruction"
+        if isinstance(s, CleanVessel) and s.solvent is None and "CleanVessel" not in verbs_in(t):
+            return f"{where}: nothing in the instruction says to clean {s.vessel}"
         name = s.reagent if isinstance(s, Add) else s.solvent if isinstance(s, CleanVessel) else None
         if name is not None and name.lower() not in t:
             return f"{where}: {name} is not in the instruction"

@@ -41,6 +41,8 @@ class Canned:
      "shift the flask over to cell 4, then swill the beaker out with water"),
     ([Move(object="flask_B", place="stirrer")], "bring the flask onto the stir plate"),
     ([Move(object="beaker_A", place="scale")], "set the beaker on the balance"),
+    ([CleanVessel(vessel="beaker_A"), Stir(vessel="flask_B", time_s=30.0)],
+     "rinse beaker_A, then frobnicate the flask for 30 s"),
 ])
 def test_grounded_answers_pass(steps: list[Step], text: str) -> None:
     assert grounding_issue(steps, text) is None
@@ -61,22 +63,25 @@ def test_grounded_answers_pass(steps: list[Step], text: str) -> None:
      "step 1 (Add): acetone is not in the instruction"),
     ([CleanVessel(vessel="beaker_A", solvent="water")], "swill the beaker",
      "step 1 (CleanVessel): water is not in the instruction"),
+    ([CleanVessel(vessel="beaker_A")], "paint beaker_A", "step 1 (CleanVessel): nothing in the instruction says to "
+     "clean beaker_A"),
 ])
 def test_ungrounded_answers_are_named(steps: list[Step], text: str, message: str) -> None:
     assert grounding_issue(steps, text) == message
 
 
 def test_the_model_answers_only_what_the_parser_does_not_understand() -> None:
-    model = Canned([CleanVessel(vessel="flask_B")])
+    model = Canned([Move(object="flask_B", place="G4")])
     both = FallbackBackend(StructuredParser(), model, name="both")
     # understood by the parser: the model is not asked
     assert both.generate("stir flask_B for 30 s", INV) == [Stir(vessel="flask_B", time_s=30.0)]
     assert model.calls == [] and both.last_source == "parser"
-    # only an object and a verb no lexicon knows: the model's grounded answer is kept
+    # a verb no lexicon knows and no slot that decides: the model's grounded answer is kept
+    text = "frobnicate flask_B, 4"
     with pytest.raises(NotUnderstood):
-        StructuredParser().generate("frobnicate flask_B", INV)
-    assert both.generate("frobnicate flask_B", INV) == [CleanVessel(vessel="flask_B")]
-    assert model.calls == [("frobnicate flask_B", 0)] and both.last_source == "canned"
+        StructuredParser().generate(text, INV)
+    assert both.generate(text, INV) == [Move(object="flask_B", place="G4")]
+    assert model.calls == [(text, 0)] and both.last_source == "canned"
 
 
 @pytest.mark.parametrize(("text", "message"), [
@@ -114,13 +119,13 @@ def test_the_model_is_built_at_its_first_call_only() -> None:
 
     def factory() -> Canned:
         built.append(1)
-        return Canned([CleanVessel(vessel="flask_B")])
+        return Canned([CleanVessel(vessel="flask_B", solvent="water")])
 
     both = FallbackBackend(StructuredParser(), LazyBackend(factory, "lazy"), name="both")
     both.generate("stir flask_B for 30 s", INV)
     assert built == []  # the parser understood: no model loaded
-    assert both.generate("frobnicate flask_B", INV) == [CleanVessel(vessel="flask_B")]
-    assert both.generate("frobnicate flask_B", INV) == [CleanVessel(vessel="flask_B")]
+    for _ in range(2):
+        assert both.generate("frobnicate flask_B (water)", INV) == [CleanVessel(vessel="flask_B", solvent="water")]
     assert built == [1] and both.last_source == "lazy"
 
 
