@@ -107,16 +107,22 @@ def run_seed(seed: int, gens: dict[str, Generator], splits: tuple[str, ...] = SP
         row = {}
         for split in splits:
             pairs = split_pairs(split, seed, n)
-            hits, t, second = 0, 0.0, 0
+            hits, t, second, wrong, model_right = 0, 0.0, 0, 0, 0
             for p in pairs:
                 t0 = time.perf_counter()
                 r = gen.generate(p.text, p.inventory)
                 t += time.perf_counter() - t0
-                hits += r.protocol is not None and list(r.protocol.steps) == list(p.steps)
-                second += _model_answered(gen)
-            row[split] = (hits, len(pairs), t * 1e3 / len(pairs), second)
-            log(f"seed {seed} {name:>16} {split:>8}: {hits}/{len(pairs)} exact, {t * 1e3 / len(pairs):.1f} ms/command"
-                + (f", {second} answered by the model" if second else ""))
+                exact = r.protocol is not None and list(r.protocol.steps) == list(p.steps)
+                hits += exact
+                wrong += r.protocol is not None and not exact  # a protocol that is not the instruction's
+                by_model = _model_answered(gen)
+                second += by_model
+                model_right += by_model and exact
+            # (exact, n, ms per command, answered by the model, wrong protocols, exact among the model's)
+            row[split] = (hits, len(pairs), t * 1e3 / len(pairs), second, wrong, model_right)
+            log(f"seed {seed} {name:>16} {split:>8}: {hits}/{len(pairs)} exact, {wrong} wrong protocols, "
+                f"{t * 1e3 / len(pairs):.1f} ms/command"
+                + (f", {second} handed to the model ({model_right} exact)" if second else ""))
         res.setdefault("backends", {})[name] = row
     # validator: 100 valid + 400 injected
     rng = random.Random(seed)
@@ -211,9 +217,11 @@ def main() -> None:
     def ms(name: str) -> float:
         return sum(r["backends"][name][x][2] for r in runs for x in splits) / (len(splits) * len(runs))
 
+    def total(name: str, col: int) -> int:
+        return sum(r["backends"][name][x][col] for r in runs for x in splits)
+
     def model_share(name: str) -> float:
-        return (sum(r["backends"][name][x][3] for r in runs for x in splits)
-                / sum(r["backends"][name][x][1] for r in runs for x in splits))
+        return total(name, 3) / total(name, 1)
 
     v: collections.Counter[str] = collections.Counter()
     for r in runs:
@@ -230,7 +238,8 @@ def main() -> None:
         "tool_selection": {k: sum(r["tool_pairs"].get(k, 0) for r in runs) / len(runs) for k in runs[0]["tool_pairs"]},
         "ms_per_command": ms(default),
         "backends": {n: {**{_key(x): frac(n, x) for x in splits}, "ms_per_command": ms(n),
-                         "model_share": model_share(n)} for n in gens},
+                         "model_share": model_share(n), "wrong_protocols": total(n, 4),
+                         "model_answers": total(n, 3), "model_answers_exact": total(n, 5)} for n in gens},
         "backends_unavailable": missing,
         "default_backend": default,
         "seeds": a.seeds,
@@ -252,9 +261,10 @@ def main() -> None:
     lines += [f"| tool selection {k} | {x:.1%} | {PAPER['tool']} |" for k, x in s["tool_selection"].items()]
     head = {x: x + (" (dev)" if "(dev" in LABELS[x] else " (test)" if x == "blind" else "") for x in splits}
     lines += ["", "| backend | " + " | ".join(head[x] for x in splits)
-              + " | ms/command | answered by the model |", "|---|" + "---|" * (len(splits) + 2)]
+              + " | ms/command | wrong protocols | handed to the model (exact) |", "|---|" + "---|" * (len(splits) + 3)]
     lines += [f"| {n} | " + " | ".join(f"{b[_key(x)]:.1%}" for x in splits)
-              + f" | {b['ms_per_command']:.1f} | {b['model_share']:.1%} |" for n, b in s["backends"].items()]
+              + f" | {b['ms_per_command']:.1f} | {b['wrong_protocols']} | "
+              f"{b['model_answers']} ({b['model_answers_exact']}) |" for n, b in s["backends"].items()]
     lines += [f"| {n} | unavailable: {why} |" for n, why in missing.items()]
     text = "\n".join(lines) + "\n"
     print(text, end="")

@@ -6,12 +6,13 @@ the inventory would only guess. A refusal about the wording (``NotUnderstood``: 
 slot decides, a step whose slot the parser could not find) goes to the second backend.
 
 The second backend's answer is kept only when it is grounded in the text (``grounding_issue``): every
-number it wrote (volume, time, temperature, speed, grid cell) is a number of the instruction, up to a unit
-factor; every object's kind or id is written in the instruction; a station is named by a word for it; a
-reagent or solvent appears in it; a CleanVessel, which has no value to check, needs a solvent or a
-cleaning verb of the lexicon in the instruction (so "paint beaker_A" stays refused, as the parser refuses
-it). So the model can choose the structure but not invent a value or an operation: an instruction that
-lacks a stirring time is refused, not completed with a plausible 30 s.
+volume, time, temperature and speed it wrote is a quantity of that kind written in the instruction (read
+as the parser reads quantities), every grid cell a number in it; every object's kind or id is written in
+it; a station is named by a word for it; a reagent or solvent appears in it; a CleanVessel, which has no
+value to check, needs a solvent or a cleaning verb of the lexicon (so "paint beaker_A" stays refused, as
+the parser refuses it); and where the parser splits the instruction into clauses, one clause holds all of
+a step's object and values. So the model can choose the structure but not invent a value or an operation:
+an instruction that lacks a stirring time is refused, not completed with a plausible 30 s.
 """
 
 from __future__ import annotations
@@ -33,13 +34,14 @@ from schemas.llm import (
     Transfer,
     ValidationIssue,
 )
+from services.llm.chatter import converse
 from services.llm.generator import Backend, BackendUnavailable
 from services.llm.nlnorm import normalise
 from services.llm.parser import GenerationError, NotUnderstood
-from services.llm.slots import verbs_in
+from services.llm.slots import QUANT, split_clauses, verbs_in
+from services.llm.units import QuantityKind, parse_quantity, unit_kind
 
 _NUMBER = re.compile(r"(?<![\w.])\d+(?:\.\d+)?")
-_FACTORS = (1.0, 60.0, 3600.0, 1000.0, 1e-3, 1 / 60)  # s<-min<-h, mL<-L<-uL, and back
 _STATION_WORDS = {"stirrer": ("stir",), "scale": ("scale", "balance", "weigh")}
 
 
@@ -47,11 +49,20 @@ def _numbers(text: str) -> list[float]:
     return [float(m.group(0)) for m in _NUMBER.finditer(text)]
 
 
-def _value_in(v: float, nums: Sequence[float], temperature: bool = False) -> bool:
-    cands = [n * f for n in nums for f in _FACTORS]
-    if temperature:  # kelvin and fahrenheit written in the text
-        cands += [n - 273.15 for n in nums] + [(n - 32) * 5 / 9 for n in nums] + [-n for n in nums]
-    return any(abs(c - v) <= 1e-3 * max(1.0, abs(v)) for c in cands)
+def _quantities(t: str) -> dict[QuantityKind, list[float]]:
+    """The quantities written in ``t`` with a unit, by kind, in canonical units (the parser's own reading:
+    services.llm.slots.QUANT and services.llm.units.parse_quantity)."""
+    out: dict[QuantityKind, list[float]] = {}
+    for qm in QUANT.finditer(t):
+        unit = "°c" if qm.group("u") in ("degrees", "degree") else qm.group("u")
+        kind = unit_kind(unit)
+        if kind is not None:
+            out.setdefault(kind, []).append(parse_quantity(f"{qm.group('n')} {unit}", kind))
+    return out
+
+
+def _value_in(v: float, vals: Sequence[float]) -> bool:
+    return any(abs(c - v) <= 1e-3 * max(1.0, abs(v)) for c in vals)
 
 
 def _objects(s: Step) -> list[str]:
@@ -60,39 +71,54 @@ def _objects(s: Step) -> list[str]:
     return [s.object if isinstance(s, Move) else s.vessel]
 
 
+def _step_issue(s: Step, t: str, where: str, span: str = "the instruction") -> str | None:
+    """Why step ``s`` is not grounded in the (normalised, lower-case) text ``t``, or None."""
+    quantities = _quantities(t)
+    for oid in _objects(s):
+        kind = oid.rsplit("_", 1)[0]
+        if oid.lower() not in t and not re.search(rf"\b{kind}", t):
+            return f"{where}: {oid} is not named in {span}"
+    values: list[tuple[str, float, QuantityKind]] = []
+    if isinstance(s, (Add, Transfer)):
+        values.append(("volume", s.volume_ml, "volume"))
+    if isinstance(s, (Stir, HeatChill)):
+        values.append(("time", s.time_s, "time"))
+    if isinstance(s, Stir) and (s.stir_speed_rpm != DEFAULT_STIR_SPEED_RPM or "speed" in quantities):
+        values.append(("stir speed", s.stir_speed_rpm, "speed"))
+    if isinstance(s, HeatChill):
+        values.append(("temperature", s.temp_c, "temp"))
+    for what, v, kind in values:
+        if not _value_in(v, quantities.get(kind, [])):
+            return f"{where}: the {what} {v:g} is not in {span}"
+    if isinstance(s, Move):
+        if s.place in CELLS:
+            if not _value_in(float(s.place[1:]), _numbers(t)):
+                return f"{where}: cell {s.place} is not in {span}"
+        elif not any(w in t for w in _STATION_WORDS.get(s.place, (s.place,))):
+            return f"{where}: the {s.place} is not named in {span}"
+    if isinstance(s, CleanVessel) and s.solvent is None and "CleanVessel" not in verbs_in(t):
+        return f"{where}: nothing in {span} says to clean {s.vessel}"
+    name = s.reagent if isinstance(s, Add) else s.solvent if isinstance(s, CleanVessel) else None
+    if name is not None and name.lower() not in t:
+        return f"{where}: {name} is not in {span}"
+    return None
+
+
 def grounding_issue(steps: Sequence[Step], text: str) -> str | None:
-    """Why ``steps`` are not grounded in ``text`` (see the module docstring), or None when they are."""
+    """Why ``steps`` are not grounded in ``text`` (see the module docstring), or None when they are.
+
+    Each step must be grounded in the whole instruction and, where the parser splits it into several
+    clauses, in one clause that names its object and holds its values: a model that borrows the time of
+    "stir flask_B for 30 s" for the clause "sluice beaker_A" is refused."""
     t = normalise(text).lower()
-    nums = _numbers(t)
+    clauses = [c.text.lower() for c in split_clauses(converse(normalise(text)))]
     for k, s in enumerate(steps, 1):
         where = f"step {k} ({type(s).__name__})"
-        for oid in _objects(s):
-            kind = oid.rsplit("_", 1)[0]
-            if oid.lower() not in t and not re.search(rf"\b{kind}", t):
-                return f"{where}: {oid} is not named in the instruction"
-        values: list[tuple[str, float, bool]] = []
-        if isinstance(s, (Add, Transfer)):
-            values.append(("volume", s.volume_ml, False))
-        if isinstance(s, (Stir, HeatChill)):
-            values.append(("time", s.time_s, False))
-        if isinstance(s, Stir) and (s.stir_speed_rpm != DEFAULT_STIR_SPEED_RPM or "rpm" in t):
-            values.append(("stir speed", s.stir_speed_rpm, False))
-        if isinstance(s, HeatChill):
-            values.append(("temperature", s.temp_c, True))
-        for what, v, temp in values:
-            if not _value_in(v, nums, temp):
-                return f"{where}: the {what} {v:g} is not in the instruction"
-        if isinstance(s, Move):
-            if s.place in CELLS:
-                if not _value_in(float(s.place[1:]), nums):
-                    return f"{where}: cell {s.place} is not in the instruction"
-            elif not any(w in t for w in _STATION_WORDS.get(s.place, (s.place,))):
-                return f"{where}: the {s.place} is not named in the instruction"
-        if isinstance(s, CleanVessel) and s.solvent is None and "CleanVessel" not in verbs_in(t):
-            return f"{where}: nothing in the instruction says to clean {s.vessel}"
-        name = s.reagent if isinstance(s, Add) else s.solvent if isinstance(s, CleanVessel) else None
-        if name is not None and name.lower() not in t:
-            return f"{where}: {name} is not in the instruction"
+        issue = _step_issue(s, t, where)
+        if issue is not None:
+            return issue
+        if len(clauses) > 1 and all(_step_issue(s, c, where) is not None for c in clauses):
+            return f"{where}: no one clause of the instruction names its object and holds its values"
     return None
 
 

@@ -52,6 +52,8 @@ def test_grounded_answers_pass(steps: list[Step], text: str) -> None:
     ([Stir(vessel="flask_B", time_s=30.0)], "agitate the flask", "step 1 (Stir): the time 30 is not in the instruction"),
     ([Stir(vessel="flask_B", time_s=20.0, stir_speed_rpm=600.0)], "whirl the flask for 20 s",
      "step 1 (Stir): the stir speed 600 is not in the instruction"),
+    ([Stir(vessel="flask_B", time_s=300.0, stir_speed_rpm=300.0)], "whirl the flask at 300 rpm",
+     "step 1 (Stir): the time 300 is not in the instruction"),  # a speed is not a time
     ([Stir(vessel="beaker_A", time_s=20.0)], "whirl the flask for 20 s",
      "step 1 (Stir): beaker_A is not named in the instruction"),
     ([Transfer(from_vessel="beaker_A", to_vessel="flask_B", volume_ml=12.0)], "decant 5 mL of beaker A to flask B",
@@ -65,6 +67,9 @@ def test_grounded_answers_pass(steps: list[Step], text: str) -> None:
      "step 1 (CleanVessel): water is not in the instruction"),
     ([CleanVessel(vessel="beaker_A")], "paint beaker_A", "step 1 (CleanVessel): nothing in the instruction says to "
      "clean beaker_A"),
+    ([Stir(vessel="beaker_A", time_s=30.0), Stir(vessel="flask_B", time_s=30.0)],
+     "sluice beaker_A, then stir flask_B for 30 s",
+     "step 1 (Stir): no one clause of the instruction names its object and holds its values"),
 ])
 def test_ungrounded_answers_are_named(steps: list[Step], text: str, message: str) -> None:
     assert grounding_issue(steps, text) == message
@@ -103,15 +108,25 @@ def test_an_ungrounded_model_answer_is_refused_with_both_reasons() -> None:
     assert e.value.message.endswith("canned answered, but step 1 (Stir): the time 30 is not in the instruction")
 
 
+class Puzzled:
+    """A first backend that understands nothing."""
+
+    name = "puzzled"
+
+    def generate(self, text: str, inventory: Sequence[InventoryItem],
+                 feedback: Sequence[ValidationIssue] = ()) -> list[Step]:
+        raise NotUnderstood(f"cannot tell which operation {text!r} asks for")
+
+
 def test_a_refused_model_answer_gets_its_repair_round_in_the_generator() -> None:
-    # cleaning flask_B is fine; stirring the empty flask_B is not (validator): the model is asked again with
-    # the validator's issues, repeats itself, and the generator stops with the validator's error
+    # stirring the empty flask_B is refused by the validator: the model is asked again with the validator's
+    # issues, repeats itself, and the generator stops with the validator's error
     model = Canned([Stir(vessel="flask_B", time_s=30.0)])
-    gen = Generator(GeneratorConfig(max_rounds=3), backend=FallbackBackend(StructuredParser(), model, name="both"))
-    reply = gen.generate("frobnicate flask_B, you know, 30 s of it", INV)
+    gen = Generator(GeneratorConfig(max_rounds=3), backend=FallbackBackend(Puzzled(), model, name="both"))
+    reply = gen.generate("stir flask_B for 30 s", INV)
     assert reply.protocol is None and reply.error is not None and reply.error.code == "infeasible"
     assert "cannot stir empty vessel flask_B" in reply.error.message
-    assert model.calls == [("frobnicate flask_B, you know, 30 s of it", 0), ("frobnicate flask_B, you know, 30 s of it", 1)]
+    assert model.calls == [("stir flask_B for 30 s", 0), ("stir flask_B for 30 s", 1)]
 
 
 def test_the_model_is_built_at_its_first_call_only() -> None:

@@ -120,3 +120,15 @@ def test_the_dev_mix_trains_on_seeds_the_benchmark_never_draws() -> None:
     assert training_pairs(0, 10) == xdl_pairs(0, 10, "train")
     with pytest.raises(ValueError, match="unknown mix 'blind'"):
         training_pairs(0, 10, "blind")
+
+
+def test_the_shipped_preset_is_the_recorded_run() -> None:
+    import json
+
+    from services.llm.hf_backend import ADAPTERS
+
+    recorded = json.loads((ADAPTERS / "smollm2" / "train_stats.json").read_text())["config"]
+    preset = PRESETS["smollm2-135m"]
+    for k in ("rank", "alpha", "dropout", "lr", "batch_size", "micro_batch", "epochs", "n_train", "seed", "mix"):
+        assert recorded[k] == getattr(preset, k), k
+    assert tuple(recorded["target_modules"]) == preset.target_modules
