@@ -159,6 +159,12 @@ def run_seed(seed: int, gens: dict[str, Generator], splits: tuple[str, ...] = SP
         obj = cur.from_vessel if isinstance(cur, Transfer) else cur.object if isinstance(cur, Move) else cur.vessel
         key = f"{type(cur).__name__}/{obj.rsplit('_', 1)[0]}"
         tool_pairs[key][1] += 1
+        if not k.placeable:  # the blockers cannot all be placed: a refusal is right on every output
+            for m in ("main_tool", "rearrange", "aux_tool", "grid_category", "grid_exact", "grid_valid"):
+                c[m] += rr is None
+            tool_pairs[key][0] += rr is None
+            c["refusals_expected"] += 1
+            continue
         if rr is None:
             continue
         cat = rr.rearrangements[0].category if rr.rearrangements else None
@@ -172,6 +178,7 @@ def run_seed(seed: int, gens: dict[str, Generator], splits: tuple[str, ...] = SP
     res["reasoner"] = {m: c[m] / len(cases) for m in ("main_tool", "rearrange", "aux_tool", "grid_category",
                                                       "grid_exact", "grid_valid")}
     res["reasoner_ms"] = t * 1e3 / len(cases)
+    res["reasoner_refusals_expected"] = c["refusals_expected"]
     res["tool_pairs"] = {k: v[0] / v[1] for k, v in sorted(tool_pairs.items())}
     res["n_reasoner"] = len(cases)
     res["n_rearrange"] = sum(k.rearrange for k in cases)

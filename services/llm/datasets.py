@@ -21,7 +21,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal
 
-from models import CELLS, load_labware
+from models import CELLS, Grid, load_labware
 from schemas.llm import (
     Add,
     CleanVessel,
@@ -313,7 +313,9 @@ def xdl_pairs(seed: int, n: int, split: Split) -> list[XdlPair]:
 @dataclass(frozen=True)
 class ReasonerCase:
     """One Action Reasoner scenario and its labels. ``valid_cells``: every acceptable target of the first
-    rearrangement (free, reachable, not blocking, in the right category); ``target_cell`` the canonical one."""
+    rearrangement (free, reachable, not blocking, in the right category); ``target_cell`` the canonical one.
+    ``placeable`` False: the first blocker has cells, but not every blocker can be given one (each move
+    frees its cell), so the right answer is a refusal."""
 
     request: ReasonRequest
     main_tool: ToolChoice | None
@@ -322,16 +324,20 @@ class ReasonerCase:
     category: GridCategory | None
     target_cell: str | None
     valid_cells: tuple[str, ...]
+    placeable: bool = True
 
 
 def _sampled_blocks(site: tuple[float, float], radius: float, pos: tuple[float, float], r_obs: float,
                     corridor_half: float, pour: float) -> bool:
     """The blocking criterion of services.llm.reasoner evaluated by sampling the obstacle's disc (a
-    second, independent implementation: 16 rings x 32 points instead of closed-form distances)."""
+    second, independent implementation: 16 rings of 32 points instead of closed-form distances; the rim
+    has 256, so that an overlap is missed only when it is under r_obs * (1 - cos(pi / 256)), 0.006 mm for
+    a box, where 32 points missed one of 0.33 mm)."""
     for i in range(17):
         rr = r_obs * i / 16
-        for j in range(32 if i else 1):
-            a = 2 * math.pi * j / 32
+        n = 256 if i == 16 else 32 if i else 1
+        for j in range(n):
+            a = 2 * math.pi * j / n
             x, y = pos[0] + rr * math.cos(a), pos[1] + rr * math.sin(a)
             d = math.hypot(x - site[0], y - site[1])
             if d < radius or (pour > 0 and d < radius + pour):
@@ -439,5 +445,24 @@ def reasoner_cases(seed: int, n: int, kinds: tuple[str, ...] = ("beaker", "flask
             work = [nd.site for nd in needs]
             best = max(valid, key=lambda c: (round(min(math.dist(grid.centre(c), s) for s in work), 9),
                                              -CELLS.index(c)))
-        out.append(ReasonerCase(req, main, True, aux, cat, best, tuple(valid)))
+        placeable = _placeable(blockers, occupied, equip, needs, lambda o: rsn.radius_m(lw.kinds[o.kind]), grid,
+                               REACH_M)
+        out.append(ReasonerCase(req, main, True, aux, cat, best, tuple(valid), placeable))
     return out
+
+
+def _placeable(blockers: list[PlacedObject], occupied: set[str], equip: set[str], needs: list,
+               radius: Callable[[PlacedObject], float], grid: Grid, reach: tuple[float, float]) -> bool:
+    """Whether every blocker, in order, can be given a free, reachable cell clear of the current step (by
+    sampling), each move freeing the cell it leaves: a search over every assignment, not the reasoner's."""
+
+    def ok(c: str, o: PlacedObject, occ: set[str]) -> bool:
+        return (c not in occ and c not in equip and reach[0] <= math.hypot(*grid.centre(c)) <= reach[1]
+                and not any(_sampled_blocks(nd.site, nd.radius_m, grid.centre(c), radius(o), nd.corridor_half_m,
+                                            nd.pour_m) for nd in needs))
+
+    def go(k: int, occ: set[str]) -> bool:
+        return k == len(blockers) or any(go(k + 1, (occ - {blockers[k].cell}) | {c})
+                                         for c in CELLS if ok(c, blockers[k], occ))
+
+    return go(0, set(occupied))

@@ -194,46 +194,77 @@ class Reasoner:
         main_tool = self.tool_for(type(req.current).__name__, self.kind(objs[main_obj].kind))
         next_needs, next_moved = self._needs(req.next, objs) if req.next is not None else ([], [])
         fixed = set(self.station_cell.values()) | set(req.unavailable_cells)
-        occupied = {o.cell for o in req.objects}
-        moves: list[Rearrangement] = []
+        blockers: list[tuple[PlacedObject, float, list[_Need]]] = []
         for o in sorted(req.objects, key=lambda x: x.id):
             if o.id in moved:
                 continue
             r = self.radius_m(self.kind(o.kind))
             hit = [n for n in needs if self.blocks(n, self._pos(o), r)]
-            if not hit:
-                continue
-            free = [c for c in CELLS if c not in occupied and c not in fixed
-                    and REACH_M[0] <= math.hypot(*self.layout.grid.centre(c)) <= REACH_M[1]
-                    and not any(self.blocks(n, self.layout.grid.centre(c), r) for n in needs)]
-            cell, cat = self._target(o, r, free, next_needs, next_moved, needs)
+            if hit:
+                blockers.append((o, r, hit))
+        cells = self._assign(blockers, {o.cell for o in req.objects}, fixed, needs, next_needs, next_moved)
+        moves: list[Rearrangement] = []
+        for (o, r, hit), (cell, cat) in zip(blockers, cells, strict=True):
             tool = self.tool_for("Move", self.kind(o.kind))
             assert tool is not None
             why = "clearance" if math.dist(hit[0].site, self._pos(o)) < hit[0].radius_m + r else (
                 "pour circle" if hit[0].pour_m > 0 else "approach corridor")
             moves.append(Rearrangement(object_id=o.id, tool=tool, target_cell=cell, category=cat,
                                        reason=f"{o.id} in {o.cell} is inside the {why} of {type(req.current).__name__}"))
-            occupied.discard(o.cell)
-            occupied.add(cell)
         first = moves[0] if moves else None
         return ReasonReply(main_tool=main_tool, rearrange=bool(moves), aux_tool=first.tool if first else None,
                            target_cell=first.target_cell if first else None, rearrangements=tuple(moves))
 
-    def _target(self, o: PlacedObject, r: float, free: list[str], next_needs: Sequence[_Need],
-                next_moved: Sequence[str], needs: Sequence[_Need]) -> tuple[str, GridCategory]:
-        if not free:
-            raise ReasonError(f"no free, reachable cell to move {o.id} to")
+    def _assign(self, blockers: Sequence[tuple[PlacedObject, float, list[_Need]]], occupied: set[str],
+                fixed: set[str], needs: Sequence[_Need], next_needs: Sequence[_Need],
+                next_moved: Sequence[str]) -> list[tuple[str, GridCategory]]:
+        """A target cell for every blocker, in order: each takes its best-ranked cell (``_ranked``) that
+        leaves a cell for every later one (depth-first; at most four blockers). Each move frees the cell
+        it leaves. Raises ReasonError naming the first blocker with no cell left."""
+        stuck: list[str] = []
+
+        def go(k: int, occ: set[str]) -> list[tuple[str, GridCategory]] | None:
+            if k == len(blockers):
+                return []
+            o, r, _ = blockers[k]
+            free = [c for c in CELLS if c not in occ and c not in fixed
+                    and REACH_M[0] <= math.hypot(*self.layout.grid.centre(c)) <= REACH_M[1]
+                    and not any(self.blocks(n, self.layout.grid.centre(c), r) for n in needs)]
+            for cell, cat in self._ranked(o, r, free, next_needs, next_moved, needs):
+                rest = go(k + 1, (occ - {o.cell}) | {cell})
+                if rest is not None:
+                    return [(cell, cat), *rest]
+            stuck.append(o.id)
+            return None
+
+        out = go(0, set(occupied))
+        if out is None:
+            raise ReasonError(f"no free, reachable cell to move {stuck[0]} to"
+                              + (f" (with {', '.join(b[0].id for b in blockers if b[0].id != stuck[0])} moved too)"
+                                 if len(blockers) > 1 else ""))
+        return out
+
+    def _ranked(self, o: PlacedObject, r: float, free: list[str], next_needs: Sequence[_Need],
+                next_moved: Sequence[str], needs: Sequence[_Need]) -> list[tuple[str, GridCategory]]:
+        """``free`` in order of preference for ``o``: the next procedure's zone (nearest its site first)
+        when it manipulates ``o``; then perimeter cells clear of the next procedure, other perimeter cells
+        and the rest, each farthest from the current work first (category ``edge``)."""
         centre = self.layout.grid.centre
+        out: list[tuple[str, GridCategory]] = []
         if o.id in next_moved and next_needs:
             # the next procedure handles this object: put it where that procedure works, beside its site
             goal = next_needs[-1].site if next_needs[0].site == self._pos(o) else next_needs[0].site
             zone = [c for c in free if self._adjacent(c, goal) or centre(c) == goal]
-            if zone:
-                return min(zone, key=lambda c: (round(math.dist(centre(c), goal), 9), CELLS.index(c))), "zone"
-        edge = [c for c in free if self._perimeter(c) and not any(self.blocks(n, centre(c), r) for n in next_needs)]
-        pool = edge or [c for c in free if self._perimeter(c)] or free
+            out += [(c, "zone") for c in sorted(zone, key=lambda c: (round(math.dist(centre(c), goal), 9),
+                                                                       CELLS.index(c)))]
         work = [n.site for n in needs]
-        return max(pool, key=lambda c: (round(min(math.dist(centre(c), s) for s in work), 9), -CELLS.index(c))), "edge"
+        edge = [c for c in free if self._perimeter(c) and not any(self.blocks(n, centre(c), r) for n in next_needs)]
+        per = [c for c in free if self._perimeter(c) and c not in edge]
+        rest = [c for c in free if not self._perimeter(c)]
+        for pool in (edge, per, rest):
+            out += [(c, "edge") for c in sorted(pool, key=lambda c: (-round(min(math.dist(centre(c), s) for s in work), 9),
+                                                                     CELLS.index(c))) if (c, "zone") not in out]
+        return out
 
     @staticmethod
     def _perimeter(cell: str) -> bool:

@@ -73,10 +73,30 @@ def test_agrees_with_sampled_labels_and_is_fast() -> None:
         try:
             r = R.reason(c.request)
         except ReasonError:
+            agree += not c.placeable  # a refusal is right only where the blockers cannot all be placed
             continue
+        assert c.placeable, c.request
         cat = r.rearrangements[0].category if r.rearrangements else None
         agree += (r.main_tool, r.rearrange, r.aux_tool, cat, r.target_cell) == (
             c.main_tool, c.rearrange, c.aux_tool, c.category, c.target_cell)
     ms = (time.perf_counter() - t0) / len(cases) * 1e3
     assert agree >= 0.98 * len(cases)
     assert ms < 5.0
+
+
+def test_blockers_are_placed_jointly_and_refused_when_they_cannot_all_be() -> None:
+    # seed 0 of the benchmark's cases: beaker_B (G11) and box_A (G10) block a Transfer from flask_A in G12;
+    # G9 is the only cell box_A may take, so beaker_B goes elsewhere first (it took G9 before, and box_A
+    # was refused)
+    case = next(c for c in reasoner_cases(0, 600, kinds=("beaker", "flask", "tube", "bottle", "box", "vial"))
+                if {o.id: o.cell for o in c.request.objects}.get("box_A") == "G10"
+                and {o.id: o.cell for o in c.request.objects}.get("flask_A") == "G12")
+    r = R.reason(case.request)
+    assert {m.object_id: m.target_cell for m in r.rearrangements}["box_A"] == "G9"
+    assert r.target_cell in case.valid_cells and r.rearrangements[0].object_id != "box_A"
+    refused = [c for s in range(6) for c in reasoner_cases(s, 600, kinds=("beaker", "flask", "tube", "bottle", "box",
+                                                                        "vial")) if not c.placeable]
+    assert refused  # the benchmark holds such scenes
+    for c in refused:
+        with pytest.raises(ReasonError, match="no free, reachable cell to move .* moved too"):
+            R.reason(c.request)
