@@ -219,13 +219,17 @@ class Reasoner:
                 fixed: set[str], needs: Sequence[_Need], next_needs: Sequence[_Need],
                 next_moved: Sequence[str]) -> list[tuple[str, GridCategory]]:
         """A target cell for every blocker, in order: each takes its best-ranked cell (``_ranked``) that
-        leaves a cell for every later one (depth-first; at most four blockers). Each move frees the cell
-        it leaves. Raises ReasonError naming the first blocker with no cell left."""
+        leaves a cell for every later one (depth-first, remembering the (blocker, occupancy) states that
+        failed, so at most 12 cells' subsets per blocker are ever tried). Each move frees the cell it
+        leaves. Raises ReasonError naming a blocker with no cell left."""
         stuck: list[str] = []
+        failed: set[tuple[int, frozenset[str]]] = set()
 
         def go(k: int, occ: set[str]) -> list[tuple[str, GridCategory]] | None:
             if k == len(blockers):
                 return []
+            if (k, frozenset(occ)) in failed:
+                return None
             o, r, _ = blockers[k]
             free = [c for c in CELLS if c not in occ and c not in fixed
                     and REACH_M[0] <= math.hypot(*self.layout.grid.centre(c)) <= REACH_M[1]
@@ -235,6 +239,7 @@ class Reasoner:
                 if rest is not None:
                     return [(cell, cat), *rest]
             stuck.append(o.id)
+            failed.add((k, frozenset(occ)))
             return None
 
         out = go(0, set(occupied))

@@ -100,3 +100,17 @@ def test_blockers_are_placed_jointly_and_refused_when_they_cannot_all_be() -> No
     for c in refused:
         with pytest.raises(ReasonError, match="no free, reachable cell to move .* moved too"):
             R.reason(c.request)
+
+
+def test_blockers_share_out_the_cells_outside_the_work() -> None:
+    # a need 0.23 m around G6 covers every cell but G4, G8 and G12 (G5 and G8 are stations): two blockers fit,
+    # in different cells; a third is refused, naming the others
+    need = [_Need(site=R.layout.grid.centre("G6"), radius_m=0.23)]
+    objs = [PlacedObject(id=f"beaker_{x}", kind="beaker", cell=c) for x, c in zip("ABC", ("G1", "G2", "G3"),
+                                                                                   strict=True)]
+    blockers = [(o, R.radius_m(R.kind(o.kind)), need) for o in objs]
+    out = R._assign(blockers[:2], {o.cell for o in objs}, {"G5", "G8"}, need, [], [])
+    assert sorted(c for c, _ in out) == ["G12", "G4"]
+    with pytest.raises(ReasonError, match=r"no free, reachable cell to move beaker_C to \(with beaker_A, beaker_B "
+                                          r"moved too\)"):
+        R._assign(blockers, {o.cell for o in objs}, {"G5", "G8"}, need, [], [])
