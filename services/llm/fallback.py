@@ -141,7 +141,8 @@ class LazyBackend:
 
 class FallbackBackend:
     """``first`` (the parser); ``second`` (a model) where ``first`` raises NotUnderstood, its answer kept
-    only when grounded. ``last_source``: which of the two answered the last call (for the benchmark)."""
+    only when grounded. ``last_source``: which of the two was asked last (for the benchmark; with
+    concurrent calls, of one of them)."""
 
     def __init__(self, first: Backend, second: Backend, name: str) -> None:
         self.first, self.second, self.name = first, second, name
@@ -149,21 +150,18 @@ class FallbackBackend:
 
     def generate(self, text: str, inventory: Sequence[InventoryItem],
                  feedback: Sequence[ValidationIssue] = ()) -> list[Step]:
-        if feedback and self.last_source == self.second.name:  # the model's answer was refused: its repair round
-            reason = "its last answer was refused"
+        # stateless routing: the parser is deterministic, so on a repair round it refuses the wording again
+        # exactly when the refused answer was the model's, and the model then gets the validator's issues
+        self.last_source = self.first.name
+        try:
+            return self.first.generate(text, inventory, feedback)
+        except NotUnderstood as e:
+            reason = e.message
+        self.last_source = self.second.name
+        try:
             steps = self.second.generate(text, inventory, feedback)
-        else:
-            try:
-                steps = self.first.generate(text, inventory, feedback)
-                self.last_source = self.first.name
-                return steps
-            except NotUnderstood as e:
-                reason = e.message
-            self.last_source = self.second.name
-            try:
-                steps = self.second.generate(text, inventory)
-            except BackendUnavailable as exc:
-                raise GenerationError("unavailable", f"{reason}; {self.second.name} cannot answer: {exc}") from None
+        except BackendUnavailable as exc:
+            raise GenerationError("unavailable", f"{reason}; {self.second.name} cannot answer: {exc}") from None
         issue = grounding_issue(steps, text)
         if issue is not None:
             raise GenerationError("invalid_request", f"{reason}; {self.second.name} answered, but {issue}")

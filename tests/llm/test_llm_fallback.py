@@ -94,10 +94,12 @@ def test_the_model_answers_only_what_the_parser_does_not_understand() -> None:
     ("stir vial_C for 30 s", "vial_C is not in the inventory"),
 ])
 def test_refusals_about_the_world_never_reach_the_model(text: str, message: str) -> None:
-    model = Canned([Stir(vessel="bottle_A", time_s=30.0)])
+    model = Canned([Move(object="flask_B", place="G4")])
+    both = FallbackBackend(StructuredParser(), model, name="both")
+    both.generate("frobnicate flask_B, 4", INV)  # the model answered the last call
     with pytest.raises(GenerationError, match=message):
-        FallbackBackend(StructuredParser(), model, name="both").generate(text, INV)
-    assert model.calls == []
+        both.generate(text, INV)
+    assert len(model.calls) == 1 and both.last_source == "parser"
 
 
 def test_an_ungrounded_model_answer_is_refused_with_both_reasons() -> None:
