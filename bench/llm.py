@@ -32,6 +32,7 @@ from typing import Literal
 
 import torch
 
+from bench.common import parse_seeds
 from schemas.llm import Move, ReasonReply, Stir, Transfer
 from services.llm.blind import blind_pairs
 from services.llm.datasets import reasoner_cases, xdl_pairs
@@ -91,6 +92,9 @@ PAIRS = {"fair": fair_pairs, "dev2": dev2_pairs, "dev3": dev3_pairs, "dev4": dev
 def split_pairs(split: str, seed: int, n: int) -> list:
     """The ``n`` samples of ``split`` for ``seed``, as every backend sees them."""
     return PAIRS[split](seed, n) if split in PAIRS else xdl_pairs(seed, n, split)  # type: ignore[arg-type]
+
+
+REASONER_METRICS = ("main_tool", "rearrange", "aux_tool", "grid_category", "grid_exact", "grid_valid")
 
 
 def _model_answered(gen: Generator) -> bool:
@@ -160,7 +164,7 @@ def run_seed(seed: int, gens: dict[str, Generator], splits: tuple[str, ...] = SP
         key = f"{type(cur).__name__}/{obj.rsplit('_', 1)[0]}"
         tool_pairs[key][1] += 1
         if not k.placeable:  # the blockers cannot all be placed: a refusal is right on every output
-            for m in ("main_tool", "rearrange", "aux_tool", "grid_category", "grid_exact", "grid_valid"):
+            for m in REASONER_METRICS:
                 c[m] += rr is None
             tool_pairs[key][0] += rr is None
             c["refusals_expected"] += 1
@@ -175,8 +179,7 @@ def run_seed(seed: int, gens: dict[str, Generator], splits: tuple[str, ...] = SP
         c["grid_category"] += cat == k.category
         c["grid_exact"] += rr.target_cell == k.target_cell
         c["grid_valid"] += (rr.target_cell in k.valid_cells) if k.rearrange else (rr.target_cell is None)
-    res["reasoner"] = {m: c[m] / len(cases) for m in ("main_tool", "rearrange", "aux_tool", "grid_category",
-                                                      "grid_exact", "grid_valid")}
+    res["reasoner"] = {m: c[m] / len(cases) for m in REASONER_METRICS}
     res["reasoner_ms"] = t * 1e3 / len(cases)
     res["reasoner_refusals_expected"] = c["refusals_expected"]
     res["tool_pairs"] = {k: v[0] / v[1] for k, v in sorted(tool_pairs.items())}
@@ -208,7 +211,10 @@ def main() -> None:
     ap.add_argument("--splits", default=",".join(SPLITS), help="comma-separated subset of " + ",".join(SPLITS))
     ap.add_argument("--per-split", type=int, default=100, help="samples per split and seed")
     a = ap.parse_args()
-    lo, hi = (int(x) for x in a.seeds.split("-"))
+    try:
+        seeds = parse_seeds(a.seeds)
+    except ValueError as exc:
+        raise SystemExit(str(exc)) from None
     splits = tuple(x for x in a.splits.split(",") if x)
     if unknown := [x for x in splits if x not in SPLITS]:
         raise SystemExit(f"unknown splits {unknown}; splits: {', '.join(SPLITS)}")
@@ -216,7 +222,7 @@ def main() -> None:
     if not gens:
         raise SystemExit(f"no backend can be built here: {missing}")
     runs = [run_seed(s, gens, splits, a.per_split, log=lambda m: print(m, file=sys.stderr, flush=True))
-            for s in range(lo, hi + 1)]
+            for s in seeds]
 
     def frac(name: str, split: str) -> float:
         return sum(r["backends"][name][split][0] for r in runs) / sum(r["backends"][name][split][1] for r in runs)

@@ -38,8 +38,9 @@ from services.llm.chatter import converse
 from services.llm.generator import Backend, BackendUnavailable
 from services.llm.nlnorm import normalise
 from services.llm.parser import GenerationError, NotUnderstood
-from services.llm.slots import QUANT, split_clauses, verbs_in
-from services.llm.units import QuantityKind, parse_quantity, unit_kind
+from services.llm.slots import quantities_in, split_clauses, verbs_in
+from services.llm.units import QuantityKind
+from services.llm.xdl import object_refs
 
 _NUMBER = re.compile(r"(?<![\w.])\d+(?:\.\d+)?")
 _STATION_WORDS = {"stirrer": ("stir",), "scale": ("scale", "balance", "weigh")}
@@ -49,35 +50,25 @@ def _numbers(text: str) -> list[float]:
     return [float(m.group(0)) for m in _NUMBER.finditer(text)]
 
 
-def _quantities(t: str) -> dict[QuantityKind, list[float]]:
-    """The quantities written in ``t`` with a unit, by kind, in canonical units (the parser's own reading:
-    services.llm.slots.QUANT and services.llm.units.parse_quantity)."""
-    out: dict[QuantityKind, list[float]] = {}
-    for qm in QUANT.finditer(t):
-        unit = "°c" if qm.group("u") in ("degrees", "degree") else qm.group("u")
-        kind = unit_kind(unit)
-        if kind is not None:
-            out.setdefault(kind, []).append(parse_quantity(f"{qm.group('n')} {unit}", kind))
-    return out
-
-
 def _value_in(v: float, vals: Sequence[float]) -> bool:
     return any(abs(c - v) <= 1e-3 * max(1.0, abs(v)) for c in vals)
 
 
-def _objects(s: Step) -> list[str]:
-    if isinstance(s, Transfer):
-        return [s.from_vessel, s.to_vessel]
-    return [s.object if isinstance(s, Move) else s.vessel]
+def _quantities(t: str) -> dict[QuantityKind, list[float]]:
+    """The quantities written in ``t`` with a unit, by kind, read as the parser reads them."""
+    out: dict[QuantityKind, list[float]] = {}
+    for kind, value in quantities_in(t):
+        out.setdefault(kind, []).append(value)
+    return out
 
 
-def _step_issue(s: Step, t: str, where: str, span: str = "the instruction") -> str | None:
-    """Why step ``s`` is not grounded in the (normalised, lower-case) text ``t``, or None."""
-    quantities = _quantities(t)
-    for oid in _objects(s):
+def _step_issue(s: Step, t: str, quantities: dict[QuantityKind, list[float]], where: str) -> str | None:
+    """Why step ``s`` is not grounded in the (normalised, lower-case) text ``t``, whose quantities are
+    ``quantities``, or None."""
+    for _, oid in object_refs(s):
         kind = oid.rsplit("_", 1)[0]
         if oid.lower() not in t and not re.search(rf"\b{kind}", t):
-            return f"{where}: {oid} is not named in {span}"
+            return f"{where}: {oid} is not named in the instruction"
     values: list[tuple[str, float, QuantityKind]] = []
     if isinstance(s, (Add, Transfer)):
         values.append(("volume", s.volume_ml, "volume"))
@@ -89,18 +80,18 @@ def _step_issue(s: Step, t: str, where: str, span: str = "the instruction") -> s
         values.append(("temperature", s.temp_c, "temp"))
     for what, v, kind in values:
         if not _value_in(v, quantities.get(kind, [])):
-            return f"{where}: the {what} {v:g} is not in {span}"
+            return f"{where}: the {what} {v:g} is not in the instruction"
     if isinstance(s, Move):
         if s.place in CELLS:
             if not _value_in(float(s.place[1:]), _numbers(t)):
-                return f"{where}: cell {s.place} is not in {span}"
+                return f"{where}: cell {s.place} is not in the instruction"
         elif not any(w in t for w in _STATION_WORDS.get(s.place, (s.place,))):
-            return f"{where}: the {s.place} is not named in {span}"
+            return f"{where}: the {s.place} is not named in the instruction"
     if isinstance(s, CleanVessel) and s.solvent is None and "CleanVessel" not in verbs_in(t):
-        return f"{where}: nothing in {span} says to clean {s.vessel}"
+        return f"{where}: nothing in the instruction says to clean {s.vessel}"
     name = s.reagent if isinstance(s, Add) else s.solvent if isinstance(s, CleanVessel) else None
     if name is not None and name.lower() not in t:
-        return f"{where}: {name} is not in {span}"
+        return f"{where}: {name} is not in the instruction"
     return None
 
 
@@ -111,13 +102,14 @@ def grounding_issue(steps: Sequence[Step], text: str) -> str | None:
     clauses, in one clause that names its object and holds its values: a model that borrows the time of
     "stir flask_B for 30 s" for the clause "sluice beaker_A" is refused."""
     t = normalise(text).lower()
-    clauses = [c.text.lower() for c in split_clauses(converse(normalise(text)))]
+    whole = _quantities(t)
+    clauses = [(c, _quantities(c)) for c in (c.text.lower() for c in split_clauses(converse(normalise(text))))]
     for k, s in enumerate(steps, 1):
         where = f"step {k} ({type(s).__name__})"
-        issue = _step_issue(s, t, where)
+        issue = _step_issue(s, t, whole, where)
         if issue is not None:
             return issue
-        if len(clauses) > 1 and all(_step_issue(s, c, where) is not None for c in clauses):
+        if len(clauses) > 1 and all(_step_issue(s, c, q, where) is not None for c, q in clauses):
             return f"{where}: no one clause of the instruction names its object and holds its values"
     return None
 

@@ -34,6 +34,7 @@ not use them.
 from __future__ import annotations
 
 import re
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 from schemas.llm import Operator
@@ -368,6 +369,16 @@ def _bare_verb(c: Clause) -> bool:
     return bool(_ops(c.text)) and not _explicit(c.text) and MENTION.search(c.text) is None
 
 
+def quantities_in(text: str) -> Iterator[tuple[QuantityKind, float]]:
+    """Every quantity written with a unit in ``text``, in order: (kind, value in the canonical unit)."""
+    for qm in QUANT.finditer(text):
+        unit = "°c" if qm.group("u") in ("degrees", "degree") else qm.group("u")
+        kind = unit_kind(unit)
+        if kind is not None:
+            # rounded so that 122 °F is 50 °C exactly, not 50.00000000000001
+            yield kind, round(parse_quantity(f"{qm.group('n')} {unit}", kind), 6)
+
+
 def fill_slots(c: Clause) -> str:
     """Fill ``c``'s quantities, place, reagent and solvent; returns the text with the place blanked (for
     mention search). Raises ValueError naming a grid cell outside G1..G12 or an ambiguous corner (the
@@ -381,12 +392,8 @@ def fill_slots(c: Clause) -> str:
     if pm:
         c.place_text = pm.group(0)
         c.place = place_name(pm.group(0), pm.group("cell"), pm.group("station"), [pm.group("a"), pm.group("b")])
-    for qm in QUANT.finditer(t):
-        unit = "°c" if qm.group("u") in ("degrees", "degree") else qm.group("u")
-        kind: QuantityKind | None = unit_kind(unit)
-        if kind is not None:
-            # rounded so that 122 °F is 50 °C exactly, not 50.00000000000001
-            c.quantities.setdefault(kind, round(parse_quantity(f"{qm.group('n')} {unit}", kind), 6))
+    for kind, value in quantities_in(t):
+        c.quantities.setdefault(kind, value)
     vm = _REAGENT.search(t)
     if vm and unit_kind(vm.group("u")) == "volume":
         words: list[str] = []
