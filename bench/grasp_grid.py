@@ -29,7 +29,8 @@ import torch
 
 from bench.common import parse_seeds, write_report
 from schemas.planner import PlanRequest
-from services.planner.optimizer import Evaluator, OptimizerCfg
+from services.planner.evaluator import Evaluator
+from services.planner.optimizer import OptimizerCfg
 from services.planner.problem import SIDE_YAWS
 from services.planner.robot import RobotModel
 from services.planner.scenes import START_CONFIGS, TASK_TOOLS, YAWS, random_scene

@@ -34,6 +34,7 @@ import torch
 
 from bench.common import parse_seeds
 from schemas.llm import Move, ReasonReply, Stir, Transfer
+from services.llm.backend import BackendUnavailable
 from services.llm.blind import blind_pairs
 from services.llm.datasets import reasoner_cases, xdl_pairs
 from services.llm.dev2 import dev2_pairs
@@ -42,7 +43,7 @@ from services.llm.dev4 import dev4_pairs
 from services.llm.dev5 import dev5_pairs
 from services.llm.dev6 import dev6_pairs
 from services.llm.fair import fair_pairs
-from services.llm.generator import BACKENDS, BackendUnavailable, Generator, GeneratorConfig
+from services.llm.generator import BACKENDS, Generator, GeneratorConfig
 from services.llm.reasoner import Reasoner, ReasonError
 from services.llm.service import DEFAULT_BACKEND, LlmConfig
 from services.llm.validator import Validator

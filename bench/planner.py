@@ -136,7 +136,7 @@ def table(summary: dict[str, dict[str, dict[str, float | int]]]) -> str:
 
 def step_timing(tasks: list[str], sizes: list[int], device: str, steps: int = 10) -> dict[str, dict[int, float]]:
     """Median ms per optimiser step (cost + backward + Adam) for each task and particle count."""
-    from services.planner.optimizer import Evaluator
+    from services.planner.evaluator import Evaluator
     from services.planner.robot import RobotModel
     from services.planner.seeding import seed_keyframes
     from services.planner.skeletons import build_problem

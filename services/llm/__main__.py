@@ -21,7 +21,8 @@ from collections.abc import Sequence
 import msgspec
 
 from schemas.llm import InventoryItem
-from services.llm.generator import BACKENDS, BackendUnavailable, Generator, GeneratorConfig
+from services.llm.backend import BackendUnavailable
+from services.llm.generator import BACKENDS, Generator, GeneratorConfig
 from services.llm.service import LlmConfig, setup
 from services.runtime import ConfigError, run_service
 

@@ -26,8 +26,8 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from schemas.llm import OPERATORS, Operator
+from services.llm.backend import BackendUnavailable
 from services.llm.datasets import TRAIN_LEXICON
-from services.llm.generator import BackendUnavailable
 from services.llm.parser import BASE_VERBS, StructuredParser
 
 Encoder = Callable[[list[str]], np.ndarray]

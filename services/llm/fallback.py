@@ -34,10 +34,9 @@ from schemas.llm import (
     Transfer,
     ValidationIssue,
 )
+from services.llm.backend import Backend, BackendUnavailable, GenerationError, NotUnderstood
 from services.llm.chatter import converse
-from services.llm.generator import Backend, BackendUnavailable
 from services.llm.nlnorm import normalise
-from services.llm.parser import GenerationError, NotUnderstood
 from services.llm.slots import quantities_in, split_clauses, verbs_in
 from services.llm.units import QuantityKind
 from services.llm.xdl import object_refs

@@ -21,36 +21,21 @@ Backends are chosen by name from ``BACKENDS``, one registry dict of factories th
   its answer kept only when grounded in the text (services/llm/fallback.py).
 
 A factory whose optional package or file is missing raises ``BackendUnavailable`` naming it; the
-service turns that into a typed ``unavailable`` Error and keeps serving.
+service turns that into a typed ``unavailable`` Error and keeps serving. The ``Backend`` protocol and its
+errors (``BackendUnavailable``, ``GenerationError``) are in services/llm/backend.py.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Protocol
 
 from schemas.base import Error, ErrorCode
 from schemas.llm import GenerateReply, InventoryItem, Step, ValidationIssue, XdlProtocol
-from services.llm.parser import GenerationError, StructuredParser
+from services.llm.backend import Backend, BackendUnavailable, GenerationError
+from services.llm.parser import StructuredParser
 from services.llm.validator import Validator
 from services.llm.xdl import parse, render
-
-
-class Backend(Protocol):
-    """Text -> steps, constrained to the inventory's ids. ``feedback``: the validator's issues on the
-    previous round's output ([] on the first round). Raises GenerationError when the text cannot be
-    turned into steps; never returns coordinates."""
-
-    name: str
-
-    def generate(self, text: str, inventory: Sequence[InventoryItem],
-                 feedback: Sequence[ValidationIssue] = ()) -> list[Step]: ...
-
-
-class BackendUnavailable(RuntimeError):
-    """A backend cannot be built here: an optional package, a model file or an endpoint setting is
-    missing. The message names what to install or set."""
 
 
 @dataclass(frozen=True)

@@ -23,7 +23,7 @@ from typing import Any
 
 from models import CELLS
 from schemas.llm import STATIONS, InventoryItem, Step, ValidationIssue
-from services.llm.generator import BackendUnavailable
+from services.llm.backend import BackendUnavailable
 from services.llm.jsonform import MAX_STEPS, decode_steps, prompt
 
 ADAPTERS = pathlib.Path(__file__).parent / "adapters"

@@ -20,7 +20,7 @@ import msgspec
 
 from models import CELLS
 from schemas.llm import STATIONS, InventoryItem, Step, ValidationIssue
-from services.llm.parser import GenerationError
+from services.llm.backend import GenerationError
 from services.llm.xdl import parse, render
 
 MAX_STEPS = 8

@@ -20,9 +20,8 @@ from collections.abc import Sequence
 from typing import Any
 
 from schemas.llm import InventoryItem, Step, ValidationIssue
-from services.llm.generator import BackendUnavailable
+from services.llm.backend import BackendUnavailable, GenerationError
 from services.llm.jsonform import SYSTEM, decode_steps, prompt, steps_schema
-from services.llm.parser import GenerationError
 
 MAX_REPLY_BYTES = 1 << 20
 """A chat completion for a few steps is a few kB; more means the server is not what we think it is."""

@@ -35,7 +35,6 @@ import re
 from collections.abc import Sequence
 from typing import Protocol
 
-from schemas.base import ErrorCode
 from schemas.llm import (
     Add,
     CleanVessel,
@@ -48,33 +47,14 @@ from schemas.llm import (
     Transfer,
     ValidationIssue,
 )
+from services.llm.backend import GenerationError, NotUnderstood
 from services.llm.chatter import converse
 from services.llm.coordination import inherit_same, retarget, share_destination
 from services.llm.lexicon import BASE_VERBS, FUNCTION_WORDS, GENERIC, KIND_WORDS, SOLVENTS
 from services.llm.nlnorm import normalise
 from services.llm.slots import MENTION, USES, Clause, Mention, PlaceError, fill_slots, split_clauses
 
-__all__ = ["BASE_VERBS", "GenerationError", "OperatorChooser", "StructuredParser"]
-
-
-class GenerationError(Exception):
-    """The instruction cannot be turned into a protocol as written. ``message`` says why, in words."""
-
-    def __init__(self, code: ErrorCode, message: str, object_id: str | None = None, step: int | None = None):
-        super().__init__(message)
-        self.code: ErrorCode = code
-        self.message = message
-        self.object_id = object_id
-        self.step = step
-
-
-class NotUnderstood(GenerationError):
-    """A refusal about the wording, not the world: no verb or slot decides the operation, or a step's slot
-    was not found. (An unknown or ambiguous object is a plain GenerationError.) A combined backend may ask
-    a model instead (services/llm/fallback.py)."""
-
-    def __init__(self, message: str) -> None:
-        super().__init__("invalid_request", message)
+__all__ = ["BASE_VERBS", "OperatorChooser", "StructuredParser"]
 
 
 class _MissingSlot(NotUnderstood):

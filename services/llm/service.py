@@ -38,7 +38,8 @@ from schemas.llm import (
     ValidateRequest,
     XdlProtocol,
 )
-from services.llm.generator import BACKENDS, BackendSettings, BackendUnavailable, Generator, GeneratorConfig
+from services.llm.backend import BackendUnavailable
+from services.llm.generator import BACKENDS, BackendSettings, Generator, GeneratorConfig
 from services.llm.reasoner import Reasoner, ReasonError
 from services.llm.validator import Validator
 from services.runtime import ConfigError, ServiceContext, ServiceError

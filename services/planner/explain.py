@@ -15,18 +15,17 @@ from typing import TYPE_CHECKING
 import torch
 from torch import Tensor
 
+from services.planner.evaluator import Evaluator, dynamic_world
 from services.planner.geometry import G_HELD, GROUP_NAMES
 from services.planner.problem import select
 
 if TYPE_CHECKING:
-    from services.planner.optimizer import Evaluator, Result
+    from services.planner.optimizer import Result
     from services.planner.world import WorldTensors
 
 
 def worst_contact(ev: Evaluator, res: Result) -> str:
     """The deepest contact of ``res``'s least-violating particle, or "" when it touches nothing."""
-    from services.planner.optimizer import dynamic_world
-
     with torch.no_grad():
         _, viol = ev.evaluate(res.P, res.Q, res.V, ev.cfg.samples_per_piece)
         over = torch.stack([v.clamp_min(0) for v in viol.values()]).sum(0)

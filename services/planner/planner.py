@@ -28,11 +28,12 @@ from schemas.planner import (
     TrajectoryPoint,
 )
 from services.planner.capture import record_failure
+from services.planner.evaluator import CONSTRAINTS, Evaluator
 from services.planner.explain import worst_contact
 from services.planner.geometry import G_TIP
 from services.planner.ik import ik_all
 from services.planner.kinematics import ArmKinematics
-from services.planner.optimizer import CONSTRAINTS, Evaluator, OptimizerCfg, Result, optimise
+from services.planner.optimizer import OptimizerCfg, Result, optimise
 from services.planner.problem import POUR_STEP_DEG, Problem
 from services.planner.rack import START_TOL_DEG, START_TOL_M, dock_error
 from services.planner.robot import RobotModel

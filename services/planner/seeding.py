@@ -18,16 +18,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import TYPE_CHECKING
 
 import torch
 from torch import Tensor
 
+from services.planner.evaluator import Evaluator
 from services.planner.ik import ik_all
 from services.planner.problem import Block, Params, PoseFn, batch_of, select
-
-if TYPE_CHECKING:
-    from services.planner.optimizer import Evaluator
 
 # the fraction of the way from the joint midpoint to the raised arm (j2 = -pi/2, j3 = 0) that a
 # particle's vias start at, cycled over the particles

@@ -24,8 +24,9 @@ import torch
 
 from schemas.perception import WorldState
 from schemas.planner import Goal
+from services.planner.evaluator import Evaluator
 from services.planner.ik import ik_all
-from services.planner.optimizer import Evaluator, OptimizerCfg, Result
+from services.planner.optimizer import OptimizerCfg, Result
 from services.planner.planner import build_trajectory
 from services.planner.problem import Block, Params
 from services.planner.robot import RobotModel

@@ -10,11 +10,12 @@ import numpy as np
 import pytest
 
 from schemas.llm import Add, CleanVessel, InventoryItem, Step, Stir
+from services.llm.backend import GenerationError
 from services.llm.datasets import HELDOUT_LEXICON, NOVEL_LEXICON, TRAIN_LEXICON, xdl_pairs
 from services.llm.embed import EmbeddingChooser
 from services.llm.fair import FAIR_VERBS, fair_pairs, fair_realise
 from services.llm.generator import Generator
-from services.llm.parser import GenerationError, StructuredParser
+from services.llm.parser import StructuredParser
 from services.llm.validator import Validator
 
 INV = (InventoryItem(id="beaker_A", kind="beaker", volume_ml=20.0), InventoryItem(id="flask_B", kind="flask"))

@@ -8,9 +8,10 @@ from __future__ import annotations
 import pytest
 
 from schemas.llm import Add, CleanVessel, HeatChill, InventoryItem, Move, Stir, Transfer
+from services.llm.backend import GenerationError
 from services.llm.lexicon import canonical_reagent
 from services.llm.nlnorm import normalise
-from services.llm.parser import GenerationError, StructuredParser
+from services.llm.parser import StructuredParser
 from services.llm.slots import split_clauses
 
 INV = tuple(InventoryItem(id=i, kind=i.split("_")[0], volume_ml=v) for i, v in

@@ -8,9 +8,10 @@ from collections.abc import Sequence
 import pytest
 
 from schemas.llm import Add, CleanVessel, HeatChill, InventoryItem, Move, Step, Stir, Transfer, ValidationIssue
+from services.llm.backend import BackendUnavailable, GenerationError, NotUnderstood
 from services.llm.fallback import FallbackBackend, LazyBackend, grounding_issue
-from services.llm.generator import BackendUnavailable, Generator, GeneratorConfig
-from services.llm.parser import GenerationError, NotUnderstood, StructuredParser
+from services.llm.generator import Generator, GeneratorConfig
+from services.llm.parser import StructuredParser
 
 INV = tuple(InventoryItem(id=i, kind=i.split("_")[0], volume_ml=v) for i, v in
             [("beaker_A", 50.0), ("flask_B", 0.0), ("bottle_A", 80.0), ("bottle_B", 80.0)])

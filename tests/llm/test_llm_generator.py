@@ -9,9 +9,10 @@ import sys
 import pytest
 
 from schemas.llm import Add, CleanVessel, HeatChill, InventoryItem, Move, Stir, Transfer
+from services.llm.backend import GenerationError
 from services.llm.datasets import HELDOUT_LEXICON, NOVEL_LEXICON, TRAIN_LEXICON, xdl_pairs
 from services.llm.generator import Generator, GeneratorConfig, make_backend
-from services.llm.parser import GenerationError, StructuredParser
+from services.llm.parser import StructuredParser
 from services.llm.xdl import parse
 
 INV = tuple(InventoryItem(id=i, kind=i.split("_")[0], volume_ml=v) for i, v in

@@ -13,8 +13,9 @@ import regex  # noqa: E402
 import torch  # noqa: E402
 
 from schemas.llm import InventoryItem, Stir  # noqa: E402
+from services.llm.backend import BackendUnavailable  # noqa: E402
 from services.llm.datasets import xdl_pairs  # noqa: E402
-from services.llm.generator import BackendSettings, BackendUnavailable, Generator, GeneratorConfig  # noqa: E402
+from services.llm.generator import BackendSettings, Generator, GeneratorConfig  # noqa: E402
 from services.llm.hf_backend import HFLoraBackend, form_regex, lora_prompt  # noqa: E402
 from services.llm.jsonform import decode_steps, encode_steps  # noqa: E402
 from services.llm.train_lora import PRESETS, LoraSftConfig, examples, train  # noqa: E402

@@ -6,8 +6,9 @@ from __future__ import annotations
 import pytest
 
 from schemas.llm import Add, CleanVessel, HeatChill, InventoryItem, Move, Stir, Transfer
+from services.llm.backend import GenerationError
 from services.llm.nlnorm import normalise
-from services.llm.parser import GenerationError, StructuredParser
+from services.llm.parser import StructuredParser
 
 INV = [InventoryItem(id="beaker_A", kind="beaker", volume_ml=20.0, reagent="water"),
        InventoryItem(id="flask_B", kind="flask", volume_ml=10.0, reagent="water"),

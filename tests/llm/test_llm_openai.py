@@ -14,10 +14,10 @@ from typing import Any
 import pytest
 
 from schemas.llm import InventoryItem, Move, Stir
-from services.llm.generator import BackendSettings, BackendUnavailable, Generator, GeneratorConfig, make_backend
+from services.llm.backend import BackendUnavailable, GenerationError
+from services.llm.generator import BackendSettings, Generator, GeneratorConfig, make_backend
 from services.llm.jsonform import decode_steps, steps_schema
 from services.llm.openai_backend import OpenAIBackend
-from services.llm.parser import GenerationError
 from services.runtime.local import free_port
 
 INV = (InventoryItem(id="beaker_A", kind="beaker", volume_ml=20.0), InventoryItem(id="flask_B", kind="flask"))

@@ -5,8 +5,9 @@ from __future__ import annotations
 import torch
 
 from models import load_layout
+from services.planner.evaluator import Evaluator
 from services.planner.ik import ik_all
-from services.planner.optimizer import Evaluator, OptimizerCfg
+from services.planner.optimizer import OptimizerCfg
 from services.planner.problem import SIDE_YAWS
 from services.planner.robot import RobotModel
 from services.planner.scenes import Q_HOME, random_scene

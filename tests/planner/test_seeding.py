@@ -85,7 +85,8 @@ def test_the_broad_phase_gives_the_dense_self_collision_cost_gradient_and_verdic
 
 
 def test_world_clear_screens_on_the_table_first_with_the_same_verdict() -> None:
-    from services.planner.optimizer import Evaluator, OptimizerCfg
+    from services.planner.evaluator import Evaluator
+    from services.planner.optimizer import OptimizerCfg
     from services.planner.scenes import START_CONFIGS, random_scene
     from services.planner.skeletons import build_problem
     from services.planner.world import build_world, scene_from_request
