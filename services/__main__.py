@@ -72,15 +72,22 @@ def _demo(args: argparse.Namespace) -> int:
     return run_demo(args.file, port=args.port, seconds=args.seconds, data_dir=args.data_dir)
 
 
+def _common_options(ap: argparse.ArgumentParser, file_default: object, port_default: object) -> None:
+    ap.add_argument("--file", type=pathlib.Path, default=file_default, help="compose file (default: the project's)")
+    ap.add_argument("--port", type=int, default=port_default, help=f"local router port (default {ROUTER_PORT})")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m services", description="run autochem locally from compose.yaml")
-    ap.add_argument("--file", type=pathlib.Path, default=COMPOSE, help="compose file (default: the project's)")
-    ap.add_argument("--port", type=int, default=ROUTER_PORT, help=f"local router port (default {ROUTER_PORT})")
+    _common_options(ap, COMPOSE, ROUTER_PORT)
+    # the same options after the sub-command (`up --port 17447`); there they default to "not given"
+    common = argparse.ArgumentParser(add_help=False)
+    _common_options(common, argparse.SUPPRESS, argparse.SUPPRESS)
     sub = ap.add_subparsers(dest="cmd", required=True)
-    up = sub.add_parser("up", help="start the services; Ctrl-C stops them")
+    up = sub.add_parser("up", parents=[common], help="start the services; Ctrl-C stops them")
     up.add_argument("--only", type=lambda s: [x for x in s.split(",") if x], help="comma-separated services")
-    sub.add_parser("ps", help="list the services alive on the bus")
-    demo = sub.add_parser("demo", help="start the system, exercise it, stop it and show the recording")
+    sub.add_parser("ps", parents=[common], help="list the services alive on the bus")
+    demo = sub.add_parser("demo", parents=[common], help="start the system, exercise it, stop it and show the recording")
     demo.add_argument("--seconds", type=float, default=5.0, help="how long to run (default 5)")
     demo.add_argument("--data-dir", type=pathlib.Path, default=None, help="where recordings go (default ./recordings)")
     args = ap.parse_args(argv)
