@@ -21,8 +21,9 @@ up: setup
 	MUJOCO_GL=egl $(PY) -m services up
 
 lint: setup
-	$(PY) -m ruff check schemas services recorder models bench tests
-	$(PY) -m mypy schemas services recorder models bench
+	$(PY) -m ruff check schemas services recorder models bench tests scripts
+	$(PY) -m mypy schemas services recorder models bench scripts
+	$(PY) scripts/check_wording.py
 
 test: setup lint
 	MUJOCO_GL=egl $(PY) -m pytest -q
