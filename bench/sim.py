@@ -26,15 +26,13 @@ import threading
 import time
 from typing import Any
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+import numpy as np
 
-import numpy as np  # noqa: E402
-
-from schemas.sim import CAM1, CAM2, CLOCK, JointTrajectory  # noqa: E402
-from services.runtime.bus import Bus  # noqa: E402
-from services.runtime.config import BusConfig  # noqa: E402
-from services.runtime.local import spawn_service, start_router, stop_process, wait_alive  # noqa: E402
-from services.sim.lab import TIMESTEP_S, Lab  # noqa: E402
+from schemas.sim import CAM1, CAM2, CLOCK, JointTrajectory
+from services.runtime.bus import Bus
+from services.runtime.config import BusConfig
+from services.runtime.local import spawn_service, start_router, stop_process, wait_alive
+from services.sim.lab import TIMESTEP_S, Lab
 
 
 def parse_seeds(text: str) -> list[int]:

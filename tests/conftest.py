@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 from collections.abc import Iterator
 from typing import Any
@@ -12,8 +11,6 @@ import pytest
 
 from services.runtime.bus import Bus
 from services.runtime.local import Router, free_port, spawn_service, start_router, stop_process
-
-os.environ.setdefault("MUJOCO_GL", "egl")
 
 __all__ = ["Router", "free_port", "raw_get", "spawn", "start_router", "stop"]
 

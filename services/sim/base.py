@@ -7,21 +7,18 @@ attributes they share and holds the helpers they all use.
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass, field
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+import mujoco
+import numpy as np
 
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
-
-from models import LabwareKind, ToolName  # noqa: E402
-from schemas.base import Header, Pose  # noqa: E402
-from services.sim import cameras  # noqa: E402
-from services.sim.hotplate import HotplateConfig, HotplateModel  # noqa: E402
-from services.sim.liquid import LiquidState  # noqa: E402
-from services.sim.scale import ScaleConfig, ScaleModel  # noqa: E402
-from services.sim.scene import SceneModel  # noqa: E402
+from models import LabwareKind, ToolName
+from schemas.base import Header, Pose
+from services.sim import cameras
+from services.sim.hotplate import HotplateConfig, HotplateModel
+from services.sim.liquid import LiquidState
+from services.sim.scale import ScaleConfig, ScaleModel
+from services.sim.scene import SceneModel
 
 
 class SimError(Exception):

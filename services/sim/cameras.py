@@ -14,19 +14,16 @@ Conventions (what perception reads from the calibration file):
 from __future__ import annotations
 
 import math
-import os
 import pathlib
 from dataclasses import dataclass
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+import msgspec
+import mujoco
+import numpy as np
 
-import msgspec  # noqa: E402
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
-
-from models import load_labware  # noqa: E402
-from schemas.calibration import CalibrationFile, MatrixCameraCalibration  # noqa: E402
-from services.sim.scene import TAG_PLATE_HALF_THICK_M  # noqa: E402
+from models import load_labware
+from schemas.calibration import CalibrationFile, MatrixCameraCalibration
+from services.sim.scene import TAG_PLATE_HALF_THICK_M
 
 CV_FROM_MJ = np.diag([1.0, -1.0, -1.0])
 

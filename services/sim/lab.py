@@ -12,28 +12,25 @@ shared attributes).
 
 from __future__ import annotations
 
-import os
 import time
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+import mujoco
+import numpy as np
 
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
-
-from models import ARM_JOINTS, FLANGE_SITE, TOOL_NAMES, ToolName, load_labware, load_layout, load_tools  # noqa: E402
-from schemas.sim import ResetReply  # noqa: E402
-from services.sim import cameras  # noqa: E402
-from services.sim.base import LabConfig, SimError, _as_float, _as_int, _xyz  # noqa: E402
-from services.sim.contacts import ContactWatch  # noqa: E402
-from services.sim.devices import DevicesMixin  # noqa: E402
-from services.sim.effectors import EffectorsMixin  # noqa: E402
-from services.sim.hotplate import HotplateModel  # noqa: E402
-from services.sim.liquid import CARRY_SPEED_M_S, Contents, LiquidState, VesselFrame, VesselShape, reagent_names  # noqa: E402
-from services.sim.motion import MotionMixin  # noqa: E402
-from services.sim.placement import ScenePlan, default_plan, load_stir_bar, random_plan  # noqa: E402
-from services.sim.readers import ReadersMixin  # noqa: E402
-from services.sim.scale import ScaleModel  # noqa: E402
-from services.sim.scene import SCALE_PLATE_MASS_KG, TIMESTEP_S, WRIST_BODY, build_scene, quat_yaw  # noqa: E402
+from models import ARM_JOINTS, FLANGE_SITE, TOOL_NAMES, ToolName, load_labware, load_layout, load_tools
+from schemas.sim import ResetReply
+from services.sim import cameras
+from services.sim.base import LabConfig, SimError, _as_float, _as_int, _xyz
+from services.sim.contacts import ContactWatch
+from services.sim.devices import DevicesMixin
+from services.sim.effectors import EffectorsMixin
+from services.sim.hotplate import HotplateModel
+from services.sim.liquid import CARRY_SPEED_M_S, Contents, LiquidState, VesselFrame, VesselShape, reagent_names
+from services.sim.motion import MotionMixin
+from services.sim.placement import ScenePlan, default_plan, load_stir_bar, random_plan
+from services.sim.readers import ReadersMixin
+from services.sim.scale import ScaleModel
+from services.sim.scene import SCALE_PLATE_MASS_KG, TIMESTEP_S, WRIST_BODY, build_scene, quat_yaw
 
 G = 9.81
 SETTLE_S = 0.3

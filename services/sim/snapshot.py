@@ -9,14 +9,11 @@ Writes ``<img-dir>/cam1.png``, ``<img-dir>/cam2.png`` and the calibration JSON t
 from __future__ import annotations
 
 import argparse
-import os
 import pathlib
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+import cv2
 
-import cv2  # noqa: E402
-
-from services.sim.lab import Lab  # noqa: E402
+from services.sim.lab import Lab
 
 
 def main(argv: list[str] | None = None) -> None:
