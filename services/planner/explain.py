@@ -10,6 +10,7 @@ then see what is in the way.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import torch
@@ -24,8 +25,22 @@ if TYPE_CHECKING:
     from services.planner.world import WorldTensors
 
 
-def worst_contact(ev: Evaluator, res: Result) -> str:
-    """The deepest contact of ``res``'s least-violating particle, or "" when it touches nothing."""
+@dataclass(frozen=True)
+class Contact:
+    """The deepest contact of a particle: ``depth_m`` > 0 into ``obstacle`` (a World State object or
+    equipment id, or the table), by ``part`` of the arm, tool or held object, during ``where``."""
+
+    depth_m: float
+    part: str
+    obstacle: str
+    where: str
+
+    def describe(self) -> str:
+        return f"the {self.part} reaches {self.depth_m * 1000:.1f} mm into {self.obstacle} during {self.where}"
+
+
+def worst_contact(ev: Evaluator, res: Result) -> Contact | None:
+    """The deepest contact of ``res``'s least-violating particle, or None when it touches nothing."""
     with torch.no_grad():
         _, viol = ev.evaluate(res.P, res.Q, res.V, ev.cfg.samples_per_piece)
         over = torch.stack([v.clamp_min(0) for v in viol.values()]).sum(0)
@@ -34,7 +49,7 @@ def worst_contact(ev: Evaluator, res: Result) -> str:
         sol = ev.solid_mask
         rad, floor_rad = ev.robot.radii[sol], ev.robot.floor_radii[sol]
         groups = ev.robot.spheres.group[sol]
-        deepest: tuple[float, str] = (0.0, "")
+        deepest: tuple[float, Contact | None] = (0.0, None)
         for s in ev.pb.segments:
             X = ev.path(s, res.Q[b : b + 1], res.V[b : b + 1], ev.cfg.dense_samples)
             F = ev.robot.frames(X)
@@ -42,7 +57,7 @@ def worst_contact(ev: Evaluator, res: Result) -> str:
             worlds = [w for w in (ev.static, dynamic_world(s.dynamic, P, X.dtype)) if w is not None]
             where = f"{s.operator} of {s.object_id}" if s.object_id else s.operator
             for w in worlds:
-                deepest = min(deepest, _deepest(C, rad, floor_rad, groups, w, where))
+                deepest = min(deepest, _deepest(C, rad, floor_rad, groups, w, where), key=lambda d: d[0])
             if s.held is not None:
                 T_obj = F[0, :, 7] @ s.held.T_tcp_obj(P)[0]  # (n, 4, 4)
                 H = (T_obj[:, None, :3, :3] @ s.held.sphere_centers[None, :, :, None])[..., 0] + T_obj[:, None, :3, 3]
@@ -50,14 +65,14 @@ def worst_contact(ev: Evaluator, res: Result) -> str:
                 hg = torch.full((H.shape[1],), G_HELD, device=H.device)
                 for w in worlds:
                     # the held object rests on its support at the ends of a carry: touching is no contact
-                    deepest = min(deepest, _deepest(H, hr, hr, hg, w, where, slack_m=1e-3))
-    depth, text = deepest
-    return text if depth < 0 else ""
+                    deepest = min(deepest, _deepest(H, hr, hr, hg, w, where, slack_m=1e-3), key=lambda d: d[0])
+    depth, contact = deepest
+    return contact if depth < 0 else None
 
 
 def _deepest(C: Tensor, rad: Tensor, floor_rad: Tensor, groups: Tensor, w: WorldTensors, where: str,
-             slack_m: float = 0.0) -> tuple[float, str]:
-    """(most negative clearance m, its description) of spheres C (n, S, 3) against obstacles w."""
+             slack_m: float = 0.0) -> tuple[float, Contact]:
+    """(most negative clearance m, its contact) of spheres C (n, S, 3) against obstacles w."""
     d = w.signed_distance(C[None])[0] - rad[None, :, None]  # (n, S, O), the table first when w has it
     if w.floor_z is not None:
         d[..., 0] = C[..., 2] - w.floor_z - floor_rad[None]
@@ -68,4 +83,4 @@ def _deepest(C: Tensor, rad: Tensor, floor_rad: Tensor, groups: Tensor, w: World
     depth = float(m[i, o])
     part = GROUP_NAMES[int(groups[i])].replace("_", " ")
     obstacle = w.names[o] if o < len(w.names) else f"obstacle {o}"
-    return depth, f"the {part} reaches {-depth * 1000:.1f} mm into {obstacle} during {where}"
+    return depth, Contact(depth_m=-depth, part=part, obstacle=obstacle, where=where)

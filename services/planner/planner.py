@@ -29,7 +29,7 @@ from schemas.planner import (
 )
 from services.planner.capture import record_failure
 from services.planner.evaluator import CONSTRAINTS, Evaluator
-from services.planner.explain import worst_contact
+from services.planner.explain import Contact, worst_contact
 from services.planner.geometry import G_TIP
 from services.planner.ik import ik_all
 from services.planner.kinematics import ArmKinematics
@@ -41,6 +41,7 @@ from services.planner.se3 import R_to_quat, axis_angle, make_T, rotation_angle
 from services.planner.skeletons import build_problem, tools_for
 from services.planner.verify import Waypoint, first_collision
 from services.planner.world import (
+    TABLE_ID,
     RequestError,
     Scene,
     build_world,
@@ -295,6 +296,7 @@ def _plan(req: PlanRequest, cfg: OptimizerCfg | None) -> PlanReply | Error:
     deadline = t0 + req.time_budget_s
     last: dict[str, int] = {}
     reason = ""
+    reason_contact: Contact | None = None
     steps = 0
     for attempt in range(1 + RETRIES):
         try:
@@ -345,21 +347,34 @@ def _plan(req: PlanRequest, cfg: OptimizerCfg | None) -> PlanReply | Error:
                 ),
             )
         if res.rejected:
-            reason = f"the final check rejected every candidate, the last at {res.rejected}"
+            reason, reason_contact = f"the final check rejected every candidate, the last at {res.rejected}", None
         elif res.dense_rejected and not reason:
+            reason_contact = worst_contact(ev, res)
             reason = (f"the particles that met every constraint at the sampled waypoints failed the dense re-check "
-                      f"({res.dense_rejected}){_where(ev, res)}")
+                      f"({res.dense_rejected}){_where(reason_contact)}")
         if time.perf_counter() > deadline:
+            contact = worst_contact(ev, res)
             return Error(
                 code="timeout",
                 message=f"no plan within {req.time_budget_s:.0f} s after {attempt + 1} attempts; "
-                f"hardest constraint: {diagnose(last)}{_where(ev, res)}",
+                f"hardest constraint: {diagnose(last)}{_where(contact)}",
+                object_id=_touched(contact),
             )
-    msg = reason or f"no particle satisfied {diagnose(last)}{_where(ev, res)}"
-    return Error(code="planning_failed", message=f"{type(req.goal).__name__}: {msg} after {1 + RETRIES} attempts")
+    if reason:
+        msg, contact = reason, reason_contact
+    else:
+        contact = worst_contact(ev, res)
+        msg = f"no particle satisfied {diagnose(last)}{_where(contact)}"
+    return Error(code="planning_failed", message=f"{type(req.goal).__name__}: {msg} after {1 + RETRIES} attempts",
+                 object_id=_touched(contact))
 
 
-def _where(ev: Evaluator, res: Result) -> str:
+def _where(contact: Contact | None) -> str:
     """"; closest particle: <its deepest contact>" for an error message, or "" if it touches nothing."""
-    contact = worst_contact(ev, res)
-    return f"; closest particle: {contact}" if contact else ""
+    return f"; closest particle: {contact.describe()}" if contact is not None else ""
+
+
+def _touched(contact: Contact | None) -> str | None:
+    """What a failed plan's closest particle reaches into, for ``Error.object_id``: an object or a piece of
+    equipment of the World State (the executive may move an object out of the way), never the table."""
+    return contact.obstacle if contact is not None and contact.obstacle != TABLE_ID else None

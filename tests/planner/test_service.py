@@ -83,6 +83,7 @@ def test_an_infeasible_goal_is_planning_failed_naming_the_constraint(served: tup
     assert "0 particles satisfied it" in err.message
     # and where: the closest particle's deepest contact is with the box that fills the cell
     assert "closest particle: the " in err.message and "mm into box_D during " in err.message, err.message
+    assert err.object_id == "box_D"  # the object in the way, for the executive to move
 
 
 def test_unknown_object_names_it(served: tuple[Bus, subprocess.Popen[bytes]]) -> None:
