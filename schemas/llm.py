@@ -187,6 +187,7 @@ class PlacedObject(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fie
 
 ToolChoice = Literal["two_finger", "three_finger", "suction"]
 GridCategory = Literal["zone", "edge"]
+RearrangementCause = Literal["geometry", "plan_failure"]
 
 
 class ReasonRequest(Message, frozen=True, kw_only=True):
@@ -194,12 +195,15 @@ class ReasonRequest(Message, frozen=True, kw_only=True):
 
     ``objects``: every object on the grid (the obstacle layout).
     ``unavailable_cells``: further cells the grid state marks as not free (besides objects and equipment).
+    ``blocking``: objects that block the procedure whatever the geometric test says, because a plan
+    for it failed reaching into them (the executive's replanning); each gets a rearrangement.
     """
 
     current: Step
     next: Step | None = None
     objects: tuple[PlacedObject, ...]
     unavailable_cells: tuple[str, ...] = ()
+    blocking: tuple[str, ...] = ()
 
 
 class Rearrangement(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
@@ -207,6 +211,8 @@ class Rearrangement(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fi
 
     ``category``: ``zone`` when the next procedure needs the object (placed in its work zone),
     ``edge`` otherwise (a workspace edge cell, away from the work).
+    ``cause``: ``geometry`` when the blocking test chose it before any plan, ``plan_failure`` when a
+    failed plan of the procedure reached into it.
     """
 
     object_id: str
@@ -214,6 +220,7 @@ class Rearrangement(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fi
     target_cell: str
     category: GridCategory
     reason: str
+    cause: RearrangementCause = "geometry"
 
 
 class ReasonReply(Message, frozen=True, kw_only=True):

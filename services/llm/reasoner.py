@@ -17,6 +17,8 @@ Blocking criterion (an obstacle is any object the step does not manipulate; all 
   of half-width half the two-finger span + FINGER_M, along which the open jaws approach;
 - pour: the obstacle disc is within the source's full height of the destination's rim, the circle the
   tilted source sweeps while pouring.
+- plan failure: an object named in ``ReasonRequest.blocking`` (a failed plan of the step reached into it)
+  blocks whatever the discs say.
 Target grid: free (no object, no fixed equipment, not marked unavailable), reachable (centre between
 REACH_M), not blocking the current step (and, for an edge target, not the next step). In the next
 procedure's zone (the cells adjacent to its site) when the next procedure manipulates the obstacle
@@ -194,23 +196,36 @@ class Reasoner:
         main_tool = self.tool_for(type(req.current).__name__, self.kind(objs[main_obj].kind))
         next_needs, next_moved = self._needs(req.next, objs) if req.next is not None else ([], [])
         fixed = set(self.station_cell.values()) | set(req.unavailable_cells)
+        for oid in req.blocking:
+            if oid not in objs:
+                raise ReasonError(f"{oid} is named as blocking but is not in the obstacle layout",
+                                  code="unknown_object", object_id=oid)
+            if oid in moved:
+                raise ReasonError(f"{oid} is named as blocking, but {type(req.current).__name__} handles it",
+                                  object_id=oid)
         blockers: list[tuple[PlacedObject, float, list[_Need]]] = []
         for o in sorted(req.objects, key=lambda x: x.id):
             if o.id in moved:
                 continue
             r = self.radius_m(self.kind(o.kind))
             hit = [n for n in needs if self.blocks(n, self._pos(o), r)]
-            if hit:
+            if hit or o.id in req.blocking:
                 blockers.append((o, r, hit))
         cells = self._assign(blockers, {o.cell for o in req.objects}, fixed, needs, next_needs, next_moved)
         moves: list[Rearrangement] = []
         for (o, r, hit), (cell, cat) in zip(blockers, cells, strict=True):
             tool = self.tool_for("Move", self.kind(o.kind))
             assert tool is not None
+            op = type(req.current).__name__
+            if not hit:
+                moves.append(Rearrangement(object_id=o.id, tool=tool, target_cell=cell, category=cat,
+                                           reason=f"a plan of {op} failed reaching into {o.id} in {o.cell}",
+                                           cause="plan_failure"))
+                continue
             why = "clearance" if math.dist(hit[0].site, self._pos(o)) < hit[0].radius_m + r else (
                 "pour circle" if hit[0].pour_m > 0 else "approach corridor")
             moves.append(Rearrangement(object_id=o.id, tool=tool, target_cell=cell, category=cat,
-                                       reason=f"{o.id} in {o.cell} is inside the {why} of {type(req.current).__name__}"))
+                                       reason=f"{o.id} in {o.cell} is inside the {why} of {op}"))
         first = moves[0] if moves else None
         return ReasonReply(main_tool=main_tool, rearrange=bool(moves), aux_tool=first.tool if first else None,
                            target_cell=first.target_cell if first else None, rearrangements=tuple(moves))

@@ -114,3 +114,31 @@ def test_blockers_share_out_the_cells_outside_the_work() -> None:
     with pytest.raises(ReasonError, match=r"no free, reachable cell to move beaker_C to \(with beaker_A, beaker_B "
                                           r"moved too\)"):
         R._assign(blockers, {o.cell for o in objs}, {"G5", "G8"}, need, [], [])
+
+
+def test_an_object_a_failed_plan_reached_into_is_moved_whatever_the_geometry_says() -> None:
+    # beaker_B in G3 is outside every disc of a Transfer G10 -> G2 by the footprint test ...
+    objs = (PlacedObject(id="beaker_A", kind="beaker", cell="G10"), PlacedObject(id="tube_A", kind="tube", cell="G2"),
+            PlacedObject(id="beaker_B", kind="beaker", cell="G12"))
+    step = Transfer(from_vessel="beaker_A", to_vessel="tube_A", volume_ml=5.0)
+    assert not R.reason(ReasonRequest(current=step, objects=objs)).rearrange
+    # ... but a plan of it failed reaching into beaker_B: it is moved, and the reply says why
+    r = R.reason(ReasonRequest(current=step, objects=objs, blocking=("beaker_B",)))
+    (move,) = r.rearrangements
+    assert (move.object_id, move.tool, move.cause) == ("beaker_B", "three_finger", "plan_failure")
+    assert "failed reaching into beaker_B" in move.reason
+    taken = {o.cell for o in objs} | set(R.station_cell.values())
+    assert move.target_cell not in taken
+    # the cell it goes to is itself clear of the Transfer's work
+    needs, _ = R._needs(step, {o.id: o for o in objs})
+    assert not any(R.blocks(n, R.layout.grid.centre(move.target_cell), R.radius_m(LW.kinds["beaker"])) for n in needs)
+
+
+def test_a_blocking_name_that_is_unknown_or_the_steps_own_object_is_refused() -> None:
+    objs = (PlacedObject(id="beaker_A", kind="beaker", cell="G10"), PlacedObject(id="tube_A", kind="tube", cell="G2"))
+    step = Transfer(from_vessel="beaker_A", to_vessel="tube_A", volume_ml=5.0)
+    with pytest.raises(ReasonError, match="stirrer is named as blocking but is not in the obstacle layout") as e:
+        R.reason(ReasonRequest(current=step, objects=objs, blocking=("stirrer",)))
+    assert (e.value.code, e.value.object_id) == ("unknown_object", "stirrer")
+    with pytest.raises(ReasonError, match="tube_A is named as blocking, but Transfer handles it"):
+        R.reason(ReasonRequest(current=step, objects=objs, blocking=("tube_A",)))
