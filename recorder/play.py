@@ -32,9 +32,12 @@ _LINGER_S = 0.2
 
 @dataclass(frozen=True)
 class PlayOptions:
-    """rate: playback speed factor (2 = twice as fast); start_offset_s: skip the first seconds of the
-    recording; include/exclude: key expressions on the recorded keys; prefix/remap: where the
-    messages go; loop: start again at the end until stopped; delay_s: wait before the first message."""
+    """path: the MCAP file; rate: playback speed factor (2 = twice as fast); start_offset_s: skip the
+    first seconds of the recording; include/exclude: key expressions on the recorded keys;
+    prefix/remap: where the messages go (``recorder.keys.Remapper``: under a prefix, or one root to
+    another); loop: start again at the end until stopped; allow_live: let messages go onto the live
+    root (off by default: module docstring); delay_s: wait before the first message, s; progress_s:
+    stderr progress period, s (0: off)."""
 
     path: str
     rate: float = 1.0

@@ -30,9 +30,12 @@ _STOP = object()
 
 @dataclass(frozen=True)
 class RecordOptions:
-    """out: the MCAP path; include/exclude: key expressions (include defaults to ``<root>/**``);
-    duration_s / max_messages: stop by itself (None: until SIGINT/SIGTERM); flush_s: timer flush
-    period; chunk_kib: chunk size; progress_s: stderr progress period (0: off)."""
+    """out: the MCAP path; force: overwrite an existing ``out`` (refused otherwise);
+    include/exclude: key expressions (include defaults to ``<root>/**``); duration_s / max_messages:
+    stop by itself (None: until SIGINT/SIGTERM); flush_s: timer flush period, s (a ``kill -9`` loses
+    at most about that much); chunk_kib: MCAP chunk size, KiB; compression: the chunks' compression,
+    a key of ``mcapio.COMPRESSIONS``; progress_s: stderr progress period, s (0: off); backlog_mib:
+    the queue the writer may fall behind by, MiB, before callbacks wait for it (module docstring)."""
 
     out: str
     force: bool = False

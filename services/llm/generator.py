@@ -60,8 +60,9 @@ class BackendSettings:
 
 @dataclass(frozen=True)
 class GeneratorConfig:
-    """``backend``: a key of BACKENDS. ``max_rounds``: generate/validate rounds before giving up (>= 1).
-    ``settings``: what the optional backends need."""
+    """``backend``: a key of BACKENDS (``parser`` by default: it needs no model or package).
+    ``max_rounds``: generate/validate rounds before giving up (>= 1), unless ``generate`` is given its
+    own; 3 as ``GenerateRequest.max_rounds``. ``settings``: what the optional backends need."""
 
     backend: str = "parser"
     max_rounds: int = 3

@@ -5,7 +5,8 @@
 Environment (besides the bus variables of services.runtime.config):
     AUTOCHEM_LLM_BACKEND        generator backend when a request names none (default ``minilm``, the
                                 best measured on held-out phrasing; see bench/llm.py)
-    AUTOCHEM_LLM_MAX_ROUNDS     validator-feedback rounds allowed to a request (default 3, at most 10)
+    AUTOCHEM_LLM_MAX_ROUNDS     the generators' own bound on validator-feedback rounds (default 3, at
+                                most 10); a request's own ``max_rounds`` is what it gets
     AUTOCHEM_LLM_OPENAI_URL     ``openai`` backend: base URL up to /v1, e.g. http://127.0.0.1:11434/v1
     AUTOCHEM_LLM_OPENAI_MODEL   ``openai`` backend: the model name the server knows
     AUTOCHEM_LLM_OPENAI_API_KEY ``openai`` backend: Bearer token (optional)
@@ -54,10 +55,14 @@ MAX_ROUNDS_LIMIT = 10
 
 @dataclass(frozen=True)
 class LlmConfig:
-    """The service's typed config. ``backend``: the default generator backend (a key of BACKENDS)."""
+    """The service's typed config (the variables of the module docstring)."""
 
+    # the generator backend of a request that names none, a key of BACKENDS (DEFAULT_BACKEND: why)
     backend: str = DEFAULT_BACKEND
+    # the generators' own bound on generate/validate rounds, at most MAX_ROUNDS_LIMIT; a request
+    # always carries its own ``max_rounds`` (1..MAX_ROUNDS_LIMIT, default 3), which is what it gets
     max_rounds: int = 3
+    # what the optional backends need (endpoint, model and adapter paths), from the environment
     settings: BackendSettings = BackendSettings()
 
     def __post_init__(self) -> None:

@@ -26,9 +26,11 @@ import numpy as np
 
 @dataclass(frozen=True)
 class FilterConfig:
-    """rate_hz: sample rate; median_window: odd, >= 1; tau_s: low-pass time constant (> 0);
-    settle_band: the settled flag needs the output's range over the last settle_time_s to stay
-    within this band (units of the signal); settle_time_s: that window, s."""
+    """No defaults: each stream has its own (``SCALE_FILTER``, ``TEMPERATURE_FILTER``, which say why).
+    rate_hz: sample rate, Hz; median_window: the median filter's length in samples, odd, >= 1;
+    tau_s: low-pass time constant, s (> 0); settle_band: the settled flag needs the output's range
+    over the last settle_time_s to stay within this band (units of the signal); settle_time_s: that
+    window, s."""
 
     rate_hz: float
     median_window: int

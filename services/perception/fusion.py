@@ -186,8 +186,8 @@ class FusionConfig:
         one surviving candidate was 104 degrees from upright against the other camera's 0.2 degree
         one stopped a run (its box had not moved). 20 degrees is above a good view's error (about 3)
         plus a carried vessel's tilt (5), and below a planar-ambiguity flip's tens of degrees.
-    min_ray_angle_deg: ``triangulate`` falls back to eq. 2 below this angle between the rays.
-    eps: eq. 2's regulariser.
+    min_ray_angle_deg: ``triangulate`` falls back to eq. 2 below this angle between the rays (deg).
+    eps: eq. 2's regulariser, m^-2 (the paper's ``EPS``).
     """
 
     method: FusionMethod = "reprojection"

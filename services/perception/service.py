@@ -65,9 +65,12 @@ log = logging.getLogger("autochem.perception")
 
 @dataclass(frozen=True)
 class PerceptionServiceConfig:
-    """calibration_path: the rig's calibration file; inflate_m: non-target margin, m;
-    fusion: a ``FUSION_METHODS`` name; frame_wait_s: the bound a request waits for new frames;
-    capture: ask the sim to render at once instead of waiting for its periodic frames."""
+    """calibration_path: the rig's calibration file (by default the one the sim writes);
+    inflate_m: non-target margin, m (``WorldStateConfig``'s 10 mm, which documents why); fusion: a
+    ``FUSION_METHODS`` name (``FusionConfig``'s default); frame_wait_s: the bound a request waits
+    for new frames, s (the sim's periodic frames come every 0.2 s at its default 5 Hz); capture: ask
+    the sim to render at once instead of waiting for its periodic frames (on by default: a request
+    then waits for one render, not for the next period)."""
 
     calibration_path: pathlib.Path = DEFAULT_CALIBRATION
     inflate_m: float = WorldStateConfig().inflate_m

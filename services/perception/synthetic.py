@@ -29,9 +29,10 @@ _CELL_PX = 24
 
 @dataclass(frozen=True)
 class RenderConfig:
-    """ss: supersampling factor; quiet_cells: white margin around the black square, in marker
-    cells (the square is 8 cells); blur_sigma_px and noise_std are applied at the output
-    resolution (noise in grey levels of 0..255)."""
+    """ss: supersampling factor (the scene is rendered at ss times the output resolution and
+    box-filtered down); quiet_cells: white margin around the black square, in marker cells (the square
+    is 8 cells); blur_sigma_px (px) and noise_std (grey levels of 0..255) are applied at the output
+    resolution; background: the grey level (0..255) of the canvas around the tags."""
 
     ss: int = 4
     quiet_cells: float = 1.0

@@ -23,7 +23,7 @@ from typing import Literal
 import torch
 
 from schemas.perception import WorldState
-from schemas.planner import Goal
+from schemas.planner import CARRY_TILT_LIMIT_DEG, Goal
 from services.planner.evaluator import Evaluator
 from services.planner.ik import ik_all
 from services.planner.optimizer import OptimizerCfg, Result
@@ -40,13 +40,24 @@ Status = Literal["success", "timeout", "early_termination"]
 
 @dataclass(frozen=True)
 class SequentialCfg:
+    """The baseline's search (module docstring)."""
+
+    # s of wall time before it times out (as ``PlanRequest.time_budget_s``'s default)
     budget_s: float = 60.0
+    # samples a block's stream yields (drawn from the same samplers as the batched planner's
+    # particles) before the search goes back to the first block
     max_samples: int = 50
+    # returns to the first block, each with fresh samples, before the streams count as exhausted
     max_restarts: int = 20
+    # straight joint paths tried per motion with a via: the batched planner's three via seeds
+    # (``seeding.VIA_LIFTS``), then three of them with noise
     motion_tries: int = 6
+    # rad: the std of the noise on every joint of those perturbed vias
     via_sigma_rad: float = 0.4
+    # points per piece of the dense check of each motion: ``OptimizerCfg.dense_samples``'s density
     dense_samples: int = 40
-    max_tilt_deg: float = 5.0
+    # deg: the carried vessel's largest tilt from upright (the paper's bound)
+    max_tilt_deg: float = CARRY_TILT_LIMIT_DEG
 
 
 @dataclass

@@ -39,12 +39,18 @@ MAX_PARTICLES = 8192  # a request for more would take the process's memory, not 
 
 @dataclass(frozen=True)
 class PlannerConfig:
-    """The service's typed config; ``device`` is resolved (cpu or cuda)."""
+    """The service's typed config (the variables of the module docstring); ``device`` is resolved
+    (cpu or cuda)."""
 
+    # particles of a request that asks for 0: the optimiser's default
     particles: int = OptimizerCfg().particles
+    # Adam steps per attempt of a request that asks for 0: the optimiser's default
     max_steps: int = OptimizerCfg().max_steps
+    # where the search's tensors live: cpu unless a GPU is asked for (the tests run on the CPU)
     device: str = "cpu"
+    # s: the longest any plan may take; a request's own ``time_budget_s`` is capped by it
     budget_s: float = 60.0
+    # torch threads (OMP_NUM_THREADS): 1, since the services share two cores
     threads: int = 1
 
     @classmethod

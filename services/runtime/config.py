@@ -30,9 +30,11 @@ class BusConfig:
     """How a process joins the bus.
 
     service: the service name (``lab/<service>/...``); endpoint: the router to connect to
-    (or, in router mode, to listen on); mode: client behind a router, peer for in-process tests,
-    router for the router itself; root: the key root; connect_timeout_s: how long to keep retrying
-    the router at start-up.
+    (or, in router mode, to listen on), by default a router on this machine at Zenoh's port 7447;
+    mode: client behind a router (the default: every service), peer for in-process tests, router
+    for the router itself; root: the key root, ``lab`` as in ``schemas.keys``; connect_timeout_s:
+    how long to keep retrying the router at start-up, in s (services may start before the router);
+    log_level: the level of the service's log (a ``logging`` level name, INFO by default).
     """
 
     service: str

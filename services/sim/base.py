@@ -31,11 +31,20 @@ class SimError(Exception):
 
 @dataclass(frozen=True)
 class LabConfig:
+    """The lab core's settings; the two devices document their own."""
+
     scale: ScaleConfig = field(default_factory=ScaleConfig)
     hotplate: HotplateConfig = field(default_factory=HotplateConfig)
+    # s of sim time between device updates (grasp gate, liquid, scale, hotplate, stir bar), rounded
+    # to whole physics steps (five of TIMESTEP_S at 0.01)
     device_dt_s: float = 0.01
+    # a random scene is kept only when every tag is detected by at least one camera, as a lab
+    # technician would turn the labels toward the cameras (``reset``)
     require_visible_tags: bool = True
+    # N: the force on the grasp weld above which the held object slips out, as from real fingers,
+    # instead of the weld fighting a contact (``EffectorsMixin._grip_limit``)
     grip_force_limit_n: float = 40.0
+    # random draws ``reset`` tries for a scene with every tag visible before it raises
     max_draws: int = 60
 
 

@@ -33,8 +33,10 @@ def default_camera_hz() -> float:
 
 @dataclass(frozen=True)
 class SimConfig:
-    """rtf: the real-time factor (None = as fast as it goes); seed: the start scene (None = default);
-    camera_hz: frames per second of sim time (0 = on request only); calibration: the file to write."""
+    """rtf: the real-time factor, sim s per wall s (1: live; None: as fast as it goes); seed: the
+    random scene at start (None: the default scene); camera_hz: frames per second of sim time, the
+    layout's 5 Hz by default (0: on request only); calibration: the camera calibration file to write,
+    by default the one perception reads (``models/camera_calibration.json``)."""
 
     rtf: float | None = 1.0
     seed: int | None = None

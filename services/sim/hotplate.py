@@ -16,14 +16,26 @@ import numpy as np
 
 @dataclass(frozen=True)
 class HotplateConfig:
+    """The model of the module docstring: temperatures in °C, time constants in s."""
+
+    # °C: the room, where the plate starts and what it and the contents cool toward; setpoints
+    # down to 30 °C below it are accepted (a chilling plate)
     ambient_c: float = 20.0
+    # s: the plate's time constant toward its setpoint
     tau_plate_s: float = 20.0
+    # °C/s: the fastest the plate heats (a real element has finite power); cooling is not capped
     max_ramp_c_s: float = 2.0
+    # s: the time constant of a vessel's contents toward the plate while the vessel stands on it
     tau_contents_s: float = 15.0
+    # s: the same toward ambient off the plate: far slower, so contents carried away keep their heat
     tau_ambient_s: float = 600.0
+    # s: the stirrer's time constant toward its target speed
     tau_spin_s: float = 1.5
+    # °C: the highest setpoint accepted (set_temperature raises above it)
     max_temp_c: float = 340.0
+    # rpm: the highest stirrer speed accepted (set_rpm raises above it)
     max_rpm: float = 1500.0
+    # °C: the std of the white noise on the thermocouple reading (0: a noiseless reading)
     noise_c: float = 0.05
 
 

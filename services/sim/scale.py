@@ -15,9 +15,9 @@ import numpy as np
 
 @dataclass(frozen=True)
 class ScaleConfig:
-    """noise_g: std of white noise (g); resolution_g: display step (g); latency_s: transport delay;
-    settle_tau_s: time constant of the first-order settling (load cell and mechanics);
-    average_s: window of the balance's moving-average digital filter (it also averages out the
+    """noise_g: std of white noise (g); resolution_g: display step (g); latency_s: transport delay (s);
+    settle_tau_s: time constant of the first-order settling (load cell and mechanics; s);
+    average_s: window of the balance's moving-average digital filter (s) (it also averages out the
     contact solver's ~0.3 g ripple in the physics force)."""
 
     noise_g: float = 0.004

@@ -14,10 +14,19 @@ from services.skills.ports import Clock, Devices, Sensors, fail
 
 @dataclass(frozen=True)
 class DeviceConfig:
-    """rpm_tol: stirring counts once within this of the setpoint (rpm); spinup_timeout_s: how long
-    the stirrer may take to get there; temp_tol_c: the band the filtered temperature must reach and
-    stay in (°C); heat_rate_c_s: the slowest heating the timeout allows for (°C/s); poll_s: how
-    often the loop looks (sim s); dispense_rate_g_s: the pump's slowest expected flow."""
+    """Times in sim s.
+
+    rpm_tol: stirring counts once within this of the setpoint (rpm), and fails beyond three times
+    it; spinup_timeout_s: how long the stirrer may take to get there; temp_tol_c: the band the
+    filtered temperature must reach and stay in (°C; leaving twice it fails the hold);
+    heat_rate_c_s: the slowest heating the timeout allows for (°C/s); heat_margin_s: added to that
+    time; poll_s: how often the stir and heat loops look; dispense_rate_g_s: the pump's slowest
+    expected flow (g/s); dispense_margin_s: added to the time that flow needs for the target;
+    dispense_stop_early_g: the pump stops once the predicted reading is this close to the target
+    (g); scale_lag_s: the balance's own lag before the filter (latency, settling, averaging: the
+    sim scale's 0.05 s latency, 0.1 s settling and half its 0.5 s average), added to the filter's
+    published delay to predict the reading; dispense_poll_s: how often the dispense loop looks,
+    finer than poll_s since the pump's stop is timed on it."""
 
     rpm_tol: float = 15.0
     spinup_timeout_s: float = 30.0
@@ -28,7 +37,7 @@ class DeviceConfig:
     dispense_rate_g_s: float = 0.5
     dispense_margin_s: float = 30.0
     dispense_stop_early_g: float = 0.02
-    scale_lag_s: float = 0.40  # the balance's own lag (latency, settling, averaging) before the filter
+    scale_lag_s: float = 0.40
     dispense_poll_s: float = 0.02
 
 

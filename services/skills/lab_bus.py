@@ -27,8 +27,10 @@ STREAM_TIMEOUT_S = 10.0  # wall time to wait for a stream's first message (or fo
 
 @dataclass(frozen=True)
 class LabBusConfig:
-    """plan_timeout_s: wall time for one planner call; trajectory_margin_s: wall time beyond a
-    trajectory's own duration (divided by the real-time factor the sim reports)."""
+    """Wall times in s. plan_timeout_s: for one planner call: twice the default ``time_budget_s``
+    (60 s) of the request it sends, so that the planner's own timeout reply arrives first;
+    trajectory_margin_s: beyond a trajectory's own duration (divided by the real-time factor the
+    sim reports); call_timeout_s: for every other rpc (the world state's has its own 30 s)."""
 
     plan_timeout_s: float = 120.0
     trajectory_margin_s: float = 30.0

@@ -44,15 +44,22 @@ UPRIGHT_RAD = 1e-6
 
 @dataclass(frozen=True)
 class PourConfig:
-    """Rates in rad/s, flows in g/s, masses in g, times in s.
+    """Rates in rad/s, flows in g/s, masses in g, times in s (sim time). The gains were tuned on
+    water (``scheduled`` scales them for other viscosities).
 
+    rate_hz: the controller's update rate (the D term differentiates the flow estimate at it);
     max_rate_rad_s: the tilt-rate limit (both ways); creep_rate_rad_s: the approach rate near the
-    onset; onset_margin_rad: how far short of the predicted onset the fast approach stops;
-    detect_g_s: a flow estimate above this ends the approach; tau_s: the flow target's time
-    constant; q_min_g_s/q_max_g_s: its bounds; kp/kd: PD gains on the flow error (rad/s per g/s,
-    rad per g/s); slope_window_s: the flow estimate's least-squares window; delay_s: the total
-    sensor delay to predict across; stop_margin_g: tilt back this early; max_tilt_rad: never
-    tilt past this; settle_s: hold upright this long at least; timeout_s: give up after this.
+    onset (half of it on a top-up); onset_margin_rad: how far short of the predicted onset the fast
+    approach stops (a third of it on a top-up); detect_g_s: a flow estimate above this ends the
+    approach; tau_s: the flow target's time constant; q_min_g_s/q_max_g_s: its bounds (a top-up
+    regulates at q_min_g_s); kp/kd: PD gains on the flow error (rad/s per g/s, rad per g/s);
+    slope_window_s: the flow estimate's least-squares window; delay_s: the total sensor delay to
+    predict across; stop_margin_g: tilt back once the predicted remainder is this small (0: at the
+    target); max_tilt_rad: never tilt past this; settle_s: hold upright this long at least;
+    settle_window_s: the window of the flow estimate that decides the scale has settled;
+    settle_flow_g_s: below this (either sign) it has; topup_g: a settled reading short of the
+    target by more than this is topped up; max_topups: at most this many top-ups; timeout_s: give
+    up after this much time approaching and regulating (then tilt back and report).
     """
 
     rate_hz: float = 50.0
