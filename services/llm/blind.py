@@ -32,7 +32,7 @@ _STATION = {"stirrer": ("the stirrer", "the stirring plate", "the magnetic stirr
             "scale": ("the scale", "the balance", "the weighing scale")}
 
 
-def _words(n: int) -> str:
+def _spelled_out(n: int) -> str:
     """English words for 0 <= n < 100: 37 -> "thirty-seven"."""
     if n < 20:
         return _SMALL[n]
@@ -40,20 +40,20 @@ def _words(n: int) -> str:
     return _TENS[tens] + ("" if ones == 0 else "-" + _SMALL[ones])
 
 
-def _num(x: float, rng: random.Random, p_words: float = 0.15) -> tuple[str, bool]:
+def _digits_or_words(x: float, rng: random.Random, p_words: float = 0.15) -> tuple[str, bool]:
     """(text, written as words) for a value: digits mostly, words now and then."""
     if rng.random() < p_words and 0 <= x < 100:
         if x == int(x):
-            return _words(int(x)), True
+            return _spelled_out(int(x)), True
         if x * 2 == int(x * 2) and x > 1:
-            return f"{_words(int(x))} and a half", True
+            return f"{_spelled_out(int(x))} and a half", True
     return format_number(x), False
 
 
 def _vol(v: float, rng: random.Random) -> str:
     if v <= 2 and rng.random() < 0.35:
         return f"{format_number(v * 1000)} {rng.choice(('µL', 'uL', 'microlitres'))}"
-    n, words = _num(v, rng)
+    n, words = _digits_or_words(v, rng)
     unit = rng.choice(("mL", "mL", "ml", "millilitres", "milliliters", "cc", "mls"))
     tight = not words and unit in ("mL", "ml") and rng.random() < 0.3
     return n + ("" if tight else " ") + unit
@@ -64,7 +64,7 @@ def _time(t: float, rng: random.Random) -> str:
         return rng.choice(("half a minute", "0.5 min", "half a min"))
     if t == 15 and rng.random() < 0.25:
         return "a quarter of a minute"
-    n, words = _num(t, rng)
+    n, words = _digits_or_words(t, rng)
     unit = rng.choice(("seconds", "seconds", "secs") if words else ("s", "s", "sec", "secs", "seconds"))
     if t == 1 and unit in ("secs", "seconds"):
         unit = unit[:-1]
@@ -72,7 +72,7 @@ def _time(t: float, rng: random.Random) -> str:
 
 
 def _temp(c: float, rng: random.Random) -> str:
-    n, words = _num(c, rng, 0.1)
+    n, words = _digits_or_words(c, rng, 0.1)
     if words:
         return f"{n} {rng.choice(('degrees', 'degrees C', 'degrees Celsius'))}"
     return n + rng.choice((" °C", "°C", " degrees C", " deg C", " degrees Celsius", " C", "℃"))

@@ -168,8 +168,9 @@ class _Redraw(Exception):
     pass
 
 
-def _num(x: float, rng: random.Random, words: bool) -> str:
-    if words and x == int(x) and int(x) in _WORDS and rng.random() < 0.5:
+def _digits_or_words(x: float, rng: random.Random, allow_words: bool) -> str:
+    """``x`` in digits, or (with ``allow_words``, half the time, for a whole number ``_WORDS`` spells) in words."""
+    if allow_words and x == int(x) and int(x) in _WORDS and rng.random() < 0.5:
         return _WORDS[int(x)]
     return format_number(x)
 
@@ -180,7 +181,7 @@ def _time(t: float, rng: random.Random, split: Split) -> str:
             return "half a minute"
         r = rng.random()
         if r < 0.4:
-            return f"{_num(t, rng, True)} seconds"
+            return f"{_digits_or_words(t, rng, True)} seconds"
         return rng.choice((f"{format_number(t)} sec", f"{format_number(t)}s", f"{format_number(t / 60)} min")
                           if t % 6 == 0 else (f"{format_number(t)} sec", f"{format_number(t)}s"))
     return rng.choice((f"{format_number(t)} s", f"{format_number(t)} seconds"))
@@ -188,7 +189,8 @@ def _time(t: float, rng: random.Random, split: Split) -> str:
 
 def _vol(v: float, rng: random.Random, split: Split) -> str:
     if split == "heldout":
-        return rng.choice((f"{_num(v, rng, True)} millilitres", f"{format_number(v)}mL", f"{format_number(v)} cc"))
+        return rng.choice((f"{_digits_or_words(v, rng, True)} millilitres", f"{format_number(v)}mL",
+                           f"{format_number(v)} cc"))
     return rng.choice((f"{format_number(v)} mL", f"{format_number(v)} ml"))
 
 

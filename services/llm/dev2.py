@@ -74,7 +74,8 @@ def number_words(n: int) -> str:
     return " and ".join(out)
 
 
-def _n(x: float, rng: random.Random, p: float = 0.3) -> str:
+def _digits_or_words(x: float, rng: random.Random, p: float = 0.3) -> str:
+    """``x`` in digits, or (each with probability ``p``) a whole number or a half in words: "seven and a half"."""
     if x == int(x) and rng.random() < p:
         return number_words(int(x))
     if x * 2 == int(x * 2) and x != int(x) and rng.random() < p:
@@ -88,7 +89,7 @@ def _vol(v: float, rng: random.Random) -> str:
         return f"{format_number(v * 1000)} {rng.choice(('µL', 'uL', 'microlitres'))}"
     if r < 0.2:
         return f"{format_number(v)} cc"
-    num = _n(v, rng)
+    num = _digits_or_words(v, rng)
     if num == "half a":
         return "half a millilitre"
     if not num[0].isdigit():
@@ -101,21 +102,21 @@ def _time(t: float, rng: random.Random) -> str:
         return rng.choice(("half a minute", "0.5 min", "30 sec"))
     if t == 15 and rng.random() < 0.3:
         return "0.25 min"
-    num = _n(t, rng)
+    num = _digits_or_words(t, rng)
     if not num[0].isdigit():
         return f"{num} seconds"
     return rng.choice((f"{num} s", f"{num}s", f"{num} sec", f"{num} seconds"))
 
 
 def _temp(c: float, rng: random.Random) -> str:
-    num = _n(c, rng, 0.2)
+    num = _digits_or_words(c, rng, 0.2)
     if not num[0].isdigit():
         return f"{num} degrees Celsius"
     return rng.choice((f"{num} °C", f"{num}°C", f"{num} deg C", f"{num} C", f"{num} degrees Celsius"))
 
 
 def _rpm(r: float, rng: random.Random) -> str:
-    num = _n(r, rng, 0.2)
+    num = _digits_or_words(r, rng, 0.2)
     return f"{num} {rng.choice(('rpm', 'RPM', 'rev/min'))}"
 
 

@@ -138,21 +138,21 @@ _ONES = ("zero", "one", "two", "three", "four", "five", "six", "seven", "eight",
 _TENS = ("", "", "twenty", "thirty", "forty", "fifty", "sixty", "seventy", "eighty", "ninety")
 
 
-def words(n: int) -> str:
+def spelled_out(n: int) -> str:
     """English words for 0 <= n < 1000: 45 -> "forty-five", 300 -> "three hundred"."""
     if n < 20:
         return _ONES[n]
     if n < 100:
         return _TENS[n // 10] + ("" if n % 10 == 0 else "-" + _ONES[n % 10])
     rest = n % 100
-    return _ONES[n // 100] + " hundred" + ("" if rest == 0 else " and " + words(rest))
+    return _ONES[n // 100] + " hundred" + ("" if rest == 0 else " and " + spelled_out(rest))
 
 
 def _number(x: float, rng: random.Random) -> str:
     """``x`` in digits, or (one time in eight) in words: 7.5 -> "seven and a half"."""
     if rng.random() < 0.125 and float(x * 2).is_integer() and 0 <= x < 1000:
         whole = int(x)
-        return words(whole) + (" and a half" if x != whole else "")
+        return spelled_out(whole) + (" and a half" if x != whole else "")
     return format_number(x)
 
 
@@ -207,7 +207,7 @@ def place(p: str, rng: random.Random) -> str:
         return rng.choice(("the scale", "the balance", "the scales", "the weighing balance", "the analytical balance"))
     n = int(p[1:])
     return rng.choice((p, f"cell {n}", f"cell {p}", f"slot {p}", f"grid cell {n}", f"position {n}",
-                       f"grid position {p}", f"cell {words(n)}", p.lower(), f"square {p}"))
+                       f"grid position {p}", f"cell {spelled_out(n)}", p.lower(), f"square {p}"))
 
 
 @dataclass

@@ -27,7 +27,7 @@ import msgspec
 
 from schemas.llm import Add, CleanVessel, HeatChill, Move, Step, Stir, Transfer
 from services.llm.datasets import XdlPair, draw_pairs
-from services.llm.dev3 import words
+from services.llm.dev3 import spelled_out
 from services.llm.units import format_number
 
 # (imperative pattern, gerund pattern); slots: {q} volume, {r} reagent, {v} vessel, {src}/{dst} transfer ends,
@@ -118,7 +118,7 @@ def volume(v: float, rng: random.Random) -> str:
     forms = [f"{n}ml", f"{n} mls", f"{n} mL", f"{n} mL", f"{n} ml", f"{format_number(v / 1000)} L", f"{v:.1f} mL",
              f"{n} cm³", f"{n} milliliter"]
     if v.is_integer():
-        forms += [f"{words(int(v))} millilitres", f"{words(int(v))} mL"]
+        forms += [f"{spelled_out(int(v))} millilitres", f"{spelled_out(int(v))} mL"]
     if v >= 10:
         forms += [f"{format_number(v / 10)}e1 mL", f"{format_number(v / 10)}E1 ml"]
     return rng.choice(forms)
@@ -143,7 +143,7 @@ def duration(t: float, rng: random.Random) -> str:
     n = format_number(t)
     forms = [f"{n} s", f"{n} sec", f"{n} secs", f"{n} seconds", f"{n}s", clock(t)]
     if t.is_integer() and t < 100 and rng.random() < 0.2:
-        forms.append(f"{words(int(t))} seconds")
+        forms.append(f"{spelled_out(int(t))} seconds")
     if t >= 60:
         forms += [min_sec(t, rng.randrange(3)), clock(t), f"{n} sec"]
         if (t / 6).is_integer():
@@ -170,7 +170,7 @@ def temperature(c: float, rng: random.Random) -> str:
     if 0 < c < 10:
         forms.append(f"+{n} °C")
     if c.is_integer() and rng.random() < 0.15:
-        forms.append(f"{words(int(c))} degrees Celsius")
+        forms.append(f"{spelled_out(int(c))} degrees Celsius")
     return rng.choice(forms)
 
 
@@ -180,7 +180,7 @@ def speed(rpm: float, rng: random.Random) -> str:
     forms = [f"{n} rpm", f"{n} rev min-1", f"{n} rev·min⁻¹", f"{n} min-1", f"{n} min^-1", f"{n} r/min",
              f"{n} revolutions/min", f"{n} RPM"]
     if rpm.is_integer() and rng.random() < 0.15:
-        forms.append(f"{words(int(rpm))} rpm")
+        forms.append(f"{spelled_out(int(rpm))} rpm")
     return rng.choice(forms)
 
 

@@ -40,9 +40,9 @@ _JOIN = (", and then ", ". Then ", ". After that, ", ", and once that's done, ",
          "; next up, ", ". Oh, and then ", " - then ", ", after which ", ". Next, ")
 
 
-def _num(x: float, rng: random.Random, words: float = 0.12) -> str:
-    """Digits, or (sometimes) a word for a whole number up to twenty."""
-    if x == int(x) and int(x) <= 20 and rng.random() < words:
+def _digits_or_words(x: float, rng: random.Random, p_words: float = 0.12) -> str:
+    """Digits, or (with probability ``p_words``) a word for a whole number up to twenty."""
+    if x == int(x) and int(x) <= 20 and rng.random() < p_words:
         return _SMALL[int(x)]
     return format_number(x)
 
@@ -55,7 +55,7 @@ def _wrong(x: float, rng: random.Random) -> float:
 def volume(v: float, rng: random.Random) -> str:
     """An exact volume, possibly hedged ("roughly 5 - well, exactly 5 mL") or self-corrected ("4, sorry, 5 mL")."""
     unit = rng.choice(("mL", "mL", "ml", "millilitres", "milliliters", "mls", "cc"))
-    num = _num(v, rng)
+    num = _digits_or_words(v, rng)
     r = rng.random()
     if r < 0.12:
         w = format_number(_wrong(v, rng))
@@ -76,7 +76,7 @@ def _minutes(t: float) -> str:
 
 def duration(t: float, rng: random.Random) -> str:
     """An exact duration, sometimes stated twice ("90 seconds, i.e. a minute and a half")."""
-    secs = f"{_num(t, rng)} {rng.choice(('seconds', 'secs', 's', 'sec'))}"
+    secs = f"{_digits_or_words(t, rng)} {rng.choice(('seconds', 'secs', 's', 'sec'))}"
     if t % 30 == 0 and t >= 30 and rng.random() < 0.6:
         mins = _minutes(t)
         return rng.choice((f"{secs}, i.e. {mins}", f"{mins} ({format_number(t)} s)", f"{mins}, so {secs}",

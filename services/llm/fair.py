@@ -40,19 +40,20 @@ _NUMS = {2: "two", 3: "three", 5: "five", 7: "seven", 9: "nine", 10: "ten", 11: 
          16: "sixteen", 18: "eighteen", 20: "twenty", 40: "forty", 50: "fifty", 60: "sixty"}
 
 
-def _n(x: float, rng: random.Random) -> str:
+def _digits_or_words(x: float, rng: random.Random) -> str:
+    """``x`` in digits, or (three times in ten, for a whole number ``_NUMS`` spells) in words."""
     if x == int(x) and int(x) in _NUMS and rng.random() < 0.3:
         return _NUMS[int(x)]
     return format_number(x)
 
 
 def _vol(v: float, rng: random.Random) -> str:
-    return rng.choice((f"{_n(v, rng)} milliliters", f"{format_number(v)}ml", f"{format_number(v)} mL",
+    return rng.choice((f"{_digits_or_words(v, rng)} milliliters", f"{format_number(v)}ml", f"{format_number(v)} mL",
                        f"{format_number(v)} mls"))
 
 
 def _time(t: float, rng: random.Random) -> str:
-    opts = [f"{_n(t, rng)} secs", f"{format_number(t)} s", f"{_n(t, rng)} seconds"]
+    opts = [f"{_digits_or_words(t, rng)} secs", f"{format_number(t)} s", f"{_digits_or_words(t, rng)} seconds"]
     if t % 15 == 0:
         opts.append(f"{format_number(t / 60)} minutes")
     return rng.choice(opts)

@@ -52,7 +52,7 @@ def look_at_xyaxes(pos: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.
     return x, y
 
 
-def _num(v: object) -> float:
+def _layout_number(v: object) -> float:
     """A number from the layout's loosely typed sections; raises ValueError naming the value."""
     if not isinstance(v, int | float):
         raise ValueError(f"expected a number in models/lab_layout.json, got {v!r}")
@@ -82,7 +82,7 @@ def _arm_parts() -> tuple[str, str, str]:
 def _table(layout_table: dict[str, object]) -> str:
     xr, yr = layout_table["x_range_m"], layout_table["y_range_m"]
     assert isinstance(xr, list) and isinstance(yr, list)
-    th = _num(layout_table["thickness_m"])
+    th = _layout_number(layout_table["thickness_m"])
     c = ((xr[0] + xr[1]) / 2, (yr[0] + yr[1]) / 2, -th / 2)
     h = ((xr[1] - xr[0]) / 2, (yr[1] - yr[0]) / 2, th / 2)
     return (
@@ -229,7 +229,7 @@ def _labware(assets: dict[str, bytes]) -> tuple[str, str, tuple[str, ...], tuple
 
 def _cameras() -> tuple[str, tuple[str, ...]]:
     cams = load_layout().cameras
-    fovy = _num(cams["fovy_deg"])
+    fovy = _layout_number(cams["fovy_deg"])
     out, names = [], []
     for name in ("cam1", "cam2"):
         c = cams[name]
@@ -269,7 +269,7 @@ def build_scene() -> SceneModel:
     """The whole lab as MJCF. Objects are parked below the table; ``Lab.reset`` places them."""
     layout = load_layout()
     cams = layout.cameras
-    width, height = int(_num(cams["width_px"])), int(_num(cams["height_px"]))
+    width, height = int(_layout_number(cams["width_px"])), int(_layout_number(cams["height_px"]))
     assets: dict[str, bytes] = {}
     arm_default, arm_body, arm_act = _arm_parts()
     tool_bodies, tool_acts, tool_parts = _tools()

@@ -6,7 +6,8 @@ import re
 from collections.abc import Sequence
 
 from schemas.llm import HeatChill, Stir
-from services.llm.dev3 import dev3_pairs, duration, words
+from services.llm.dev3 import dev3_pairs, duration
+from services.llm.dev3 import spelled_out as words
 from services.llm.units import parse_quantity
 from tests.llm.split_checks import assert_ids_named, assert_seeded_and_feasible
 
