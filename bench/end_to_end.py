@@ -286,9 +286,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--mode", choices=("dry", "sim"), default="dry",
                     help="dry: kinematic dry run; sim: execution on the MuJoCo sim (the paper's execution column)")
     ap.add_argument("--start", choices=tuple(START_BASES), default="park",
-                    help="where the arm starts: park (the sim's reset, the default) or mixed (home or park; "
-                         "every run until session 6). From home a near-row object in the shoulder's sweep can "
-                         "shut the arm out of the grid")
+                    help="where the arm starts: park (the sim's reset, the default) or mixed (home or park, "
+                         "even odds). From home a near-row object in the shoulder's sweep can shut the arm out "
+                         "of the grid")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--out", required=True)
     ap.add_argument("--merge", nargs="+", metavar="JSON",

@@ -3,15 +3,14 @@
     python bench/llm.py --seeds 0-0 --out /tmp/llm.json
 
 Per seed: 100 iid + 100 heldout + 100 novel-verb + 100 fair (services/llm/fair.py: verbs and templates
-written apart from the parser; now a dev split) + 100 dev2 (services/llm/dev2.py: a second dev split, another
-chemist's phrasing, written before the parser was read) + 100 dev3 (services/llm/dev3.py: a third dev split, lab-notebook
-style, written before the parser was read) + 100 dev4 (services/llm/dev4.py: a fourth dev split, terse SOP
-style, written before the parser was read) + 100 dev5 (services/llm/dev5.py: a fifth dev split, chatty
-conversational phrasing, written before the parser was read) + 100 dev6 (services/llm/dev6.py: a sixth dev split,
-experimental-section passives, key-value records, order words and gapping, written before the parser was read)
-+ 100 blind (services/llm/blind.py: written without reading the parser or the other splits' wording; the test
-split nobody tunes on) NL->XDL samples (exact match after unit normalisation), 100 valid + 400 injected-error
-protocols for the validator, 600 reasoner scenarios.
+written apart from the parser; a dev split) + 100 dev2 (services/llm/dev2.py: a second dev split, another
+chemist's phrasing) + 100 dev3 (services/llm/dev3.py: a third dev split, lab-notebook style) + 100 dev4
+(services/llm/dev4.py: a fourth dev split, terse SOP style) + 100 dev5 (services/llm/dev5.py: a fifth dev split,
+chatty conversational phrasing) + 100 dev6 (services/llm/dev6.py: a sixth dev split, experimental-section
+passives, key-value records, order words and gapping) + 100 blind (services/llm/blind.py: written without
+reading the parser or the other splits' wording; the test split nobody tunes on) NL->XDL samples (exact match
+after unit normalisation), 100 valid + 400 injected-error protocols for the validator, 600 reasoner scenarios.
+The dev2-dev6 wording, too, was written without reading the parser.
 Failures and errors are counted as misses, never skipped. One CPU thread.
 
 Every generator backend that can be built here is benchmarked (``backends`` in the summary); one that cannot

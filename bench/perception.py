@@ -44,7 +44,7 @@ MODES = ("cam1", "cam2", "fused")
 COLUMNS = ("pos_mm_median", "pos_mm_p95", "rot_deg_median", "rot_deg_p95")
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 SYNTHETIC_DETECTOR = DetectorConfig(refine="subpix", fallback=None)
-"""Phase 1's detector, kept for the synthetic frames (blurred edges suit subpix; README)."""
+"""The detector of the synthetic frames: subpix alone (blurred edges suit subpix; README)."""
 
 
 def parse_seeds(text: str) -> list[int]:

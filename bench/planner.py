@@ -203,7 +203,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="the arm's start configuration: park (where the system plans from) or home (Q_HOME)")
     ap.add_argument("--yaw", default="facing", choices=YAWS,
                     help="objects' yaw: facing (tags toward the cameras +-15 deg, as the lab and the sim set them "
-                         "out; the default since session 4) or uniform (any yaw, the scenes of sessions 1-3)")
+                         "out; the default) or uniform (any yaw, so some tags face away from every camera)")
     ap.add_argument(
         "--step-timing", default="", help="also time optimiser steps for these particle counts, e.g. 256,512,1024"
     )

@@ -2,8 +2,7 @@
 
 Objects are built with the planner's scene helpers (``services.planner.scenes.labware_object``): upright,
 at a random offset inside their cell, their tag within 15 degrees of facing both cameras (as the lab and
-the sim set objects out; until session 4 any yaw, so tags could face away from every camera),
-perception's 10 mm margin on non-targets; the receiving vessel of
+the sim set objects out), perception's 10 mm margin on non-targets; the receiving vessel of
 a Transfer stands on the scale (the pour is weighed there). Congestion is placed with the Action
 Reasoner's own blocking criterion: ``blocking_cells`` probes each free cell with an obstacle at its
 centre and keeps the cells the reasoner would clear for a step, so "an obstacle where the step needs
@@ -103,7 +102,7 @@ def congest(rng: random.Random, objects: list[ObjectState], steps: Sequence[Step
 START_BASES: dict[str, tuple[str, ...]] = {"park": ("park",), "mixed": ("home", "park")}
 """``--start`` of the workflow benchmarks -> the START_CONFIGS a trial's start is drawn around.
 park: where the sim's reset leaves the arm (``services/sim/placement.py``) and the executive after
-every plan; mixed: Q_HOME or park, each with even odds (every workflow run until session 6)."""
+every plan; mixed: Q_HOME or park, each with even odds."""
 
 
 def robot_start(rng: random.Random, world: WorldState, tool: str, tries: int = 50, start: str = "park") -> Joints:

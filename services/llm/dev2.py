@@ -1,5 +1,5 @@
-"""The ``dev2`` split: a second development set, written (session 3 of issue 6) as another chemist types,
-before the parser's internals were read and without copying any other split's templates.
+"""The ``dev2`` split: a second development set (issue 6), written as another chemist types, without
+reference to the parser's internals and without copying any other split's templates.
 
 What it adds over ``fair``: passive voice ("5 mL of EtOH is to be delivered to beaker_A"), object first
 ("as for flask B, shake it for 20 s", "tube_C: load ..."), purpose clauses ("to dissolve the solid, ..."),

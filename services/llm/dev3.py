@@ -1,4 +1,4 @@
-"""The ``dev3`` development split: a third chemist's lab-notebook phrasing, written before the parser was read.
+"""The ``dev3`` development split: a third chemist's lab-notebook phrasing, written without reading the parser.
 
 Ground truth comes from ``datasets.draw_pairs`` (the same step mix as every split); a third of the Stir and
 HeatChill times are then stretched to whole or half minutes (30 s .. 30 min), so that "1.5 min", "90 seconds"
@@ -8,9 +8,7 @@ object-first notebook lines ("flask B: 5 mL EtOH"), arrows, passive voice, purpo
 spellings, reagent abbreviations, station names ("the balance") and grid cells ("slot G9", "cell nine").
 Every sentence names every value exactly and every object by its id at least once.
 
-Measured before the parser was tuned on it (exact match, parser / minilm): 74.5 / 76.5 % on seeds 0-1, 66.0 /
-68.5 % on seeds 2-3, 77.5 / 79.5 % on seeds 4-5. Seeds 0-3 were then tuned on; 4-5 were not looked at. Two
-wording slips were fixed after the first look ("bring X over over to", "it is let stir").
+The parser is tuned on its seeds 0-3; seeds 4-5 are not tuned on.
 
     pairs = dev3_pairs(seed=0, n=100)
 """

@@ -1,4 +1,4 @@
-"""The ``dev4`` development split: a fourth chemist's terse SOP phrasing, written before the parser was read.
+"""The ``dev4`` development split: a fourth chemist's terse SOP phrasing, written without reading the parser.
 
 Ground truth comes from ``datasets.draw_pairs`` (the same step mix as every split); a third of the Stir and
 HeatChill times are then multiplied by 5, 10 or 30 (at most 15 min), so that "2 min 30 s", "150 sec" and
@@ -10,9 +10,7 @@ parenthetical notes, role names ("source beaker_A", "receiver flask_B"), and unu
 "ten millilitres", "0.01 L", "1e1 mL", "00:02:30", "2m30s", "0.25 h", "60 degC", "333.15 K", "+4 oC",
 "600 rev min-1", "300 min^-1". Every sentence names every value exactly and every object by its id at least once.
 
-Measured before the parser was tuned on it (exact match, parser / minilm): 55.0 / 55.5 % on seeds 0-1, 61.0 /
-61.0 % on seeds 2-3, 61.0 / 61.0 % on seeds 4-5. Seeds 0-3 were then tuned on; 4-5 were not looked at. One
-wording slip was fixed after the first look ("the donor vessel vessel X").
+The parser is tuned on its seeds 0-3; seeds 4-5 are not tuned on.
 
     pairs = dev4_pairs(seed=0, n=100)
 """

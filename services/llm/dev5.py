@@ -1,6 +1,6 @@
 """The ``dev5`` development split: a fifth chemist's chatty, indirect, conversational phrasing.
 
-Written before the parser was read. Ground truth comes from ``datasets.draw_pairs`` (the same step mix as every
+Written without reading the parser. Ground truth comes from ``datasets.draw_pairs`` (the same step mix as every
 split); a third of the Stir and HeatChill times are stretched to whole or half minutes, so that equivalences
 ("90 seconds, i.e. a minute and a half") occur. The wording is this module's own: requests embedded in
 explanations ("I need flask_B stirred, say 300 rpm, ..."), hedges and fillers ("basically", "if you could",

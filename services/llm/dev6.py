@@ -1,4 +1,4 @@
-"""The ``dev6`` development split: a sixth chemist's structures, written before the parser was read.
+"""The ``dev6`` development split: a sixth chemist's structures, written without reading the parser.
 
 Ground truth comes from ``datasets.draw_pairs`` (the same step mix as every split); a third of the Stir and
 HeatChill times are stretched to whole or half minutes (at most 15 min), as in dev5. What it adds over the five
@@ -22,10 +22,7 @@ water into beaker_A" is an Add, "load flask_B onto the balance" a Move, "place b
 a HeatChill), and the spellings of ``dev6_words``. Every sentence names every value exactly and every object by
 its id at least once; a reference back ("it", "the mixture", "the receiving flask") means one object only.
 
-Measured before the parser was tuned on it (exact match, parser / minilm): 42.8 / 42.8 % on seeds 0-3. Seeds 0-3
-were then tuned on; 4-5 were not looked at until the end. Two wording slips were fixed after the first look:
-"the mixture" for an object that is moved or cleaned ("the mixture has been returned to G9", "a rinse of the
-resulting mixture"), and "it" as the head of a fragment ("it stirred for 27 s").
+The parser is tuned on its seeds 0-3; seeds 4-5 are not tuned on.
 
     pairs = dev6_pairs(seed=0, n=100)
 """

@@ -1,6 +1,6 @@
 """Spellings of the ``dev6`` split (services/llm/dev6.py): quantities, places, reagents and object references.
 
-Written before the parser was read. Each function returns an exact rendering of one value: decimal commas
+Written without reading the parser. Each function returns an exact rendering of one value: decimal commas
 ("7,5 mL", "10,0 mL"), trailing zeros ("5.00 mL"), fractions ("7½ mL"), abbreviation dots ("20 sec.",
 "5 ml."), stopwatch readings ("1:30 min", "01:30 (mm:ss)", "1′30″"), hyphenated modifiers ("a 20-second stir"),
 degrees without a C ("60°", "60 C°"), "1/min" speeds, grid cells by row and column ("row 2, column 3", from the

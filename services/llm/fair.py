@@ -1,6 +1,6 @@
 """The ``fair`` split: verbs, sentence templates and spellings written by a second engineer (issue 6)
-without reference to the structured parser's lexicon. Since session 2 it is the DEVELOPMENT split: the
-parser's slot-driven rewrite was tuned on its failures, so its figure is a tuning figure, not a test. The
+without reference to the structured parser's lexicon. It is a DEVELOPMENT split: the parser's
+slot-driven rules are tuned on its failures, so its figure is a tuning figure, not a test. The
 test split is ``blind`` (services/llm/blind.py), which nobody tunes on.
 
 It reuses the ground-truth step sampler and the feasible inventories of ``datasets``, so it measures

@@ -89,7 +89,8 @@ PRESETS: dict[str, LoraSftConfig] = {
     # the paper's generator recipe
     "llama-3.2-1b": LoraSftConfig(base="meta-llama/Llama-3.2-1B-Instruct", quantize_4bit=True, optim="adamw_8bit"),
     # what ships offline (services/llm/adapters/smollm2): the same LoRA on 2,000 pairs of the dev mix, one
-    # epoch, 125 steps; 39.8 minutes on one CPU thread in session 7 (the cap did not bind)
+    # epoch, 125 steps; the shipped adapter took 39.8 minutes on one CPU thread, inside the 45-minute cap
+    # (its train_stats.json)
     "smollm2-135m": LoraSftConfig(base="smollm2", n_train=2000, epochs=1, lr=1e-3, max_minutes=45.0, threads=1,
                                   mix="dev"),
 }

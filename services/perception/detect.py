@@ -67,8 +67,8 @@ class DetectorConfig:
         default for the sim's renders (1280x960, sharp, 24-58 px tags): its corners were within
         0.20 px median / 0.51 px p95 of the projected ground truth (after
         ``APRILTAG_PIXEL_CENTRE_PX``), against 0.89 / 7.3 px for ``subpix``, whose window on a tag
-        with 3-7 px modules reaches the data bits and pulls corners inward or outward. On the older
-        synthetic, blurred frames ``subpix`` did better (README); the bench's synthetic mode uses it.
+        with 3-7 px modules reaches the data bits and pulls corners inward or outward. On the
+        synthetic, blurred frames ``subpix`` does better (README); the bench's synthetic mode uses it.
     fallback: a second pass whose detections of ids the first pass missed are added, or None.
         ``apriltag`` uses its own quad detector, which finds fewer tags (148 of the 176 that either
         found on 12 sim frames); ``subpix`` recovers most of the rest, and its few bad corners are

@@ -72,10 +72,10 @@ def optimise(
     ev = Evaluator(pb, robot, static, q_start, cfg)
     B = cfg.particles
     # constrained sampler: the pool holds ``oversample * B`` particles. Its first B are seeded and
-    # scored as drawn; where one of them meets every constraint they start the search (measured on
-    # seeds 0-9: Stir's median 1.87 -> 1.13 s, Move's 0.84 -> 0.60 s against scoring 4 B first).
-    # Otherwise the whole pool is conditioned, scored, and the B with an IK solution at every
-    # keyframe and the lowest initial cost start it.
+    # scored as drawn; where one of them meets every constraint they start the search, so a problem
+    # whose draws already satisfy skips conditioning and scoring the whole pool. Otherwise the whole
+    # pool is conditioned, scored, and the B with an IK solution at every keyframe and the lowest
+    # initial cost start it.
     N = batch_of(pb.params)
     P0 = select(pb.params, torch.arange(min(B, N), device=pb.device))
     Q0, ok = seed_keyframes(ev, P0, pb.generator)
@@ -84,9 +84,9 @@ def optimise(
     if not found:
         # no particle meets every constraint as drawn: condition the pool block by block on
         # keyframes clear of the static world (seeding.condition_blocks, which draws afresh where
-        # a block is not). Its table-only first version measured Transfer's summed steps over 30
-        # seeds 190 -> 45, p95 5.2 -> 2.9 s. The test costs about 17 us per configuration on one
-        # core: on a pool of 16 * B (keyframes x branches) it was most of a plan's time.
+        # a block is not). The test costs about 17 us per configuration on one core, and a pool of
+        # 16 * B configurations (keyframes x branches) would make it most of a plan's time: hence
+        # only when the draws fail.
         pb.params, _ = condition_blocks(ev, pb.params, pb.generator)
         Q0, ok = seed_keyframes(ev, pb.params, pb.generator, prefer_clear=True)
         V0 = seed_vias(ev, Q0)

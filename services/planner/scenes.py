@@ -3,8 +3,8 @@
 Each scene is a ``schemas.perception.WorldState`` as perception would publish it: objects stand
 upright in random free grid cells with a random offset inside the cell and, as the lab sets them out
 (and as the sim's scenes have them), their tag within 15 degrees of facing both cameras
-(``yaw="facing"``; ``yaw="uniform"`` draws any yaw, the benchmark's scenes until session 4,
-including objects whose tag no camera could have seen), targets carry no collision
+(``yaw="facing"``; ``yaw="uniform"`` draws any yaw, so some objects' tags face away from
+every camera), targets carry no collision
 margin and every other object perception's default 10 mm; the stirrer (G8) and the scale (G5) are
 where models/lab_layout.json puts them. The stir bar is not listed (it has no tag): the planner
 takes it from its registered home.

@@ -16,8 +16,8 @@ Gains are scheduled by the reagent's viscosity from the weir law the flow follow
 ``k`` proportional to ``1 / f``, ``f = 1 + sqrt(mu / mu0)``. The loop's plant gain at the flow
 it regulates, ``dQ/dtilt = 1.5 c k^(2/3) Q^(1/3)``, therefore falls as ``f^(-2/3)``, not ``1/f``,
 and the PD gains are raised by ``f^(2/3)`` (relative to water, on which they were tuned). Scaling
-them by ``f`` itself (as before) gave 80 % glycerol about 1.5x the loop gain of water, which with
-3x the sensor latency made short pours overshoot (+0.21 and +0.23 g on the test seeds).
+them by ``f`` itself gives 80 % glycerol about 1.5x the loop gain of water, which with
+3x the sensor latency makes short pours overshoot (+0.21 and +0.23 g on the test seeds).
 
 Tuning split: ``bench/pouring.py`` seeds 1-2 are the reported test seeds. The exponent above
 follows from the weir law and was checked on seeds 3-8 only (the dev split) before seeds 1-2
