@@ -6,7 +6,10 @@ Per procedure P_i with successor P_{i+1}:
   1. ground the World State (the reasoner needs the obstacle layout);
   2. (T_m, b_r, T_a, G*) = reason(P_i, P_{i+1}, layout);
   3. if b_r: change to T_a; for each obstacle: ground, plan Pick-MoveHolding-Place to G*, execute;
-  4. change to T_m; ground again; plan P_i (up to PLAN_ATTEMPTS tries); execute through skills;
+  4. change to T_m; ground again; plan P_i (up to PLAN_ATTEMPTS tries); execute through skills.
+     A plan (of P_i or of a rearrangement) that fails reaching into an object P_i does not handle
+     has that object moved out of the way, found a cell by the reasoner, and is planned again
+     (at most REPLAN_ROUNDS objects per procedure); one that fails against fixed equipment is final;
   5. the device part of P_i (pour on the scale is inside execute; stir, heat, add, clean after).
 A Transfer pours closed-loop on the scale, so a receiving vessel that stands elsewhere is first
 carried onto the scale (with the tool a Move of it takes), after any rearrangement.
@@ -43,6 +46,8 @@ from schemas.skills import PourSpec
 from services.executive.ports import Lab, Language, Perception, Planner, PortError, Skills
 
 PLAN_ATTEMPTS = 3
+REPLAN_ROUNDS = 2
+"""How many objects a step's failed plans may have moved out of the way before the step fails."""
 STIR_BAR = "stir_bar"
 # a pour further off its target than this fails its step (the pouring goal of the issue): what is
 # in the receiving vessel is then not what the protocol says, and the next step must not build on it
@@ -114,6 +119,7 @@ class _StepLog:
     planning_time_s: float = 0.0
     plan_attempts: int = 0
     pour: PourOutcome | None = None
+    replanned: list[str] = field(default_factory=list)  # objects moved because a plan reached into them
 
     def report(self, status: str, error: Error | None = None) -> StepReport:
         return StepReport(index=self.index, operator=self.operator, status=status,  # type: ignore[arg-type]
@@ -199,13 +205,7 @@ class Workflow:
         log.decision = decision
         if decision.rearrange and decision.rearrangements:
             for r in decision.rearrangements:
-                self._tool(i, op, r.tool, log)
-                self._phase(i, op, "ground", f"before moving {r.object_id}")
-                world = self._ground(i, op, (r.object_id,))
-                self._phase(i, op, "rearrange", f"{r.object_id} -> {r.target_cell} ({r.category})")
-                plan = self._plan(i, op, world, MoveGoal(object_id=r.object_id, cell=r.target_cell), r.tool, log)
-                self._execute(i, op, plan, None)
-                log.rearrangements.append(r)
+                self._rearrange(i, op, r, log)
         if isinstance(step, Transfer):
             self._onto_scale(i, op, step.to_vessel, log)
         if decision.main_tool is not None:
@@ -216,7 +216,7 @@ class Workflow:
         if goal is not None:
             if decision.main_tool is None:
                 raise PortError(Error(code="internal", message=f"{op} needs motion but the reasoner chose no tool"))
-            plan = self._plan(i, op, world, goal, decision.main_tool, log)
+            plan = self._plan_learning(i, op, step, nxt, world, goal, decision.main_tool, log)
             log.pour = self._execute(i, op, plan, self._pour_spec(step) if isinstance(step, Transfer) else None)
             if log.pour is not None and abs(log.pour.error_g) > POUR_TOLERANCE_G:
                 raise PortError(Error(code="execution_failed", object_id=step.to_vessel if isinstance(step, Transfer)
@@ -236,6 +236,57 @@ class Workflow:
             case CleanVessel(vessel=v):
                 self._phase(i, op, "execute", f"clean {v}")
                 self.skills.clean(v)
+
+    def _rearrange(self, i: int, op: str, r: Rearrangement, log: _StepLog) -> None:
+        """Carry ``r.object_id`` to ``r.target_cell`` with ``r.tool``, and note it in the step's report."""
+        self._tool(i, op, r.tool, log)
+        self._phase(i, op, "ground", f"before moving {r.object_id}")
+        world = self._ground(i, op, (r.object_id,))
+        self._phase(i, op, "rearrange", f"{r.object_id} -> {r.target_cell} ({r.category}): {r.reason}")
+        move = Move(object=r.object_id, place=r.target_cell)
+        plan = self._plan_learning(i, op, move, None, world, MoveGoal(object_id=r.object_id, cell=r.target_cell),
+                                   r.tool, log)
+        self._execute(i, op, plan, None)
+        log.rearrangements.append(r)
+
+    def _plan_learning(self, i: int, op: str, step: Step, nxt: Step | None, world: WorldState, goal: Goal,
+                       tool: str, log: _StepLog) -> PlanReply:
+        """The plan of ``step`` (a procedure, or the Move of a rearrangement), learning from its failures:
+        when an attempt fails reaching into an object that ``step`` does not handle, the reasoner finds
+        that object a cell (``ReasonRequest.blocking``), it is moved there, and ``step`` is planned
+        again. A procedure moves at most REPLAN_ROUNDS objects so, its rearrangements' plans included.
+        A failure against fixed equipment is final, and its message says that equipment is never moved."""
+        what = type(step).__name__
+        targets = step_objects(step)
+
+        def movable(e: Error) -> str | None:
+            oid = e.object_id
+            ok = (oid is not None and oid in {o.id for o in world.objects} and oid not in targets
+                  and oid not in log.replanned)
+            return oid if ok and len(log.replanned) < REPLAN_ROUNDS else None
+
+        while True:
+            try:
+                return self._plan(i, op, world, goal, tool, log, give_up=lambda e: movable(e) is not None)
+            except PortError as exc:
+                blocker = movable(exc.error)
+                if blocker is None:
+                    if exc.error.object_id in {e.id for e in world.equipment}:
+                        raise PortError(msgspec.structs.replace(
+                            exc.error, message=f"{exc.error.message}; {exc.error.object_id} is fixed equipment, "
+                            "which is never moved")) from None
+                    raise
+            log.replanned.append(blocker)
+            self._phase(i, op, "reason", f"a plan of {what} reached into {blocker}: finding it a cell "
+                        f"(replanning round {len(log.replanned)} of {REPLAN_ROUNDS})")
+            decision = self.language.reason(ReasonRequest(current=step, next=nxt, objects=layout_of(world),
+                                                          blocking=(blocker,)))
+            for r in decision.rearrangements:
+                self._rearrange(i, op, r, log)
+            self._tool(i, op, tool, log)
+            self._phase(i, op, "ground", f"before planning {what} again")
+            world = self._ground(i, op, targets)
+            goal = goal_for(step, world) or goal
 
     def _onto_scale(self, i: int, op: str, vessel: str, log: _StepLog) -> None:
         """Carry ``vessel`` onto the scale unless it stands there already."""
@@ -300,9 +351,10 @@ class Workflow:
         log.tool_changes.append(tool)
 
     def _plan(self, i: int, op: str, world: WorldState, goal: Goal, tool: str, log: _StepLog | None,
-              phase: str = "plan", what: str = "") -> PlanReply:
+              phase: str = "plan", what: str = "", give_up: Callable[[Error], bool] | None = None) -> PlanReply:
         """Up to PLAN_ATTEMPTS plans (each with a fresh seed), counted in ``log`` when given; raises
-        PortError (planning_failed, with the last attempt's message) when none comes."""
+        PortError (planning_failed, with the last attempt's message and the object it reached into)
+        when none comes, at once after an attempt whose error ``give_up`` accepts."""
         last: PortError | None = None
         for attempt in range(1, PLAN_ATTEMPTS + 1):
             self._phase(i, op, phase, f"{what or f'{type(goal).__name__} with {tool}'}, attempt {attempt}")
@@ -312,6 +364,8 @@ class Workflow:
                 plan = self.planner.plan(world, goal, tool, self.skills.joints(), self.seed)
             except PortError as exc:
                 last = exc
+                if give_up is not None and give_up(exc.error):
+                    break
                 continue
             finally:
                 if log is not None:
@@ -319,8 +373,9 @@ class Workflow:
                     log.plan_attempts += 1
             return plan
         assert last is not None
-        raise PortError(Error(code="planning_failed", message=f"no plan after {PLAN_ATTEMPTS} attempts: "
-                              f"{last.error.message}", service=last.error.service or "planner"))
+        raise PortError(Error(code="planning_failed", message=f"no plan after {attempt} attempt{'s' * (attempt > 1)}: "
+                              f"{last.error.message}", service=last.error.service or "planner",
+                              object_id=last.error.object_id))
 
     def _execute(self, i: int, op: str, plan: PlanReply, pour: PourSpec | None) -> PourOutcome | None:
         labels = "-".join(s.operator for s in plan.segments)

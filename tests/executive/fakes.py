@@ -17,7 +17,7 @@ from schemas.llm import (
     ValidationIssue,
     XdlProtocol,
 )
-from schemas.perception import ObjectState, Primitive, WorldState
+from schemas.perception import EquipmentState, ObjectState, Primitive, WorldState
 from schemas.planner import Goal, PlacedObject, PlanReply, PlanStats, Segment, TrajectoryPoint
 from schemas.skills import PourSpec
 from services.executive.ports import Joints, PortError
@@ -42,9 +42,16 @@ class FakeLanguage:
 
     def reason(self, request: ReasonRequest) -> ReasonReply:
         op = type(request.current).__name__
-        self.calls.append(f"reason {op}")
         default = {"Transfer": "two_finger", "Move": "three_finger", "Stir": "three_finger",
                    "HeatChill": "three_finger"}.get(op)
+        if request.blocking:  # a failed plan reached into these: each goes to a free edge cell
+            self.calls.append(f"reason {op} blocking {', '.join(request.blocking)}")
+            moves = tuple(Rearrangement(object_id=b, tool="suction", target_cell="G12", category="edge",
+                                        reason=f"a plan of {op} failed reaching into {b}", cause="plan_failure")
+                          for b in request.blocking)
+            return ReasonReply(main_tool=default, rearrange=True, aux_tool="suction", target_cell="G12",  # type: ignore[arg-type]
+                               rearrangements=moves)
+        self.calls.append(f"reason {op}")
         return self.decisions.get(op, ReasonReply(main_tool=default, rearrange=False))  # type: ignore[arg-type]
 
 
@@ -52,6 +59,7 @@ class FakeLanguage:
 class FakePerception:
     cells: dict[str, str]
     unseen: set[str] = field(default_factory=set)
+    equipment: tuple[str, ...] = ()  # fixed equipment ids, e.g. ("stirrer", "scale")
     calls: list[tuple[str, ...]] = field(default_factory=list)
     required: list[tuple[str, ...]] = field(default_factory=list)
 
@@ -68,7 +76,9 @@ class FakePerception:
             for o, c in self.cells.items())
         errors = tuple(Error(code="unavailable", object_id=o, message=f"{o} is not seen by either camera")
                        for o in sorted(set(targets) | set(required)) if o in self.unseen)
-        return WorldState(objects=objects, equipment=(), mounted_tool=mounted_tool,
+        fixed = tuple(EquipmentState(id=e, kind=e, cell="G8", pose=Pose(position_m=(0.6, 0.09, 0.05)),
+                                     primitive=Primitive(kind="box", size_m=(0.2, 0.2, 0.1))) for e in self.equipment)
+        return WorldState(objects=objects, equipment=fixed, mounted_tool=mounted_tool,
                           grid={c: o for o, c in self.cells.items()}, errors=errors)
 
 
@@ -76,6 +86,8 @@ class FakePerception:
 class FakePlanner:
     fail_first: int = 0
     fail_parks: int = 0  # the first this many ParkGoal plans fail
+    # a step's plans fail reaching into the first of these until a Move plan takes it away
+    blocked_by: list[str] = field(default_factory=list)
     goals: list[tuple[str, str]] = field(default_factory=list)
     worlds: list[WorldState] = field(default_factory=list)
 
@@ -87,6 +99,13 @@ class FakePlanner:
             raise PortError(Error(code="planning_failed", service="planner",
                                   message="no particle satisfied upright (J_up) at the carry waypoints"))
         kind = type(goal).__name__
+        moving = getattr(goal, "object_id", "")
+        if self.blocked_by and kind != "ParkGoal" and moving not in self.blocked_by:
+            raise PortError(Error(code="planning_failed", service="planner", object_id=self.blocked_by[0],
+                                  message=f"no particle satisfied robot_world (0 particles satisfied it); closest "
+                                  f"particle: the grip reaches 4.0 mm into {self.blocked_by[0]} during Pick"))
+        if moving in self.blocked_by:
+            self.blocked_by.remove(moving)
         if kind == "ParkGoal" and self.fail_parks > 0:
             self.fail_parks -= 1
             raise PortError(Error(code="timeout", service="planner", message="no plan within 60 s"))

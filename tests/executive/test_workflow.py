@@ -8,7 +8,7 @@ import pytest
 
 from schemas.executive import RunProgress
 from schemas.llm import InventoryItem, Move, ReasonReply, Stir, Transfer, ValidationIssue
-from services.executive.workflow import PLAN_ATTEMPTS, Workflow, goal_for, station_cell
+from services.executive.workflow import PLAN_ATTEMPTS, REPLAN_ROUNDS, Workflow, goal_for, station_cell
 from tests.executive.fakes import FakeLab, FakeLanguage, FakePerception, FakePlanner, FakeSkills, rearrange
 
 CELLS = {"bottle_A": "G2", "beaker_A": "G6", "flask_B": "G7", "box_A": "G3", "flask_C": "G5"}
@@ -99,6 +99,63 @@ def test_planning_is_retried_then_fails_with_the_planners_diagnostic() -> None:
     assert report.error.message.startswith("step 1 (Move): no plan after 3 attempts: no particle satisfied upright")
     assert [s.status for s in report.steps] == ["failed", "not_started", "not_started"]
     assert report.steps[0].plan_attempts == 3
+
+
+def test_a_plan_that_fails_into_a_neighbour_moves_it_and_plans_again() -> None:
+    # the Transfer's plans reach into box_A, which the footprint test did not flag: the first failure
+    # names it, the reasoner finds it a cell, it is moved, and the Transfer is planned again
+    wf, p, events = make((Transfer(from_vessel="beaker_A", to_vessel="flask_C", volume_ml=10.0),),
+                         planner=FakePlanner(blocked_by=["box_A"]))
+    report = wf.run("transfer 10 mL from beaker_A to flask_C")
+    assert report.status == "succeeded", report.error
+    assert p["language"].calls == ["generate", "validate", "reason Transfer", "reason Transfer blocking box_A"]
+    assert p["planner"].goals == [("TransferGoal", "two_finger"),  # fails into box_A: no retry of the same goal
+                                  ("MoveGoal", "suction"), ("ParkGoal", "suction"),
+                                  ("TransferGoal", "two_finger"), ("ParkGoal", "two_finger")]
+    assert p["skills"].calls[:3] == ["tool two_finger", "tool suction", "execute MoveFree-Pick-MoveHolding-Place"]
+    (moved,) = report.steps[0].rearrangements
+    assert (moved.object_id, moved.target_cell, moved.cause) == ("box_A", "G12", "plan_failure")
+    assert report.steps[0].plan_attempts == 3  # the failed Transfer, the move of box_A, the Transfer
+    said = [e.detail for e in events if e.phase in ("reason", "rearrange")]
+    assert any("reached into box_A" in d and "round 1 of" in d for d in said)
+    assert any(d.startswith("box_A -> G12 (edge): a plan of Transfer failed reaching into box_A") for d in said)
+
+
+def test_a_rearrangement_whose_plan_fails_into_another_object_moves_that_one_first() -> None:
+    decision = ReasonReply(main_tool="two_finger", rearrange=True, aux_tool="suction", target_cell="G12",
+                           rearrangements=(rearrange("box_A", "suction", "G12"),))
+    wf, p, _ = make((Transfer(from_vessel="beaker_A", to_vessel="flask_C", volume_ml=10.0),),
+                    language={"decisions": {"Transfer": decision}}, planner=FakePlanner(blocked_by=["bottle_A"]))
+    report = wf.run("x")
+    assert report.status == "succeeded", report.error
+    # the move of box_A reached into bottle_A: bottle_A goes first, then box_A, then the Transfer
+    assert "reason Move blocking bottle_A" in p["language"].calls
+    assert [r.object_id for r in report.steps[0].rearrangements] == ["bottle_A", "box_A"]
+    assert [r.cause for r in report.steps[0].rearrangements] == ["plan_failure", "geometry"]
+
+
+def test_replanning_is_bounded_in_rounds() -> None:
+    blockers = ["box_A", "bottle_A", "flask_B"]
+    assert len(blockers) > REPLAN_ROUNDS
+    wf, p, _ = make((Transfer(from_vessel="beaker_A", to_vessel="flask_C", volume_ml=10.0),),
+                    planner=FakePlanner(blocked_by=list(blockers)))
+    report = wf.run("x")
+    assert report.status == "failed" and report.error is not None
+    assert [r.object_id for r in report.steps[0].rearrangements] == blockers[:REPLAN_ROUNDS]
+    assert report.error.object_id == blockers[REPLAN_ROUNDS] and report.error.code == "planning_failed"
+    # the last round is retried as a plain failure, with fresh seeds
+    assert report.error.message.startswith(f"step 1 (Transfer): no plan after {PLAN_ATTEMPTS} attempts")
+
+
+def test_a_step_blocked_by_fixed_equipment_is_refused_naming_it() -> None:
+    wf, p, _ = make((Move(object="bottle_A", place="G4"),), planner=FakePlanner(blocked_by=["stirrer"]),
+                    perception=FakePerception(dict(CELLS), equipment=("stirrer", "scale")))
+    report = wf.run("move bottle_A to G4")
+    assert report.status == "failed" and report.error is not None
+    assert report.error.object_id == "stirrer" and report.error.code == "planning_failed"
+    assert report.error.message.endswith("stirrer is fixed equipment, which is never moved")
+    assert report.steps[0].rearrangements == () and p["language"].calls == ["generate", "validate", "reason Move"]
+    assert report.steps[0].plan_attempts == PLAN_ATTEMPTS
 
 
 def test_an_object_neither_camera_sees_halts_the_step_and_names_it() -> None:

@@ -1,0 +1,72 @@
+"""Replanning that learns from a failure, with the real reasoner and planner on the kinematic dry run."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import msgspec
+import pytest
+import torch
+
+from models import load_layout
+from schemas.llm import GenerateReply, InventoryItem, ReasonReply, ReasonRequest, ValidateReply
+from schemas.perception import ObjectState
+from services.executive.dryrun import DryRunLab, InProcessLanguage, InProcessPlanner
+from services.executive.notebook import Notebook
+from services.executive.workflow import Workflow
+from services.planner.optimizer import OptimizerCfg
+from services.planner.scenes import START_CONFIGS, labware_object, world_state
+
+
+@dataclass
+class FailureOnlyLanguage:
+    """The real generator, validator and reasoner, with the reasoner's footprint rearrangements withheld:
+    only a failed plan can show what is in the way."""
+
+    inner: InProcessLanguage = field(default_factory=InProcessLanguage)
+    withheld: list[str] = field(default_factory=list)
+
+    def generate(self, text: str, inventory: tuple[InventoryItem, ...]) -> GenerateReply:
+        return self.inner.generate(text, inventory)
+
+    def validate(self, xdl: str, inventory: tuple[InventoryItem, ...]) -> ValidateReply:
+        return self.inner.validate(xdl, inventory)
+
+    def reason(self, request: ReasonRequest) -> ReasonReply:
+        reply = self.inner.reason(request)
+        keep = tuple(r for r in reply.rearrangements if r.cause == "plan_failure")
+        self.withheld += [r.object_id for r in reply.rearrangements if r.cause == "geometry"]
+        return msgspec.structs.replace(reply, rearrange=bool(keep), rearrangements=keep)
+
+
+def standing(oid: str, cell: str) -> ObjectState:
+    lay = load_layout()
+    x, y = lay.grid.centre(cell)
+    return labware_object(oid, x, y, lay.yaw_facing_cameras(x, y), False)
+
+
+@pytest.mark.timeout(900)  # about a minute alone; three plans of up to four attempts each under load
+def test_a_transfer_that_needs_a_neighbour_moved_first_is_solved_by_moving_it() -> None:
+    torch.set_num_threads(1)
+    # beaker_A in G10, hemmed in by three bottles; flask_B waits on the scale
+    objects = (standing("beaker_A", "G10"), standing("flask_B", "G5"), standing("bottle_A", "G6"),
+               standing("bottle_B", "G9"), standing("bottle_C", "G11"))
+    inventory = tuple(InventoryItem(id=o.id, kind=o.kind, volume_ml=50.0 if o.id == "beaker_A" else 0.0,
+                                    reagent="water" if o.id == "beaker_A" else None) for o in objects)
+    lab = DryRunLab(world_state(objects, "two_finger"), START_CONFIGS["park"], tool="two_finger")
+    # steps, not the clock, bound each attempt, so a busy machine changes the time and not the outcome
+    planner = InProcessPlanner(particles=64, time_budget_s=300.0, cfg=replace(OptimizerCfg(), max_steps=60))
+    language = FailureOnlyLanguage()
+    wf = Workflow("replan", language=language, perception=lab, planner=planner, skills=lab,
+                  lab=Notebook(inventory), progress=lambda p: None)
+    report = wf.run("transfer 5 mL from beaker_A to flask_B")
+    assert report.status == "succeeded", report.error
+    (moved,) = report.steps[0].rearrangements
+    assert (moved.object_id, moved.cause) == ("bottle_C", "plan_failure")
+    assert "failed reaching into bottle_C" in moved.reason
+    assert lab.cell_of("bottle_C") == moved.target_cell
+    # the Transfer failed (naming bottle_C), bottle_C was moved, then the Transfer was planned
+    calls = [(c["goal"], c["code"]) for c in planner.call_log() if c["goal"] != "ParkGoal"]
+    assert calls[0][0] == "TransferGoal" and calls[0][1] in ("planning_failed", "timeout")
+    assert calls[1:] == [("MoveGoal", ""), ("TransferGoal", "")]
+    assert "bottle_C" not in language.withheld  # the footprint test did not flag it: only the failure did
