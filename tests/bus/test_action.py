@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import threading
-import time
 from collections.abc import Iterator
 from typing import Any
 
@@ -15,6 +14,7 @@ from schemas.skills import DONE, STIR, Accepted, SkillDone, SkillResult, StirGoa
 from services.runtime.action import ActionClient, ActionRunner
 from services.runtime.bus import Bus, RpcError, ServiceError
 from services.runtime.config import BusConfig, zenoh_config
+from tests.waits import wait_until
 
 
 def done(goal_id: str, skill: str, error: Error | None, result: Any) -> SkillDone:
@@ -54,7 +54,7 @@ def test_goal_is_accepted_at_once_and_done_arrives_once(buses: tuple[Bus, Bus]) 
     t = threading.Thread(target=lambda: out.setdefault("a", actions.run(STIR, StirGoal(vessel="f", rpm=300, time_s=1),
                                                                        timeout_s=5)))
     t.start()
-    time.sleep(0.3)
+    wait_until(lambda: runner.running is not None, timeout_s=5, what="the first goal to start")
     with pytest.raises(RpcError, match="busy with goal"):  # one goal at a time
         client.call(STIR, StirGoal(vessel="f", rpm=200, time_s=1))
     release.set()
@@ -62,8 +62,12 @@ def test_goal_is_accepted_at_once_and_done_arrives_once(buses: tuple[Bus, Bus]) 
     assert out["a"].ok and out["a"].result.reached == 300
     failed = actions.run(STIR, StirGoal(vessel="f", rpm=1200, time_s=1), timeout_s=5)
     assert not failed.ok and failed.error is not None and failed.error.message == "stirrer stalled"
-    time.sleep(0.2)
-    assert len(dones) == 2 and len({d.goal_id for d in dones}) == 2
+    # A marker on the runner's own publisher: every done it sent before arrives before the marker.
+    server.publish(DONE, done("marker", "stir", None, None))
+    wait_until(lambda: any(d.goal_id == "marker" for d in dones), timeout_s=5, what="the marker done")
+    goals = [d for d in dones if d.goal_id != "marker"]
+    assert len(goals) == 2 and len({d.goal_id for d in goals}) == 2
+    assert dones[-1].goal_id == "marker"
 
 
 def test_a_goal_that_never_finishes_times_out(buses: tuple[Bus, Bus]) -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import os
 import subprocess
 import sys
@@ -19,6 +20,7 @@ from services.runtime.bus import Bus, BusUnavailable, RpcError, ServiceError
 from services.runtime.codec import Codec, DecodeFailure, encoding_for
 from services.runtime.config import BusConfig, ConfigError, zenoh_config
 from tests.conftest import free_port, start_router, stop
+from tests.waits import wait_until
 
 
 @pytest.fixture
@@ -107,9 +109,7 @@ def test_typed_pub_sub_and_request_encoding(pair: tuple[Bus, Bus]) -> None:
     raw = client.session.declare_subscriber(client.key(HEARTBEAT), lambda s: encodings.append(str(s.encoding)))
     for i in range(100):
         server.publish(HEARTBEAT, Heartbeat(seq=i, wall_time_ns=i))
-    deadline = time.monotonic() + 5
-    while len(got) < 100 and time.monotonic() < deadline:
-        time.sleep(0.02)
+    wait_until(lambda: len(got) >= 100 and len(encodings) >= 100, timeout_s=5, what="100 beats on both subscribers")
     raw.undeclare()
     assert [m.seq for m in got] == list(range(100))
     assert set(encodings) == {"application/json;Heartbeat@1"}
@@ -137,13 +137,17 @@ def test_config_from_env_names_the_bad_variable() -> None:
         BusConfig.from_env("sim", {"AUTOCHEM_ZENOH_MODE": "server"})
 
 
-def test_open_retries_until_the_router_comes_up() -> None:
+def test_open_retries_until_the_router_comes_up(caplog: pytest.LogCaptureFixture) -> None:
+    caplog.set_level(logging.INFO, logger="autochem.bus")
     port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
     holder: dict[str, Bus] = {}
     t = threading.Thread(target=lambda: holder.setdefault(
-        "bus", Bus.open(BusConfig(service="executive", endpoint=f"tcp/127.0.0.1:{port}", connect_timeout_s=15))))
+        "bus", Bus.open(BusConfig(service="executive", endpoint=endpoint, connect_timeout_s=15))))
     t.start()
-    time.sleep(1.0)
+    # the first attempt has failed: Bus.open says so once it starts waiting
+    wait_until(lambda: any(f"waiting for the router at {endpoint}" in r.getMessage() for r in caplog.records),
+               timeout_s=10, what="Bus.open's first failed attempt")
     assert "bus" not in holder
     router = start_router(port)
     try:
@@ -152,6 +156,8 @@ def test_open_retries_until_the_router_comes_up() -> None:
         holder["bus"].close()
     finally:
         stop(router.proc)
+    connected = [r.getMessage() for r in caplog.records if r.getMessage().startswith(f"connected to {endpoint}")]
+    assert len(connected) == 1, connected  # logged only when it took more than one attempt
 
 
 def test_open_gives_up_with_a_clear_error() -> None:

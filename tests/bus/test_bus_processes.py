@@ -19,6 +19,7 @@ from services.runtime.bus import Bus, RpcError
 from services.runtime.config import BusConfig
 from services.runtime.local import wait_alive
 from tests.conftest import Router, spawn, stop
+from tests.waits import wait_heard, wait_subscribed, wait_until
 
 
 @pytest.fixture
@@ -54,10 +55,7 @@ def test_typed_rpc_round_trip(client: Bus) -> None:
 def test_typed_pub_sub(client: Bus) -> None:
     got: list[int] = []
     client.subscribe(HEARTBEAT, lambda m: got.append(m.seq))
-    deadline = time.monotonic() + 10
-    while len(got) < 5 and time.monotonic() < deadline:
-        time.sleep(0.05)
-    assert len(got) >= 5
+    wait_until(lambda: len(got) >= 5, timeout_s=10, what="five beats")
     assert got == sorted(got) and len(set(got)) == len(got), f"beats out of order or repeated: {got}"
 
 
@@ -108,12 +106,11 @@ def test_bad_command_is_reported_on_the_error_event(client: Bus) -> None:
     said: list[EchoReply] = []
     client.subscribe(error_route("heartbeat"), errors.append)
     client.subscribe(HEARTBEAT_SAID, said.append)
-    time.sleep(0.3)
+    wait_heard(client, HEARTBEAT)  # the heartbeat knows both subscriptions
+    wait_subscribed(client.session, client.key(HEARTBEAT_CMD))  # and this session knows its command's
     client.session.put(client.key(HEARTBEAT_CMD), b'{"txt": "typo"}')
     client.publish(HEARTBEAT_CMD, EchoRequest(text="fine"))
-    deadline = time.monotonic() + 5
-    while (not errors or not said) and time.monotonic() < deadline:
-        time.sleep(0.05)
+    wait_until(lambda: errors and said, timeout_s=5, what="the error event and the said event")
     assert errors and errors[0].code == "validation" and errors[0].field == "txt"
     assert [s.text for s in said] == ["fine"]
 
@@ -133,7 +130,7 @@ def test_zenoh_cli_json_get_and_put(router: Router, client: Bus) -> None:
     said: list[EchoReply] = []
     done = threading.Event()
     client.subscribe(HEARTBEAT_SAID, lambda m: (said.append(m), done.set()))
-    time.sleep(0.3)
+    wait_heard(client, HEARTBEAT)
     out = subprocess.run(cli + ["put", "-k", "lab/heartbeat/cmd/say", "-v", '{"text": "typed by hand"}'],
                          capture_output=True, text=True, timeout=30)
     assert out.returncode == 0, out.stderr
