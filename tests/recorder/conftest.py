@@ -12,7 +12,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -50,9 +50,15 @@ class Proc:
             self._q.put(line)
 
     def wait_line(self, needle: str, timeout_s: float = 15.0) -> str:
+        """The first stderr line that contains ``needle``, waiting up to ``timeout_s`` for it."""
+        return self.wait_for(lambda line: needle in line, f"a line with {needle!r}", timeout_s)
+
+    def wait_for(self, pred: Callable[[str], bool], what: str, timeout_s: float = 15.0) -> str:
+        """The first stderr line for which ``pred`` holds, waiting up to ``timeout_s`` for it.
+        Raises AssertionError naming ``what``, with the stderr so far."""
         deadline = time.monotonic() + timeout_s
         for line in list(self.lines):
-            if needle in line:
+            if pred(line):
                 return line
         while time.monotonic() < deadline:
             try:
@@ -61,9 +67,9 @@ class Proc:
                 if self.p.poll() is not None and self._q.empty():
                     break
                 continue
-            if needle in line:
+            if pred(line):
                 return line
-        raise AssertionError(f"no line with {needle!r} within {timeout_s} s; stderr so far:\n{''.join(self.lines)}")
+        raise AssertionError(f"no {what} within {timeout_s} s; stderr so far:\n{''.join(self.lines)}")
 
     def wait(self, timeout_s: float = 20.0) -> int:
         rc = self.p.wait(timeout_s)
@@ -102,20 +108,6 @@ def client(endpoint: str) -> Iterator[zenoh.Session]:
         yield s
     finally:
         s.close()
-
-
-def is_matching(pub: zenoh.Publisher) -> bool:
-    status: Any = pub.matching_status  # a MatchingStatus at run time; the 1.10 stubs say bool
-    return bool(status.matching)
-
-
-def wait_matching(pubs: Sequence[zenoh.Publisher], timeout_s: float = 10.0) -> None:
-    """Block until every publisher has a matching subscriber (the recorder's subscription arrived)."""
-    deadline = time.monotonic() + timeout_s
-    while not all(is_matching(p) for p in pubs):
-        if time.monotonic() > deadline:
-            raise AssertionError("no matching subscriber appeared")
-        time.sleep(0.002)
 
 
 def start_recorder(endpoint: str, out: Path, *args: str) -> Proc:

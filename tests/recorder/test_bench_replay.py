@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -28,13 +29,28 @@ def test_timing_names_an_unpaced_player_and_a_drifting_one() -> None:
     assert late["drift_ms"] == pytest.approx(3.0)  # under 20 samples: the last two against the first two
 
 
-def test_one_short_run_writes_its_json_with_every_run_counted(tmp_path: Path) -> None:
+def _one_short_run(tmp_path: Path) -> dict[str, Any]:
     out = tmp_path / "r.json"
     assert replay.main(["--seeds", "0-0", "--messages", "20", "--rates", "4", "--out", str(out)]) == 0
-    doc = json.loads(out.read_text())
+    doc: dict[str, Any] = json.loads(out.read_text())
     assert doc["summary"]["runs"] == 1 and doc["summary"]["failures"] == 0
+    return doc
+
+
+def test_one_short_run_writes_its_json_with_every_run_counted(tmp_path: Path) -> None:
+    doc = _one_short_run(tmp_path)
     (run,) = doc["runs"]
-    assert run["received"] == 20 and run["gap_err_median_ms"] < 5.0
+    assert run["received"] == 20 and not run["failed"]
+    assert 0.0 <= run["gap_err_median_ms"] <= run["gap_err_p95_ms"] <= run["gap_err_max_ms"] and run["drift_ms"] >= 0.0
+    agg = doc["summary"]["per_rate"]["4"]
+    assert agg["failures"] == 0 and agg["gap_err_max_ms"] == run["gap_err_max_ms"]  # the worst of the one run
+
+
+@pytest.mark.timing
+def test_one_short_run_is_paced_on_the_wall_clock(tmp_path: Path) -> None:
+    """The arrival gaps of a real run: this machine's scheduling is in them, so a busy one can break it."""
+    (run,) = _one_short_run(tmp_path)["runs"]
+    assert run["gap_err_median_ms"] < 5.0
 
 
 def test_bad_arguments_are_refused(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:

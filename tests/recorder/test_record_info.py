@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import json
+import re
 import signal
-import time
+from collections.abc import Callable
 from pathlib import Path
 
 import msgspec
@@ -13,7 +14,8 @@ from mcap.reader import make_reader
 
 from schemas.base import Heartbeat
 from schemas.jsonschema import schema_bytes
-from tests.recorder.conftest import cli, client, counts_by_topic, info_json, start_recorder, wait_matching
+from tests.recorder.conftest import cli, client, counts_by_topic, info_json, start_recorder
+from tests.waits import wait_matching
 
 BEAT = "lab/heartbeat/state/beat"
 JSON_KEY = "lab/test/json"
@@ -29,8 +31,9 @@ def _raw(i: int) -> bytes:
     return bytes((i + j) % 256 for j in range(3000))
 
 
-def _publish_burst(endpoint: str) -> None:
-    """500 messages on 3 keys, interleaved, as fast as BLOCK congestion control lets them go."""
+def _publish_burst(endpoint: str, recorded: Callable[[], object]) -> None:
+    """500 messages on 3 keys, interleaved, as fast as BLOCK congestion control lets them go; the
+    session stays open until ``recorded()`` returns (the recorder has them all)."""
     with client(endpoint) as s:
         block = zenoh.CongestionControl.BLOCK
         pubs = {k: s.declare_publisher(k, congestion_control=block) for k in COUNTS}
@@ -43,15 +46,16 @@ def _publish_burst(endpoint: str) -> None:
             if i < COUNTS[RAW_KEY]:  # a binary frame with a JSON header attachment
                 pubs[RAW_KEY].put(_raw(i), encoding="image/raw;rgb8",
                                   attachment=json.dumps({"header": {"stamp_ns": 7_000 + i}, "i": i}).encode())
-        time.sleep(0.2)
+        recorded()
 
 
 def test_record_then_info_counts_exactly_what_was_published(router: str, tmp_path: Path) -> None:
     out = tmp_path / "burst.mcap"
     rec = start_recorder(router, out)
     try:
-        _publish_burst(router)
-        time.sleep(1.0)
+        # the progress line counts what the writer has written
+        _publish_burst(router, lambda: rec.wait_for(lambda line: "[record]" in line and " 500 msgs" in line,
+                                                    "a progress line counting 500 messages", timeout_s=30))
         rec.p.send_signal(signal.SIGINT)
         assert rec.wait() == 0, rec.stderr()
     finally:
@@ -91,8 +95,9 @@ def test_cat_prints_ndjson_with_values_attachments_and_filters(router: str, tmp_
     out = tmp_path / "cat.mcap"
     rec = start_recorder(router, out, "--max-messages", "500")
     try:
-        _publish_burst(router)
-        assert rec.wait() == 0, rec.stderr()  # stops by itself at 500
+        codes: list[int] = []
+        _publish_burst(router, lambda: codes.append(rec.wait()))
+        assert codes == [0], rec.stderr()  # stops by itself at 500
     finally:
         rec.stop()
     r = cli("cat", str(out), "--include", "lab/test/**", "--exclude", RAW_KEY)
@@ -112,6 +117,12 @@ def test_cat_prints_ndjson_with_values_attachments_and_filters(router: str, tmp_
     assert rows[2]["publish_time_ns"] == 7002  # publish time from the header stamp in the attachment
 
 
+def _progress_count(line: str) -> int | None:
+    """The message count of a ``[record]`` progress line (None for any other line)."""
+    m = re.match(r"\[record\]\s+[\d.]+ s\s+([\d,]+) msgs", line)
+    return int(m.group(1).replace(",", "")) if m else None
+
+
 def test_record_a_live_service_stops_by_duration_and_on_sigterm(router: str, tmp_path: Path) -> None:
     from tests.recorder.conftest import Proc, bus_env
 
@@ -121,20 +132,28 @@ def test_record_a_live_service_stops_by_duration_and_on_sigterm(router: str, tmp
         timed = start_recorder(router, tmp_path / "timed.mcap", "--duration", "1.5")
         assert timed.wait(10) == 0, timed.stderr()  # stopped by itself
         term = start_recorder(router, tmp_path / "term.mcap")
-        time.sleep(1.0)
+        # 60 messages are at least 58 beats, 20 ms apart or more: over 1 s of the heartbeat's clock,
+        # so they span one of its 1 Hz health messages too
+        seen = term.wait_for(lambda line: (_progress_count(line) or 0) >= 60, "a progress line counting 60 messages",
+                             timeout_s=30)
         term.p.send_signal(signal.SIGTERM)
         assert term.wait(10) == 0, term.stderr()
     finally:
         hb.p.terminate()
         hb.wait(10)
-    for name, span_s in (("timed.mcap", 1.5), ("term.mcap", 1.0)):
+    summary = re.search(r"recorded ([\d,]+) messages on \d+ channels in ([\d.]+) s", timed.stderr())
+    assert summary is not None, timed.stderr()
+    assert float(summary.group(2)) >= 1.5  # --duration does not stop it early
+    assert info_json(tmp_path / "timed.mcap")["messages"] == int(summary.group(1).replace(",", ""))
+    assert info_json(tmp_path / "term.mcap")["messages"] >= (_progress_count(seen) or 0)  # all it had before the signal
+    for name in ("timed.mcap", "term.mcap"):
         info = info_json(tmp_path / name)
         assert info["complete"] is True
         chans = {c["topic"]: c for c in info["channels"]}
         beat = chans[BEAT]
         assert beat["schema"] == "Heartbeat@1"
         assert chans["lab/heartbeat/state/health"]["schema"] == "Health@1"
-        assert 0.7 * 50 * span_s <= beat["count"] <= 1.2 * 50 * span_s
         r = cli("cat", str(tmp_path / name), "--include", BEAT)
         seqs = [json.loads(line)["value"]["seq"] for line in r.stdout.splitlines()]
+        assert len(seqs) == beat["count"] > 0
         assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))  # no gap: nothing lost in between
