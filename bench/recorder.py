@@ -2,6 +2,7 @@
 
     python bench/recorder.py --seeds 0-0 --out recorder.json
     python bench/recorder.py --seeds 0-2 --minutes 10 --speedup 0 --out recorder.json
+    python bench/recorder.py --seeds 0-4 --minutes 0 --kill-after-s 3.4 --out recorder_kill.json
 
 What one run does (all real processes on loopback: a router, ``python -m recorder record`` with its
 default settings, and a publisher):
@@ -18,6 +19,15 @@ default settings, and a publisher):
 - Frames are synthetic but compressible like renders: a seeded gradient with seeded boxes and a
   moving square per frame (no sensor noise); the compression ratio is reported.
 Failures (a process that crashed or hung) are counted, never skipped.
+
+Kill (``--kill-after-s S``, 0 by default: off): per seed, a second run sends only the 200 Hz telemetry
+in real time (about 20 kB/s, so the 256 KiB chunk never fills and only the 0.5 s timer flush saves
+anything: the worst case for a kill) to a recorder with its default settings, kills it with SIGKILL
+S seconds in, runs ``recover`` and reads what it saved. Reported: the messages sent before the kill
+and not recovered (``kill_lost``), how long before the kill the first of them was sent
+(``kill_loss_s``: the test's "everything older than 1 s is kept"), and whether what was recovered is
+exactly the first messages sent, in order. A run that fails to recover, or recovers anything else,
+is a failure. ``--minutes 0`` runs only the kill runs.
 """
 
 from __future__ import annotations
@@ -40,7 +50,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from bench.common import parse_seeds, write_report  # noqa: E402
+from bench.common import markdown_table, parse_seeds, write_report  # noqa: E402
 
 W, H = 640, 480
 FRAME_HZ, TELEMETRY_HZ, CAMERAS = 10, 200, 2
@@ -221,6 +231,104 @@ def run_one(seed: int, minutes: float, speedup: float, workdir: Path) -> dict[st
             f.unlink()
 
 
+def run_kill(seed: int, kill_after_s: float, workdir: Path) -> dict[str, Any]:
+    """The kill run of one seed (module docstring): telemetry in real time, SIGKILL, recover."""
+    import msgspec
+    import zenoh
+
+    from recorder.mcapio import Scan
+    from schemas.base import Header, Heartbeat
+
+    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    env = {**{k: v for k, v in os.environ.items() if not k.startswith("AUTOCHEM_")},
+           "AUTOCHEM_ZENOH_ENDPOINT": endpoint, "AUTOCHEM_ROUTER_LISTEN": endpoint, "PYTHONUNBUFFERED": "1"}
+    out, fixed = workdir / f"kill{seed}.mcap", workdir / f"kill{seed}.fixed.mcap"
+    row: dict[str, Any] = {"seed": seed, "kill_after_s": kill_after_s, "sent_before_kill": 0, "recovered": 0,
+                           "kill_lost": 0, "kill_loss_s": 0.0, "in_order": False, "failed": False, "note": ""}
+    router = subprocess.Popen([sys.executable, "-m", "services.router"], cwd=REPO, env=env,
+                              stderr=subprocess.DEVNULL)
+    rec = None
+    try:
+        time.sleep(0.5)
+        rec = subprocess.Popen([sys.executable, "-m", "recorder", "record", "--out", str(out), "--progress-s", "0"],
+                               cwd=REPO, env=env, stderr=subprocess.DEVNULL)
+        c = zenoh.Config()
+        c.insert_json5("mode", '"client"')
+        c.insert_json5("connect/endpoints", json.dumps([endpoint]))
+        c.insert_json5("scouting/multicast/enabled", "false")
+        enc = msgspec.json.Encoder()
+        sent_ns: list[int] = []
+        kill_ns = 0
+        rng = np.random.default_rng(seed)
+        with zenoh.open(c) as s:
+            tel = s.declare_publisher(TELEMETRY_KEY, encoding="application/json;Heartbeat@1",
+                                      congestion_control=zenoh.CongestionControl.BLOCK)
+            deadline = time.monotonic() + 20
+            while not _matching(tel):
+                if time.monotonic() > deadline:
+                    raise RuntimeError("no recorder subscription appeared within 20 s")
+                time.sleep(0.005)
+            # start at a seeded phase of the recorder's 0.5 s flush timer
+            time.sleep(float(rng.uniform(0.0, 0.5)))
+            t0 = time.monotonic()
+            i = 0
+            while time.monotonic() - t0 < kill_after_s + 0.3:  # a little past the kill: some are on their way
+                if kill_ns == 0 and time.monotonic() - t0 >= kill_after_s:
+                    rec.kill()
+                    kill_ns = time.time_ns()
+                sent_ns.append(time.time_ns())
+                tel.put(enc.encode(Heartbeat(header=Header(stamp_ns=i), seq=i, wall_time_ns=sent_ns[-1])))
+                i += 1
+                time.sleep(max(t0 + i / TELEMETRY_HZ - time.monotonic(), 0.0))
+        rec.wait(10)
+        r = subprocess.run([sys.executable, "-m", "recorder", "recover", str(out), str(fixed), "--force"], cwd=REPO,
+                           capture_output=True, text=True, timeout=120)
+        if r.returncode != 0:
+            row.update(failed=True, note=f"recover rc {r.returncode}: {r.stderr.strip()[-300:]}")
+            return row
+        got = [msgspec.json.decode(x.payload, type=Heartbeat).seq for x in Scan(str(fixed)).samples()
+               if x.key == TELEMETRY_KEY]
+        before = sum(1 for t in sent_ns if t < kill_ns)
+        # what was recovered is a prefix (checked below), so the first one lost is the next one sent
+        first_lost = len(got) if len(got) < before else None
+        row.update(sent_before_kill=before, recovered=len(got), kill_lost=max(before - len(got), 0),
+                   kill_loss_s=round((kill_ns - sent_ns[first_lost]) / 1e9, 3) if first_lost is not None else 0.0,
+                   in_order=got == list(range(len(got))))
+        if not row["in_order"]:
+            row.update(failed=True, note="recovered messages are not the first ones sent, in order")
+        return row
+    except (subprocess.TimeoutExpired, RuntimeError) as exc:
+        row.update(failed=True, note=f"{type(exc).__name__}: {exc}")
+        return row
+    finally:
+        for proc in (rec, router):
+            if proc is not None and proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+                try:
+                    proc.wait(10)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+        for f in workdir.glob(f"kill{seed}*.mcap"):
+            f.unlink()
+
+
+KILL_HEADER = ["seed", "kill at s", "sent before kill", "recovered", "lost", "lost span s", "in order", "note"]
+
+
+def kill_summary(rows: list[dict[str, Any]]) -> tuple[dict[str, Any], list[list[Any]]]:
+    """The kill runs' summary and their table rows (under ``KILL_HEADER``)."""
+    ok = [r for r in rows if not r["failed"]]
+    summary = {"kill_runs": len(rows), "kill_failures": len(rows) - len(ok),
+               "kill_lost_max": max((r["kill_lost"] for r in ok), default=None),
+               "kill_loss_s_max": max((r["kill_loss_s"] for r in ok), default=None)}
+    table = [[r["seed"], r["kill_after_s"], f"{r['sent_before_kill']:,d}", f"{r['recovered']:,d}",
+              f"{r['kill_lost']:,d}", r["kill_loss_s"], "yes" if r["in_order"] else "no",
+              r["note"] or ("FAILED" if r["failed"] else "")] for r in rows]
+    table.append(["**all**", "", "", "", summary["kill_lost_max"], summary["kill_loss_s_max"], "",
+                  f"failures: {summary['kill_failures']}"])
+    return summary, table
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv and argv[0] == "_publish":
@@ -231,13 +339,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", required=True, help="the JSON results file")
     ap.add_argument("--minutes", type=float, default=10.0, help="recording minutes the burst is equivalent to")
     ap.add_argument("--speedup", type=float, default=0.0, help="times real time; 0 = as fast as BLOCK allows")
+    ap.add_argument("--kill-after-s", type=float, default=0.0,
+                    help="also kill -9 a recorder this many seconds into a real-time telemetry run (0: off)")
     args = ap.parse_args(argv)
+    if args.minutes < 0 or args.kill_after_s < 0 or (args.minutes == 0 and args.kill_after_s == 0):
+        ap.error("--minutes and --kill-after-s must be >= 0, and one of them > 0")
     rows = []
+    kills: list[dict[str, Any]] = []
     with tempfile.TemporaryDirectory(prefix="bench_recorder_") as tmp:
         for seed in args.seeds:
-            row = run_one(seed, args.minutes, args.speedup, Path(tmp))
-            rows.append(row)
-            print(f"seed {seed}: {json.dumps(row)}", file=sys.stderr, flush=True)
+            if args.minutes > 0:
+                row = run_one(seed, args.minutes, args.speedup, Path(tmp))
+                rows.append(row)
+                print(f"seed {seed}: {json.dumps(row)}", file=sys.stderr, flush=True)
+            if args.kill_after_s > 0:
+                kills.append(run_kill(seed, args.kill_after_s, Path(tmp)))
+                print(f"seed {seed} kill: {json.dumps(kills[-1])}", file=sys.stderr, flush=True)
     ok = [r for r in rows if "wall_s" in r]
     published = sum(r["published"] for r in rows)
     recorded = sum(r["recorded"] for r in rows)
@@ -266,8 +383,19 @@ def main(argv: list[str] | None = None) -> int:
     table.append(["**all**", f"{published:,d}", f"{recorded:,d}", f"{lost:,d}",
                   f"{lr:.2%}" if lr is not None else "-", summary["wall_s"], "", summary["mb_per_s"], "", "", "",
                   f"failures: {summary['failures']}"])
-    write_report(Path(args.out), summary=summary, header=header, rows=table,
-                 title=f"Recorder loss: {eq}; every key BLOCK (lossy=False)", runs=rows)
+    kill_table: list[list[Any]] = []
+    kill_title = f"Recorder kill -9 after {args.kill_after_s:g} s of {TELEMETRY_HZ} Hz telemetry, then recover"
+    if kills:
+        kill_sum, kill_table = kill_summary(kills)
+        summary.update(kill_sum)
+    if rows:
+        write_report(Path(args.out), summary=summary, header=header, rows=table,
+                     title=f"Recorder loss: {eq}; every key BLOCK (lossy=False)", runs=rows, kills=kills)
+        if kills:
+            print(f"\n### {kill_title}\n\n{markdown_table(KILL_HEADER, kill_table)}")
+    else:
+        write_report(Path(args.out), summary=summary, header=KILL_HEADER, rows=kill_table, title=kill_title,
+                     runs=rows, kills=kills)
     return 0
 
 
