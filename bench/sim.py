@@ -14,6 +14,11 @@ to both cameras (as perception would be) measures sim seconds per wall second fr
 messages and counts the frames stamped inside that window that reach it (against two per 1/5 s
 of sim time: camera frames are lossy, so a slow subscriber may miss some). A run that does not come up or publishes no clock
 counts as a failure, and so does one that does not exit cleanly (code 0) on SIGTERM.
+
+Pacing (``--pace-s`` wall seconds, 0 to skip): the sim thread (``SimLoop``, no bus, cameras off) at
+``--pace-rtf`` (2 by default) on the first seed's scene; reported are the sim seconds per wall second
+it achieved over that span (``paced_rtf``), its error against the target, and the factor the loop
+itself reports (``paced_rtf_reported``). A run that raises counts as a failure.
 """
 
 from __future__ import annotations
@@ -21,18 +26,24 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import pathlib
 import statistics
+import tempfile
 import threading
 import time
 from typing import Any
 
 import numpy as np
 
-from schemas.sim import CAM1, CAM2, CLOCK, JointTrajectory
+from schemas.base import Error, Message
+from schemas.keys import Route
+from schemas.sim import CAM1, CAM2, CLOCK, FrameHeader, JointTrajectory
 from services.runtime.bus import Bus
 from services.runtime.config import BusConfig
 from services.runtime.local import spawn_service, start_router, stop_process, wait_alive
+from services.sim.config import SimConfig
 from services.sim.lab import TIMESTEP_S, Lab
+from services.sim.loop import SimLoop
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -127,6 +138,38 @@ def run_service(seed: int, camera_hz: float, wall_s: float) -> dict[str, float]:
             "frames_expected": float(expected), "exit_code": float(rc)}
 
 
+class _Discard:
+    """A sink for the sim loop's messages that keeps none (the pacing run measures only time)."""
+
+    def put(self, route: Route, msg: Message, request_id: str = "") -> None:
+        pass
+
+    def put_frame(self, route: Route, header: FrameHeader, data: bytes) -> None:
+        pass
+
+    def report(self, error: Error) -> None:
+        raise RuntimeError(f"the sim loop reported: {error.message}")
+
+
+def run_pacing(seed: int, rtf: float, wall_s: float) -> dict[str, float]:
+    """The sim thread paced to ``rtf``: achieved sim s per wall s over ``wall_s`` (module docstring)."""
+    with tempfile.TemporaryDirectory(prefix="bench_sim_pace_") as tmp:
+        loop = SimLoop(Lab, _Discard(), SimConfig(rtf=rtf, seed=seed, camera_hz=0.0,
+                                                  calibration=pathlib.Path(tmp) / "calib.json"))
+        loop.start()
+        try:
+            time.sleep(0.5)  # past the start-up transient
+            s0, w0 = loop.call(lambda lab: lab.d.time), time.monotonic()
+            time.sleep(wall_s)  # the span measured
+            s1, w1 = loop.call(lambda lab: lab.d.time), time.monotonic()
+            reported = loop.call(lambda lab: loop.real_time_factor())
+        finally:
+            loop.join()
+    achieved = (s1 - s0) / (w1 - w0)
+    return {"target_rtf": rtf, "paced_rtf": achieved, "paced_rtf_error": achieved / rtf - 1.0,
+            "paced_rtf_reported": reported, "wall_s": w1 - w0}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", default="0-4")
@@ -134,6 +177,8 @@ def main() -> None:
     ap.add_argument("--sim-s", type=float, default=2.0)
     ap.add_argument("--renders", type=int, default=5)
     ap.add_argument("--service-s", type=float, default=5.0, help="wall seconds per service run (0: skip)")
+    ap.add_argument("--pace-s", type=float, default=3.0, help="wall seconds of the paced sim thread (0: skip)")
+    ap.add_argument("--pace-rtf", type=float, default=2.0, help="the real-time factor it is paced to")
     args = ap.parse_args()
     lab = Lab()
     lab.render("cam1")  # renderer start-up is not a per-frame cost
@@ -154,6 +199,13 @@ def main() -> None:
                 service[label] = run_service(seed0, hz, args.service_s)
             except Exception as e:  # counted, never skipped
                 service_failures.append({"run": label, "error": f"{type(e).__name__}: {e}"})
+    pacing: dict[str, float] = {}
+    pace_failures: list[dict[str, object]] = []
+    if args.pace_s > 0:
+        try:
+            pacing = run_pacing(parse_seeds(args.seeds)[0], args.pace_rtf, args.pace_s)
+        except Exception as e:  # counted, never skipped
+            pace_failures.append({"run": "pacing", "error": f"{type(e).__name__}: {e}"})
     keys = [k for k in rows[0] if k != "seed"] if rows else []
     summary: dict[str, float | int] = {k: statistics.median(r[k] for r in rows) for k in keys}
     for label, res in service.items():
@@ -163,6 +215,9 @@ def main() -> None:
         failures=len(failures),
         service_runs=len(service) + len(service_failures),
         service_failures=len(service_failures),
+        pace_runs=len(pace_failures) + (1 if pacing else 0),
+        pace_failures=len(pace_failures),
+        **{k: v for k, v in pacing.items() if k.startswith(("paced_", "target_"))},
         width_px=lab.intrinsics.width_px,
         camera_rate_hz=lab.camera_rate_hz,
         height_px=lab.intrinsics.height_px,
@@ -171,7 +226,8 @@ def main() -> None:
     )
     with open(args.out, "w") as f:
         json.dump({"summary": summary, "seeds": rows, "failures": failures, "service": service,
-                   "service_failures": service_failures}, f, indent=2)
+                   "service_failures": service_failures, "pacing": pacing, "pace_failures": pace_failures},
+                  f, indent=2)
     cams_hdr = " | ".join(f"{c} ms/frame" for c in lab.scene.cameras)
     print(f"| seed | physics steps/s | RTF physics | RTF with cameras | reset s (draws) | {cams_hdr} |")
     print("|---|---|---|---|---|" + "---|" * len(lab.scene.cameras))
@@ -196,6 +252,14 @@ def main() -> None:
                   f"{res['frames_received']:.0f} / {res['frames_expected']:.0f} |")
         for fail in service_failures:
             print(f"| {fail['run']} | FAILED: {fail['error']} | | |")
+    if args.pace_s > 0:
+        print("\n| sim thread (no bus, cameras off) | target RTF | achieved RTF | error | reported RTF |")
+        print("|---|---|---|---|---|")
+        if pacing:
+            print(f"| paced over {pacing['wall_s']:.1f} s | {pacing['target_rtf']:g} | {pacing['paced_rtf']:.3f} | "
+                  f"{100 * pacing['paced_rtf_error']:+.1f} % | {pacing['paced_rtf_reported']:.3f} |")
+        for fail in pace_failures:
+            print(f"| pacing | FAILED: {fail['error']} | | | |")
 
 
 if __name__ == "__main__":

@@ -7,7 +7,7 @@ import pathlib
 import threading
 import time
 from collections import Counter
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 
 import msgspec
 import numpy as np
@@ -28,9 +28,10 @@ from services.runtime import ConfigError
 from services.sim.base import SimError
 from services.sim.config import DEFAULT_CALIBRATION, SimConfig
 from services.sim.lab import Lab
-from services.sim.loop import CHUNK_STEPS, SimLoop, write_calibration_if_changed
+from services.sim.loop import CHUNK_STEPS, MAX_LAG_S, RTF_WINDOW_S, SimLoop, write_calibration_if_changed
 from services.sim.scene import TIMESTEP_S
 from tests.sim.sim_scripted import on_scale
+from tests.waits import wait_until
 
 
 class ListSink:
@@ -59,9 +60,10 @@ class ListSink:
 _BUILT: list[SimLoop] = []
 
 
-def make_loop(tmp_path: pathlib.Path, **cfg: object) -> tuple[SimLoop, ListSink]:
+def make_loop(tmp_path: pathlib.Path, wall: Callable[[], float] = time.monotonic,
+              **cfg: object) -> tuple[SimLoop, ListSink]:
     sink = ListSink()
-    loop = SimLoop(Lab, sink, SimConfig(calibration=tmp_path / "calib.json", **cfg))  # type: ignore[arg-type]
+    loop = SimLoop(Lab, sink, SimConfig(calibration=tmp_path / "calib.json", **cfg), wall=wall)  # type: ignore[arg-type]
     _BUILT.append(loop)
     return loop, sink
 
@@ -178,26 +180,82 @@ def test_capture_publishes_both_cameras_now(tmp_path: pathlib.Path) -> None:
     assert len(sink.frames) == 2  # camera_hz=0: frames only on request
 
 
+class FakeWall:
+    """A wall clock for the sim loop that moves only when the test moves it."""
+
+    def __init__(self) -> None:
+        self.now = 0.0
+        self._lock = threading.Lock()
+
+    def __call__(self) -> float:
+        with self._lock:
+            return self.now
+
+    def advance(self, dt_s: float) -> None:
+        with self._lock:
+            self.now += dt_s
+
+
 def test_the_thread_paces_sim_time_to_the_real_time_factor(tmp_path: pathlib.Path) -> None:
-    loop, sink = make_loop(tmp_path, rtf=2.0, camera_hz=0.0)
+    wall = FakeWall()
+    loop, _ = make_loop(tmp_path, rtf=2.0, camera_hz=0.0, wall=wall)
+    chunk_s = CHUNK_STEPS * TIMESTEP_S
+    eps = 1e-9
+
+    def sim_time() -> float:
+        return loop.call(lambda lab: lab.d.time)
+
+    def sim_time_past(t_min: float) -> float | None:
+        t = sim_time()
+        return t if t > t_min else None
+
     loop.start()
     try:
-        t0 = loop.call(lambda lab: lab.d.time)
-        w0 = time.monotonic()
-        time.sleep(1.5)
-        t1 = loop.call(lambda lab: lab.d.time)
-        rate = (t1 - t0) / (time.monotonic() - w0)
-        assert 1.6 < rate < 2.2, rate  # 2x, less what a busy shared machine steals
-        assert loop.call(lambda lab: loop.real_time_factor()) == pytest.approx(2.0, abs=0.4)
+        # The wall clock stands still: the loop steps at most the one chunk that is due at once.
+        seen = [sim_time() for _ in range(20)]
+        assert seen == sorted(seen) and 0.0 <= seen[0] and seen[-1] <= chunk_s + eps, seen
+        # Each 10 ms of wall time lets exactly 20 ms of sim time through (rtf 2), to within the chunk
+        # that was due when the wall clock stopped.
+        for k in range(1, 101):
+            wall.advance(0.01)
+            t = wait_until(lambda k=k: sim_time_past(0.02 * k - eps), timeout_s=30, what=f"sim time {0.02 * k:.2f} s")
+            assert t <= 0.02 * k + chunk_s + eps, (k, t)
+        t1 = sim_time()
+        assert 2.0 - eps <= t1 <= 2.0 + chunk_s + eps
+        # over its 1 s window, to within the two chunks at the window's ends
+        assert loop.call(lambda lab: loop.real_time_factor()) == pytest.approx(2.0, abs=2 * chunk_s / RTF_WINDOW_S)
+        # Further behind than MAX_LAG_S, pacing starts afresh from now instead of sprinting to catch up.
+        wall.advance(10 * MAX_LAG_S)
+        t2 = wait_until(lambda: sim_time_past(t1), timeout_s=30, what="the chunk after the jump")
+        after = [sim_time() for _ in range(20)]
+        assert max([t2, *after]) <= t1 + chunk_s + eps, (t1, t2, after)
         with pytest.raises(ZeroDivisionError):
             loop.call(lambda lab: 1 / 0)  # an error in a job reaches the caller; the loop goes on
-        time.sleep(0.1)
-        assert loop.call(lambda lab: lab.d.time) > t1
+        wall.advance(0.05)
+        wait_until(lambda: sim_time_past(t2), timeout_s=30, what="sim time to go on after the error")
     finally:
         loop.join()
     with pytest.raises(SimError) as e:
         loop.call(lambda lab: lab.d.time)
     assert e.value.code == "unavailable"
+
+
+@pytest.mark.timing
+def test_the_thread_keeps_the_real_time_factor_on_the_wall_clock(tmp_path: pathlib.Path) -> None:
+    """The pacing against the real clock: a bound that a busy machine can break (bench/sim.py
+    measures it as ``paced_rtf``)."""
+    loop, _ = make_loop(tmp_path, rtf=2.0, camera_hz=0.0)
+    loop.start()
+    try:
+        t0 = loop.call(lambda lab: lab.d.time)
+        w0 = time.monotonic()
+        time.sleep(1.5)  # the span measured
+        t1 = loop.call(lambda lab: lab.d.time)
+        rate = (t1 - t0) / (time.monotonic() - w0)
+        assert 1.6 < rate < 2.2, rate  # 2x, less what a busy shared machine steals
+        assert loop.call(lambda lab: loop.real_time_factor()) == pytest.approx(2.0, abs=0.4)
+    finally:
+        loop.join()
 
 
 def test_the_calibration_file_is_rewritten_only_when_it_differs(tmp_path: pathlib.Path) -> None:

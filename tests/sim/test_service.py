@@ -48,6 +48,7 @@ from services.runtime.config import BusConfig
 from services.runtime.local import start_router
 from tests.conftest import Router, spawn, stop
 from tests.conftest import raw_get as query_raw
+from tests.waits import wait_heard, wait_until
 
 
 def wait_alive(bus: Bus, svc: subprocess.Popen[bytes], name: str = "sim", timeout_s: float = 60) -> None:
@@ -107,7 +108,7 @@ def test_it_starts_in_the_configured_scene(client: Bus) -> None:
 
 def test_reset_with_a_seed_twice_gives_the_same_cells_and_joints(client: Bus) -> None:
     joints = Collect(client, JOINTS)
-    time.sleep(0.3)
+    joints.wait(lambda m: True)  # the sim's joint states reach this subscription
     firsts = []
     replies = []
     for _ in range(2):
@@ -145,6 +146,8 @@ def test_trajectory_round_trip(client: Bus) -> None:
 def test_stop_ends_a_running_trajectory(client: Bus) -> None:
     client.call(RESET, ResetRequest(), timeout_s=60)
     dones = Collect(client, TRAJECTORY_DONE)
+    joints = Collect(client, JOINTS)
+    wait_heard(client, JOINTS)  # the sim knows both subscriptions
     q0 = client.call(STOP, StopArm()).position_rad  # nothing runs: stops nothing, says where the arm is
     far = (q0[0] + 1.0, *q0[1:])
     acc = client.call(TRAJECTORY, JointTrajectory(t_s=(0.0, 30.0), q_rad=(tuple(q0), far)), request_id="goal-stop")
@@ -152,7 +155,9 @@ def test_stop_ends_a_running_trajectory(client: Bus) -> None:
     with pytest.raises(RpcError) as busy:
         client.call(TRAJECTORY, JointTrajectory(t_s=(0.0, 1.0), q_rad=(tuple(q0), far)))
     assert busy.value.error.code == "invalid_request" and "busy with goal goal-stop" in busy.value.error.message
-    time.sleep(0.3)
+    with joints._lock:
+        joints.items.clear()
+    joints.wait(lambda m: m.position_rad[0] - q0[0] > 1e-3)  # the arm is on its way
     rep = client.call(STOP, StopArm(reason="test"))
     assert rep.stopped_goal == "goal-stop"
     done = dones.wait(lambda m: m.goal_id == "goal-stop")
@@ -163,7 +168,7 @@ def test_stop_ends_a_running_trajectory(client: Bus) -> None:
 
 def test_capture_sends_frames_with_header_and_pixels(client: Bus) -> None:
     frames = {1: Collect(client, CAM1), 2: Collect(client, CAM2)}
-    time.sleep(0.3)
+    wait_heard(client, JOINTS)  # the sim knows both subscriptions (cameras off: frames only on request)
     rep = client.call(CAPTURE, CaptureRequest(), timeout_s=20)
     assert [f.camera for f in rep.frames] == ["cam1", "cam2"]
     for k, h in zip((1, 2), rep.frames, strict=True):
@@ -212,12 +217,22 @@ def test_manifest_is_the_declared_inventory(client: Bus) -> None:
 
 def test_clock_runs_on_sim_time_and_reports_its_rate(client: Bus) -> None:
     clocks = Collect(client, CLOCK)
-    time.sleep(1.5)
+    wait_until(lambda: len(clocks.snapshot()) > 30, timeout_s=60, what="31 clock messages")
     got = clocks.snapshot()
-    assert len(got) > 30
     steps = np.diff([c.sim_time_ns for c in got[-20:]])
     assert set(steps.tolist()) == {20_000_000}  # 50 Hz of sim time, none lost on the way
-    assert got[-1].real_time_factor > 1.5  # "max": faster than real time, even on two shared cores
+    # the rate it reports: sim seconds per wall second, positive from the second chunk after a reset on
+    assert all(c.real_time_factor > 0.0 for c in got[1:]), [c.real_time_factor for c in got]
+
+
+@pytest.mark.timing
+def test_clock_reports_faster_than_real_time_at_max(client: Bus) -> None:
+    """"max" outruns the wall clock: a bound that a busy machine can break (bench/sim.py measures
+    the figure as ``service_rtf_cameras_off``)."""
+    clocks = Collect(client, CLOCK)
+    wait_until(lambda: len(clocks.snapshot()) > 30, timeout_s=60, what="31 clock messages")
+    time.sleep(1.0)  # a full RTF window of running
+    assert clocks.snapshot()[-1].real_time_factor > 1.5
 
 
 def test_bad_config_exits_2_naming_the_variable(router: Router) -> None:
