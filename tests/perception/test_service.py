@@ -2,7 +2,7 @@
 
 The fake sim is a bus of service ``sim`` in this process: it publishes the Lab's renders of the
 default scene on the camera routes (rgb8 payload, ``FrameHeader`` attachment), serves
-``sim/rpc/capture`` when the table has it, and publishes raw scale samples on sim time.
+``sim/rpc/capture``, and publishes raw scale samples on sim time.
 """
 
 from __future__ import annotations
@@ -19,11 +19,11 @@ import numpy as np
 import pytest
 import torch
 
-from schemas.base import Error, Header, Message, Ping
-from schemas.keys import ping_route
+from schemas.base import Error, Header, Ping
+from schemas.keys import error_route, health_route, ping_route
 from schemas.perception import SCALE, WORLD_STATE, WORLD_STATE_EVENT, ScaleReading, WorldState, WorldStateRequest
-from schemas.sim import FrameHeader, ScaleRaw
-from schemas.table import TABLE, route_for
+from schemas.sim import CAPTURE, CaptureReply, CaptureRequest, FrameHeader, ScaleRaw
+from schemas.table import route_for
 from services.perception.filters import SCALE_FILTER
 from services.perception.geometry import pose_to_T
 from services.perception.service import PerceptionServiceConfig, frame_route
@@ -33,12 +33,14 @@ from services.runtime import ConfigError
 from services.runtime.bus import Bus, RpcError
 from services.runtime.config import BusConfig
 from tests.conftest import Router, spawn, stop
+from tests.waits import wait_heard, wait_subscribed, wait_until
 
 torch.set_num_threads(1)
 
 REG = TagRegistry()
 ALL = tuple(sorted(REG.by_object))
 STAMP_NS = 1_500_000_000
+OLD_STAMP_NS = 1_000_000_000
 
 
 @dataclasses.dataclass(frozen=True)
@@ -62,38 +64,54 @@ def rendered() -> Rendered:
 
 
 class FakeSim:
-    """Camera frames and raw sensors as the sim service would publish them."""
+    """Camera frames and raw sensors as the sim service would publish them, except that its frames
+    go out with BLOCK congestion control: the sim's are lossy, and a busy machine drops one now and
+    then, but each fake frame is sent once and a test here waits for that one."""
 
     def __init__(self, bus: Bus, rendered: Rendered) -> None:
         self.bus, self.rendered = bus, rendered
-        self.pubs = {c: bus.publisher(frame_route(c)) for c in rendered.frames}
+        self.pubs = {c: bus.publisher(dataclasses.replace(frame_route(c), lossy=False)) for c in rendered.frames}
         self.captures = 0
         self.cameras = tuple(rendered.frames)
 
-    def publish(self, cams: tuple[str, ...] | None = None) -> None:
+    def publish(self, cams: tuple[str, ...] | None = None, stamp_ns: int = STAMP_NS) -> None:
         for c in cams or self.cameras:
             img = self.rendered.frames[c]
             h, w, _ = img.shape
-            hdr = FrameHeader(header=Header(stamp_ns=STAMP_NS), camera=c, width_px=w, height_px=h)
+            hdr = FrameHeader(header=Header(stamp_ns=stamp_ns), camera=c, width_px=w, height_px=h)
             self.pubs[c].put_binary(hdr, img.tobytes(), encoding="image/rgb8")
 
-    def serve_capture(self) -> bool:
-        route = TABLE.get("sim/rpc/capture")
-        if route is None or route.reply is None:
-            return False
-        reply_type = route.reply
+    def publish_bad(self, cam: str) -> None:
+        """A frame that perception must refuse (2x2 px against its calibration) and report."""
+        hdr = FrameHeader(header=Header(stamp_ns=STAMP_NS), camera=cam, width_px=2, height_px=2)
+        self.pubs[cam].put_binary(hdr, bytes(12), encoding="image/rgb8")
 
-        def on_capture(req: Message) -> Message:
+    def wait_subscribed(self) -> None:
+        """Block until perception's frame subscriptions are known here, so no frame is sent to nobody."""
+        for c in self.cameras:
+            wait_subscribed(self.bus.session, self.bus.key(frame_route(c)))
+
+    def wait_taken(self, errors: list[Error]) -> None:
+        """Block until perception has taken in every frame published so far. Each camera's frames
+        are handled in order on one worker, so once a bad frame sent after them is reported (on
+        perception's error event, collected into ``errors``), the ones before it are in its store.
+        The bad frame is sent again until a report arrives: the first may go out before perception
+        knows the subscription to its error event."""
+        for c in self.cameras:
+            wait_until(lambda c=c: any(e.field == c for e in errors) or self.publish_bad(c), timeout_s=20,
+                       what=f"perception to report a bad {c} frame", poll_s=0.1)
+
+    def serve_capture(self) -> None:
+        def on_capture(req: CaptureRequest) -> CaptureReply:
             self.captures += 1
             self.publish()
             hdrs = tuple(
                 FrameHeader(header=Header(stamp_ns=STAMP_NS), camera=c, width_px=1280, height_px=960)
                 for c in self.cameras
             )
-            return reply_type(header=Header(stamp_ns=STAMP_NS), frames=hdrs)
+            return CaptureReply(header=Header(stamp_ns=STAMP_NS), frames=hdrs)
 
-        self.bus.serve(route, on_capture)
-        return True
+        self.bus.serve(CAPTURE, on_capture)
 
 
 def start_perception(router: Router, **env: str) -> subprocess.Popen[bytes]:
@@ -130,26 +148,26 @@ def check_poses(ws: WorldState, rendered: Rendered) -> None:
 
 def test_world_state_via_capture(router: Router, sim_bus: Bus, rendered: Rendered) -> None:
     sim = FakeSim(sim_bus, rendered)
-    if not sim.serve_capture():
-        pytest.skip("schemas.sim has no sim/rpc/capture route yet")
+    sim.serve_capture()
     p = start_perception(router, AUTOCHEM_PERCEPTION_FRAME_WAIT_S="10")
     try:
         events: list[WorldState] = []
+        errors: list[Error] = []
         sim_bus.subscribe(WORLD_STATE_EVENT, events.append)
-        time.sleep(0.3)
-        sim.publish()  # frames from before the request must not be the ones used
-        time.sleep(0.5)
+        sim_bus.subscribe(error_route("perception"), errors.append)
+        sim.wait_subscribed()
+        sim.publish(stamp_ns=OLD_STAMP_NS)  # frames from before the request must not be the ones used
+        # perception holds them, and (declarations arrive in order) knows the event subscription too
+        sim.wait_taken(errors)
         before = sim.captures
         ws = sim_bus.call(WORLD_STATE, WorldStateRequest(header=Header(request_id="r1"), targets=("beaker_A",),
                                                          required=ALL), timeout_s=20)
         assert sim.captures == before + 1
         check_poses(ws, rendered)
-        assert ws.header.stamp_ns == STAMP_NS and ws.header.request_id == "r1"
+        assert ws.header.stamp_ns == STAMP_NS and ws.header.request_id == "r1"  # the captured frames' stamp
         assert next(o for o in ws.objects if o.id == "beaker_A").inflate_m == 0.0
         assert {o.inflate_m for o in ws.objects if o.id != "beaker_A"} == {0.01}
-        deadline = time.monotonic() + 5
-        while not events and time.monotonic() < deadline:
-            time.sleep(0.05)
+        wait_until(lambda: events, timeout_s=5, what="the world-state event")
         assert events == [ws]
     finally:
         assert stop(p) == 0
@@ -161,8 +179,11 @@ def test_world_state_waits_for_new_frames_or_names_the_missing_camera(
     sim = FakeSim(sim_bus, rendered)
     p = start_perception(router, AUTOCHEM_PERCEPTION_CAPTURE="0", AUTOCHEM_PERCEPTION_FRAME_WAIT_S="2")
     try:
+        errors: list[Error] = []
+        sim_bus.subscribe(error_route("perception"), errors.append)
+        sim.wait_subscribed()
         sim.publish()  # old frames: a request must not be answered from these
-        time.sleep(0.5)
+        sim.wait_taken(errors)
         with pytest.raises(RpcError) as exc:
             sim_bus.call(WORLD_STATE, WorldStateRequest(required=ALL), timeout_s=10)
         assert exc.value.error.code == "unavailable" and "no new frame from cam1, cam2" in exc.value.error.message
@@ -182,9 +203,10 @@ def test_world_state_waits_for_new_frames_or_names_the_missing_camera(
         stop_pub.set()
         t.join()
         err = exc.value.error
+        # perception's own answer at its 2 s bound (the call's 10 s timeout would be code "timeout")
         assert err.code == "unavailable" and err.service == "perception" and err.field == "cameras"
-        assert "timed out: no new frame from cam2" in err.message and "got: cam1" in err.message
-        assert 1.9 <= waited <= 5.0
+        assert "timed out: no new frame from cam2 within 2 s" in err.message and "got: cam1" in err.message
+        assert waited >= 2.0  # it waited its whole bound for cam2 (the call began before its clock did)
 
         stop_pub.clear()
         t = threading.Thread(target=periodic, args=(("cam1", "cam2"),), daemon=True)
@@ -215,15 +237,14 @@ def test_filtered_scale_stream_rate_and_delay(router: Router, sim_bus: Bus) -> N
     try:
         got: list[ScaleReading] = []
         sim_bus.subscribe(SCALE, got.append)
-        time.sleep(0.5)
+        wait_heard(sim_bus, health_route("perception"))  # perception knows the subscription
         raw = sim_bus.publisher(route_for("sim/state/scale"))
+        wait_subscribed(sim_bus.session, raw.key)  # and this session knows perception's
         # 100 Hz raw samples (twice the filter's 50 Hz) of a 10 g/s ramp, as fast as the bus takes them
         slope_g_s, n = 10.0, 400
         for i in range(n):
             raw.put(ScaleRaw(header=Header(stamp_ns=i * 10_000_000), mass_g=slope_g_s * i * 0.01, stable=False))
-        deadline = time.monotonic() + 10
-        while len(got) < n // 2 and time.monotonic() < deadline:
-            time.sleep(0.05)
+        wait_until(lambda: len(got) >= n // 2, timeout_s=10, what=f"{n // 2} filtered readings")
         stamps = np.array([m.header.stamp_ns for m in got])
         # ticks at 0, 20, ..., 3980 ms; the last completes with the sample at 3990 ms
         assert len(got) == n // 2
