@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import pathlib
 import random
+import statistics
 
 import msgspec
 import numpy as np
@@ -62,12 +63,16 @@ def test_rearrangement_cli_writes_every_cell_and_counts_failures(tmp_path: pathl
     out = tmp_path / "r.json"
     assert rearrangement.main(["--seeds", "0-1", "--out", str(out)]) == 0
     doc = json.loads(out.read_text())
+    trials = doc["trials"]
     for seq in rearrangement.SEQUENCES:
         for cond in rearrangement.CONDITIONS:
             row = doc["summary"][seq][cond]
             assert row["n"] == 2 and row["step1_success_rate"] == 1.0 and row["completion_rate"] == 1.0
-            assert row["mean_planning_time_s"] >= 0.0
-    trials = doc["trials"]
+            cell = [t for t in trials if t["sequence"] == seq and t["condition"] == cond]
+            # the mean of the planning time each trial wrote, where every trial planned and planning
+            # took part of its wall time
+            assert row["mean_planning_time_s"] == pytest.approx(statistics.fmean(t["planning_time_s"] for t in cell))
+            assert all(t["plan_calls"] and 0.0 <= t["planning_time_s"] <= t["wall_s"] for t in cell)
     assert len(trials) == 12 and all(t["status"] == "succeeded" for t in trials)
     none = [t for t in trials if t["condition"] == "none"]
     ctx = [t for t in trials if t["condition"] == "context"]
