@@ -220,15 +220,20 @@ def run_one(seed: int, minutes: float, speedup: float, workdir: Path) -> dict[st
         row.update(failed=True, note=f"timed out: {exc.cmd[2] if len(exc.cmd) > 2 else exc.cmd}")
         return row
     finally:
-        for proc in (rec, router):
-            if proc is not None and proc.poll() is None:
-                proc.send_signal(signal.SIGINT)
-                try:
-                    proc.wait(10)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
-        for f in workdir.glob(f"seed{seed}*.mcap"):
-            f.unlink()
+        _stop_and_clean((rec, router), workdir, f"seed{seed}*.mcap")
+
+
+def _stop_and_clean(procs: tuple[subprocess.Popen[bytes] | None, ...], workdir: Path, pattern: str) -> None:
+    """Stop each process still running (SIGINT, then SIGKILL after 10 s) and delete its files."""
+    for proc in procs:
+        if proc is not None and proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+    for f in workdir.glob(pattern):
+        f.unlink()
 
 
 def run_kill(seed: int, kill_after_s: float, workdir: Path) -> dict[str, Any]:
@@ -301,15 +306,7 @@ def run_kill(seed: int, kill_after_s: float, workdir: Path) -> dict[str, Any]:
         row.update(failed=True, note=f"{type(exc).__name__}: {exc}")
         return row
     finally:
-        for proc in (rec, router):
-            if proc is not None and proc.poll() is None:
-                proc.send_signal(signal.SIGINT)
-                try:
-                    proc.wait(10)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
-        for f in workdir.glob(f"kill{seed}*.mcap"):
-            f.unlink()
+        _stop_and_clean((rec, router), workdir, f"kill{seed}*.mcap")
 
 
 KILL_HEADER = ["seed", "kill at s", "sent before kill", "recovered", "lost", "lost span s", "in order", "note"]
