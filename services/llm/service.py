@@ -5,8 +5,8 @@
 Environment (besides the bus variables of services.runtime.config):
     AUTOCHEM_LLM_BACKEND        generator backend when a request names none (default ``minilm``, the
                                 best measured on held-out phrasing; see bench/llm.py)
-    AUTOCHEM_LLM_MAX_ROUNDS     the generators' own bound on validator-feedback rounds (default 3, at
-                                most 10); a request's own ``max_rounds`` is what it gets
+    AUTOCHEM_LLM_MAX_ROUNDS     the most validator-feedback rounds a request gets (default 3, at most
+                                10); a request that asks for more gets this many
     AUTOCHEM_LLM_OPENAI_URL     ``openai`` backend: base URL up to /v1, e.g. http://127.0.0.1:11434/v1
     AUTOCHEM_LLM_OPENAI_MODEL   ``openai`` backend: the model name the server knows
     AUTOCHEM_LLM_OPENAI_API_KEY ``openai`` backend: Bearer token (optional)
@@ -59,8 +59,8 @@ class LlmConfig:
 
     # the generator backend of a request that names none, a key of BACKENDS (DEFAULT_BACKEND: why)
     backend: str = DEFAULT_BACKEND
-    # the generators' own bound on generate/validate rounds, at most MAX_ROUNDS_LIMIT; a request
-    # always carries its own ``max_rounds`` (1..MAX_ROUNDS_LIMIT, default 3), which is what it gets
+    # the most generate/validate rounds a request gets, at most MAX_ROUNDS_LIMIT: a request's own
+    # ``max_rounds`` (1..MAX_ROUNDS_LIMIT, default 3) is capped by it, so the operator bounds the work
     max_rounds: int = 3
     # what the optional backends need (endpoint, model and adapter paths), from the environment
     settings: BackendSettings = BackendSettings()
@@ -140,7 +140,8 @@ class LlmCore:
         gen, lock = self.generator(req.backend or self.config.backend)
         with lock:
             try:
-                return gen.generate(req.text, req.inventory, max_rounds=req.max_rounds, request_id=request_id)
+                return gen.generate(req.text, req.inventory, max_rounds=min(req.max_rounds, self.config.max_rounds),
+                                    request_id=request_id)
             except BackendUnavailable as exc:  # a remote backend that went away after start-up
                 raise ServiceError(Error(code="unavailable", message=f"backend {gen.backend.name}: {exc}")) from None
 

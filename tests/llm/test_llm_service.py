@@ -14,6 +14,7 @@ from schemas.llm import (
     REASON,
     VALIDATE,
     Add,
+    GenerateReply,
     GenerateRequest,
     InventoryItem,
     PlacedObject,
@@ -22,7 +23,7 @@ from schemas.llm import (
     Transfer,
     ValidateRequest,
 )
-from services.llm.service import LlmConfig
+from services.llm.service import LlmConfig, LlmCore
 from services.runtime import ConfigError
 from services.runtime.bus import Bus, RpcError
 from services.runtime.config import BusConfig
@@ -152,3 +153,18 @@ def test_bad_config_exits_2(router: Router) -> None:
         raise
     out = p.stdout.read().decode() if p.stdout else ""
     assert rc == 2 and "AUTOCHEM_LLM_BACKEND='gpt' is not a backend" in out
+
+
+def test_a_request_gets_at_most_the_configured_rounds(monkeypatch: pytest.MonkeyPatch) -> None:
+    core = LlmCore(LlmConfig(backend="parser", max_rounds=2))
+    gen, _ = core.generator("parser")
+    asked: list[int] = []
+
+    def generate(text: str, inventory: object, max_rounds: int, request_id: str = "") -> GenerateReply:
+        asked.append(max_rounds)
+        return GenerateReply(protocol=None, backend="parser", rounds=1)
+
+    monkeypatch.setattr(gen, "generate", generate)
+    core.generate(GenerateRequest(text="stir beaker_B for 20 s", inventory=(), max_rounds=9))
+    core.generate(GenerateRequest(text="stir beaker_B for 20 s", inventory=(), max_rounds=1))
+    assert asked == [2, 1]
