@@ -120,6 +120,7 @@ class _StepLog:
     plan_attempts: int = 0
     pour: PourOutcome | None = None
     replanned: list[str] = field(default_factory=list)  # objects moved because a plan reached into them
+    targets: tuple[str, ...] = ()  # the procedure's own objects: no failed plan moves them out of the way
 
     def report(self, status: str, error: Error | None = None) -> StepReport:
         return StepReport(index=self.index, operator=self.operator, status=status,  # type: ignore[arg-type]
@@ -198,6 +199,7 @@ class Workflow:
     def _procedure(self, i: int, step: Step, nxt: Step | None, log: _StepLog) -> None:
         op = log.operator
         targets = step_objects(step)
+        log.targets = targets
         self._phase(i, op, "ground", "before reasoning")
         world = self._ground(i, op, targets)
         self._phase(i, op, "reason")
@@ -252,17 +254,18 @@ class Workflow:
     def _plan_learning(self, i: int, op: str, step: Step, nxt: Step | None, world: WorldState, goal: Goal,
                        tool: str, log: _StepLog) -> PlanReply:
         """The plan of ``step`` (a procedure, or the Move of a rearrangement), learning from its failures:
-        when an attempt fails reaching into an object that ``step`` does not handle, the reasoner finds
-        that object a cell (``ReasonRequest.blocking``), it is moved there, and ``step`` is planned
-        again. A procedure moves at most REPLAN_ROUNDS objects so, its rearrangements' plans included.
-        A failure against fixed equipment is final, and its message says that equipment is never moved."""
+        when an attempt fails reaching into an object that neither ``step`` nor its procedure handles,
+        the reasoner finds that object a cell (``ReasonRequest.blocking``), it is moved there, and
+        ``step`` is planned again. A procedure moves at most REPLAN_ROUNDS objects so, its
+        rearrangements' plans included. A failure against fixed equipment is final, and its message
+        says that equipment is never moved."""
         what = type(step).__name__
         targets = step_objects(step)
 
         def movable(e: Error) -> str | None:
             oid = e.object_id
             ok = (oid is not None and oid in {o.id for o in world.objects} and oid not in targets
-                  and oid not in log.replanned)
+                  and oid not in log.targets and oid not in log.replanned)
             return oid if ok and len(log.replanned) < REPLAN_ROUNDS else None
 
         while True:

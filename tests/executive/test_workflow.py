@@ -134,6 +134,19 @@ def test_a_rearrangement_whose_plan_fails_into_another_object_moves_that_one_fir
     assert [r.cause for r in report.steps[0].rearrangements] == ["plan_failure", "geometry"]
 
 
+def test_a_failed_plan_never_moves_the_procedures_own_objects_out_of_the_way() -> None:
+    # the move of box_A (a rearrangement for the Transfer) reaches into beaker_A, the Transfer's source:
+    # beaker_A is not shuffled away; the failure stands
+    decision = ReasonReply(main_tool="two_finger", rearrange=True, aux_tool="suction", target_cell="G12",
+                           rearrangements=(rearrange("box_A", "suction", "G12"),))
+    wf, p, _ = make((Transfer(from_vessel="beaker_A", to_vessel="flask_C", volume_ml=10.0),),
+                    language={"decisions": {"Transfer": decision}}, planner=FakePlanner(blocked_by=["beaker_A"]))
+    report = wf.run("x")
+    assert report.status == "failed" and report.error is not None and report.error.object_id == "beaker_A"
+    assert not any("blocking" in c for c in p["language"].calls)
+    assert report.steps[0].rearrangements == ()
+
+
 def test_replanning_is_bounded_in_rounds() -> None:
     blockers = ["box_A", "bottle_A", "flask_B"]
     assert len(blockers) > REPLAN_ROUNDS
