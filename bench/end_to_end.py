@@ -125,7 +125,7 @@ def trial_setup(workflow: str, seed: int, start: str = "park"
     names, draws = WORKFLOWS[workflow]
     objs: list = []
     for oid in (*names, *rng.sample(DISTRACTORS, 2)):
-        objs.append(put(rng, oid, rng.choice(free_cells(objs)), oid in names))
+        objs.append(put(rng, oid, rng.choice(free_cells(objs)), oid in names, among=objs))
     world = world_state(tuple(objs), None)
     tool = rng.choice(TOOLS)
     q = robot_start(rng, world, tool, start=start)

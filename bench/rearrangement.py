@@ -84,14 +84,14 @@ def scene(sequence: str, seed: int, n_obstacles: int) -> tuple[WorldState, tuple
     rng = random.Random(f"rearrangement:{sequence}:{seed}")
     steps = SEQUENCES[sequence]
     for _ in range(REDRAWS):
-        objs = [put(rng, "flask_B", "G5", True)]
-        for oid in ("beaker_A", "flask_A") if sequence.startswith("Stir") else ("beaker_A",):
-            objs.append(put(rng, oid, rng.choice(free_cells(objs)), True))
-        objs = congest(rng, objs, steps, n_obstacles, MIN_FREE)
-        world = world_state(tuple(objs), None)
-        try:  # a scene with no free cell for a flagged obstacle is drawn again
+        try:  # a scene with an object that fits nowhere, or no free cell for a flagged obstacle, is drawn again
+            objs = [put(rng, "flask_B", "G5", True)]
+            for oid in ("beaker_A", "flask_A") if sequence.startswith("Stir") else ("beaker_A",):
+                objs.append(put(rng, oid, rng.choice(free_cells(objs)), True, among=objs))
+            objs = congest(rng, objs, steps, n_obstacles, MIN_FREE)
+            world = world_state(tuple(objs), None)
             Reasoner().reason(ReasonRequest(current=steps[0], next=steps[1], objects=layout_of(world)))
-        except ReasonError:
+        except (ReasonError, ValueError):
             continue
         return world, inventory_of(world, CONTENTS)
     raise RuntimeError(f"{sequence} seed {seed}: no scene with room for the rearrangements in {REDRAWS} draws")

@@ -29,12 +29,14 @@ from services.llm.reasoner import Reasoner, ReasonError
 from services.planner.geometry import INFLATE_M
 from services.planner.robot import RobotModel
 from services.planner.scenes import START_CONFIGS, labware_object, world_state
-from services.planner.verify import Waypoint, first_collision
+from services.planner.verify import Waypoint, first_collision, penetration_m
 from services.planner.world import scene_from_request
 
 JITTER_M = 0.02  # offset of an object from its cell centre, each axis
 ON_EQUIPMENT_JITTER_M = 0.008  # on the scale/stirrer top: small enough to stay on it
 OBSTACLE_POOL = ("beaker_C", "beaker_D", "flask_C", "flask_D", "tube_C", "bottle_C", "bottle_D", "box_A", "box_B")
+PUT_DRAWS = 50
+OVERLAP_TOL_M = 1e-3
 START_NOISE_RAD = 0.15
 TOOLS = ("two_finger", "three_finger", "suction")
 
@@ -46,17 +48,33 @@ def free_cells(objects: Sequence[ObjectState]) -> list[str]:
     return [c for c in CELLS if c not in equip and c not in taken]
 
 
-def put(rng: random.Random, oid: str, cell: str, target: bool = False) -> ObjectState:
+def put(rng: random.Random, oid: str, cell: str, target: bool = False, among: Sequence[ObjectState] = ()) -> ObjectState:
     """``oid`` upright in ``cell`` at a random offset, its tag toward the cameras; on the equipment's top face when the
-    cell holds the scale or the stirrer."""
+    cell holds the scale or the stirrer. An offset at which its shape would reach into the equipment or into one of
+    ``among`` (the objects already set out) is drawn again: no lab holds such a scene. Raises ValueError naming
+    the cell when PUT_DRAWS offsets all overlap."""
     lay = load_layout()
     cx, cy = lay.grid.centre(cell)
     on = [e for e in lay.equipment.values() if e.cell == cell]
     j = ON_EQUIPMENT_JITTER_M if on else JITTER_M
     z0 = on[0].size_m[2] if on else 0.0
-    x, y = cx + rng.uniform(-j, j), cy + rng.uniform(-j, j)
-    yaw = lay.yaw_facing_cameras(x, y) + rng.uniform(-1.0, 1.0) * SET_OUT_YAW_JITTER_RAD
-    return labware_object(oid, x, y, yaw, target, z0=z0)
+    for _ in range(PUT_DRAWS):
+        x, y = cx + rng.uniform(-j, j), cy + rng.uniform(-j, j)
+        yaw = lay.yaw_facing_cameras(x, y) + rng.uniform(-1.0, 1.0) * SET_OUT_YAW_JITTER_RAD
+        o = labware_object(oid, x, y, yaw, target, z0=z0)
+        if not overlapping(o, among):
+            return o
+    raise ValueError(f"{oid} fits nowhere in {cell} in {PUT_DRAWS} draws without reaching into a neighbour")
+
+
+def overlapping(o: ObjectState, among: Sequence[ObjectState]) -> list[str]:
+    """The equipment and the objects of ``among`` that ``o``'s exact shape reaches into by more than
+    OVERLAP_TOL_M (standing on the scale's or the stirrer's top is touching, not overlapping)."""
+    scene = scene_from_request(world_state((*among, o), None), ParkGoal(), TOOLS[0])
+    others = {b.id for b in among}
+    body = next(b for b in scene.objects if b.id == o.id)
+    return [b.id for b in (*scene.equipment, *(b for b in scene.objects if b.id in others))
+            if penetration_m(body, b) > OVERLAP_TOL_M]
 
 
 def blocking_cells(step: Step, layout: Sequence[PlacedObject], probe: str, cells: Sequence[str]) -> list[str]:
@@ -91,10 +109,10 @@ def congest(rng: random.Random, objects: list[ObjectState], steps: Sequence[Step
         layout = layout_of(world_state(tuple(objects), None))
         cells = blocking_cells(step, layout, pool[-1], free_cells(objects))
         if cells:
-            objects.append(put(rng, pool.pop(), rng.choice(cells)))
+            objects.append(put(rng, pool.pop(), rng.choice(cells), among=objects))
             added += 1
     while pool and added < n_obstacles and len(free_cells(objects)) > min_free:
-        objects.append(put(rng, pool.pop(), rng.choice(free_cells(objects))))
+        objects.append(put(rng, pool.pop(), rng.choice(free_cells(objects)), among=objects))
         added += 1
     return objects
 

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import fcl
 import numpy as np
+import torch
 
 from services.planner.geometry import G_GRIP, G_TIP, G_TOOL, GROUP_NAMES, INFLATE_M
 from services.planner.robot import RobotModel
@@ -43,6 +44,20 @@ def _geom(o: Body, shrink_z: float = 0.0) -> fcl.CollisionGeometry:
 
 
 _NAMES: dict[int, tuple[str, fcl.CollisionGeometry]] = {}
+
+
+def penetration_m(a: Body, b: Body) -> float:
+    """How deep (m) the exact shapes of ``a`` and ``b`` (no margin) reach into each other; 0 when they
+    are apart or only touch."""
+    oa, ob = (fcl.CollisionObject(_geom(o), fcl.Transform(*_rt(o))) for o in (a, b))
+    res = fcl.CollisionResult()
+    fcl.collide(oa, ob, fcl.CollisionRequest(num_max_contacts=1, enable_contact=True), res)
+    return float(res.contacts[0].penetration_depth) if res.is_collision and res.contacts else 0.0
+
+
+def _rt(o: Body) -> tuple[np.ndarray, np.ndarray]:
+    T = pose_to_T(o.pose, torch.float64).numpy()
+    return T[:3, :3], T[:3, 3]
 
 
 def _obj(g: fcl.CollisionGeometry, T: np.ndarray, name: str = "") -> fcl.CollisionObject:

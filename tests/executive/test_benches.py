@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from bench import end_to_end, rearrangement
-from bench.scenes_workflow import blocking_cells, free_cells
+from bench.scenes_workflow import blocking_cells, free_cells, overlapping, put
 from models import load_layout
 from schemas.base import Error, Pose
 from schemas.llm import ReasonRequest
@@ -30,7 +30,7 @@ from schemas.planner import (
 )
 from services.executive import dryrun
 from services.executive.workflow import layout_of
-from services.planner.scenes import START_CONFIGS
+from services.planner.scenes import START_CONFIGS, labware_object
 
 STIRRER = load_layout().equipment["stirrer"].cell
 
@@ -174,3 +174,29 @@ def test_a_run_split_over_processes_merges_into_one_summary(tmp_path: pathlib.Pa
     with pytest.raises(ValueError, match="no trials"):
         (tmp_path / "empty.json").write_text('{"trials": []}')
         end_to_end.main(["--merge", str(tmp_path / "empty.json"), "--out", str(out)])
+
+
+def test_no_benchmark_scene_holds_objects_inside_each_other_or_the_equipment() -> None:
+    # four of the Table 7 scenes of seeds 0-29 once stood a box 4-13 mm inside the scale or the stirrer
+    for seq in rearrangement.SEQUENCES:
+        for seed in range(30):
+            world, _ = rearrangement.scene(seq, seed, 4)
+            for o in world.objects:
+                others = [x for x in world.objects if x.id != o.id]
+                assert not overlapping(o, others), (seq, seed, o.id, overlapping(o, others))
+    for wf in end_to_end.WORKFLOWS:
+        for seed in range(5):
+            world = end_to_end.trial_setup(wf, seed)[0]
+            for o in world.objects:
+                assert not overlapping(o, [x for x in world.objects if x.id != o.id]), (wf, seed, o.id)
+
+
+def test_a_draw_that_would_reach_into_the_scale_is_drawn_again() -> None:
+    grid = load_layout().grid
+    x, y = grid.centre("G1")  # beside the scale in G5
+    box = labware_object("box_A", x + 0.045, y, 0.3, False)  # turned, its corner inside the scale
+    assert overlapping(box, []) == ["scale"]
+    beaker = put(random.Random(3), "beaker_C", "G1", among=[labware_object("box_B", x, y + 0.1, 0.0, False)])
+    assert beaker.cell == "G1" and not overlapping(beaker, [])
+    with pytest.raises(ValueError, match="box_A fits nowhere in G1"):
+        put(random.Random(0), "box_A", "G1", among=[labware_object("box_B", x, y, 0.0, False)])
