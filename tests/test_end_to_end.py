@@ -192,6 +192,7 @@ def test_one_sentence_runs_to_the_end(system: tuple[Bus, pathlib.Path]) -> None:
     assert any(e["key"].endswith("/report") and e["value"]["run_id"] == report.run_id for e in events)
 
 
+@pytest.mark.timeout(600)  # the first one starts the whole system (healthy within 180 s), then a run of 120 s
 @pytest.mark.parametrize(("text", "step", "obj"), [
     ("stir the empty beaker_C for 20 s", 1, "beaker_C"),
     ("transfer 5 mL from tube_Z to flask_B", 1, "tube_Z"),

@@ -181,6 +181,7 @@ def system_up() -> Iterator[tuple[int, subprocess.Popen[str], Output]]:
                 p.wait(timeout=10)
 
 
+@pytest.mark.timeout(600)  # the whole system's start-up (up to 240 s on a busy machine), a run and a cancel
 def test_readme_runs_a_sentence_from_the_command_line(system_up: tuple[int, subprocess.Popen[str], Output]) -> None:
     port, up, up_out = system_up
     executive = [ln for ln in readme_lines("zenoh ") if "lab/executive" in ln]
