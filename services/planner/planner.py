@@ -47,6 +47,7 @@ from services.planner.world import (
     build_world,
     exact_where_touching,
     object_by_id,
+    pose_to_T,
     scene_from_request,
 )
 
@@ -313,11 +314,15 @@ def _plan(req: PlanRequest, cfg: OptimizerCfg | None) -> PlanReply | Error:
             return Error(code="unknown_object", message=str(e).strip("'\""))
         except ValueError as e:
             return Error(code="infeasible", message=str(e))
+        scene, near_held = exact_around_held(scene, pb)
+        if near_held and attempt == 0:
+            log.info("an object the plan picks stands within the collision margin of %s: planned with their "
+                     "exact shapes", ", ".join(near_held))
         static = build_world(scene, exclude=pb.moved, dtype=robot.kin.dtype, device=robot.device)
         ev = Evaluator(pb, robot, static, q0, cfg)
         found: list[Trajectory] = []
 
-        def accept(res: Result, ev: Evaluator = ev, found: list[Trajectory] = found) -> str | None:
+        def accept(res: Result, ev: Evaluator = ev, found: list[Trajectory] = found, scene: Scene = scene) -> str | None:
             traj = build_trajectory(ev, res, stir)
             why = traj.violation or first_collision(robot, scene, traj.waypoints)
             if why is None:
@@ -367,6 +372,26 @@ def _plan(req: PlanRequest, cfg: OptimizerCfg | None) -> PlanReply | Error:
         msg = f"no particle satisfied {diagnose(last)}{_where(contact)}"
     return Error(code="planning_failed", message=f"{type(req.goal).__name__}: {msg} after {1 + RETRIES} attempts",
                  object_id=_touched(contact))
+
+
+def exact_around_held(scene: Scene, pb: Problem) -> tuple[Scene, tuple[str, ...]]:
+    """The scene with the collision margin dropped from every object that an object the plan picks
+    already reaches into where it stands (its sphere model at its resting pose, margins included);
+    -> (scene, their ids). Two objects set out 5 mm apart stand inside each other's 10 mm margin, and
+    every lift of either would otherwise violate held-world from its first waypoint; a plan's own
+    targets are planned with their exact shapes in the same way."""
+    near: list[str] = []
+    seen: set[str] = set()
+    for s in pb.segments:
+        if s.held is None or s.held.object_id in seen:
+            continue
+        seen.add(s.held.object_id)
+        T = pose_to_T(object_by_id(scene, s.held.object_id).pose, s.held.sphere_centers.dtype,
+                      s.held.sphere_centers.device)
+        C = s.held.sphere_centers @ T[:3, :3].T + T[:3, 3]
+        scene, touched = exact_where_touching(scene, C, s.held.sphere_radii)
+        near += [t for t in touched if t not in near]
+    return scene, tuple(near)
 
 
 def _where(contact: Contact | None) -> str:

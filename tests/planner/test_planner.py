@@ -16,9 +16,10 @@ from schemas.perception import ObjectState
 from schemas.planner import STIR_BAR_ID, MoveGoal, ParkGoal, PlanReply, PlanRequest
 from services.planner.geometry import G_TIP, G_WRIST1, INFLATE_M
 from services.planner.optimizer import OptimizerCfg
-from services.planner.planner import plan
+from services.planner.planner import exact_around_held, plan
 from services.planner.robot import RobotModel
 from services.planner.scenes import Q_HOME, labware_object, random_scene, walled_cell, world_state
+from services.planner.skeletons import build_problem
 from services.planner.world import Scene, object_by_id, scene_from_request
 from tests.planner.mj import MjArm, T_of
 
@@ -230,3 +231,34 @@ def test_a_start_inside_the_robots_own_margin_can_still_leave() -> None:
             assert np.allclose(r.points[-1].q_rad, load_layout().park_q_rad, atol=1e-6)
         else:
             assert isinstance(r, Error) and "robot_world" in r.message, r
+
+
+def _boxes_5_mm_apart() -> tuple[ObjectState, ObjectState]:
+    x, y = load_layout().grid.centre("G2")
+    a = labware_object("box_A", x, y, 0.0, False)
+    b = labware_object("box_B", x, y + 0.12 + 0.005, 0.0, False)  # 0.12 m boxes, 5 mm apart
+    return (msgspec.structs.replace(a, inflate_m=0.0, is_target=True),
+            msgspec.structs.replace(b, inflate_m=0.01))
+
+
+def test_an_object_picked_from_inside_a_neighbours_margin_is_planned_around_its_exact_shape() -> None:
+    a, b = _boxes_5_mm_apart()
+    world = world_state((a, b), "suction")
+    goal = MoveGoal(object_id="box_A", cell="G12")
+    scene = scene_from_request(world, goal, "suction")
+    pb = build_problem(scene, goal, "suction", 8, seed=0, dtype=torch.float32)
+    exact, near = exact_around_held(scene, pb)
+    assert near == ("box_B",)  # box_A stands 5 mm from box_B, inside its 10 mm margin
+    assert object_by_id(exact, "box_B").inflate_m == 0.0 and object_by_id(scene, "box_B").inflate_m == 0.01
+    # a neighbour 30 mm away keeps its margin
+    far = msgspec.structs.replace(b, pose=msgspec.structs.replace(
+        b.pose, position_m=(b.pose.position_m[0], b.pose.position_m[1] + 0.025, b.pose.position_m[2])))
+    scene2 = scene_from_request(world_state((a, far), "suction"), goal, "suction")
+    assert exact_around_held(scene2, build_problem(scene2, goal, "suction", 8, seed=0, dtype=torch.float32))[1] == ()
+
+
+def test_the_pick_of_a_box_beside_another_is_planned() -> None:
+    a, b = _boxes_5_mm_apart()
+    r = plan(PlanRequest(world=world_state((a, b), "suction"), goal=MoveGoal(object_id="box_A", cell="G12"),
+                         tool="suction", q_start_rad=Q_HOME, seed=0), CFG)
+    assert isinstance(r, PlanReply), r
