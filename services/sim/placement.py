@@ -52,8 +52,7 @@ def footprint_half(object_id: str) -> tuple[float, float]:
     return spec.size_m[0] / 2, spec.size_m[1] / 2
 
 
-def footprint_corners(x: float, y: float, yaw: float, half: tuple[float, float], pad: float) -> np.ndarray:
-    """(4, 2) corners (m) of a footprint of half extents ``half`` at (x, y), turned by ``yaw``, grown by ``pad``."""
+def _corners(x: float, y: float, yaw: float, half: tuple[float, float], pad: float) -> np.ndarray:
     c, s = math.cos(yaw), math.sin(yaw)
     hx, hy = half[0] + pad, half[1] + pad
     local = np.array([[hx, hy], [-hx, hy], [-hx, -hy], [hx, -hy]])
@@ -246,7 +245,7 @@ def _random_plan_once(rng: np.random.Generator, n_in_cells: int) -> ScenePlan | 
         if mx < 0 or my < 0:
             return None
         x, y = cx + rng.uniform(-mx, mx), cy + rng.uniform(-my, my)
-        placed.append((Placement(obj, float(x), float(y), float(yaw), cell), footprint_corners(x, y, yaw, half, GAP_M / 2)))
+        placed.append((Placement(obj, float(x), float(y), float(yaw), cell), _corners(x, y, yaw, half, GAP_M / 2)))
     if not _store(order[n_in_cells:], placed, rng):
         return None
     q = tuple(float(a) for a in np.asarray(HOME_Q) + rng.uniform(-ARM_JITTER_RAD, ARM_JITTER_RAD, 6))
@@ -269,8 +268,8 @@ def _store(objects: list[str], placed: list[tuple[Placement, np.ndarray]], rng: 
                 continue
             x, y = sx + rng.uniform(-SLOT_JITTER_M, SLOT_JITTER_M), sy + rng.uniform(-SLOT_JITTER_M, SLOT_JITTER_M)
             yaw = _yaw_across(x, y) + rng.uniform(-SLOT_YAW_JITTER_RAD, SLOT_YAW_JITTER_RAD)
-            quad = footprint_corners(x, y, yaw, half, GAP_M / 2)
-            if _in_strip(footprint_corners(x, y, yaw, half, 0.0)) and not any(rects_overlap(quad, q) for _, q in placed):
+            quad = _corners(x, y, yaw, half, GAP_M / 2)
+            if _in_strip(_corners(x, y, yaw, half, 0.0)) and not any(rects_overlap(quad, q) for _, q in placed):
                 placed.append((Placement(obj, float(x), float(y), float(yaw), None), quad))
                 del slots[k]
                 break
@@ -298,7 +297,7 @@ def plan_with(placements: tuple[Placement, ...], arm_q_rad: tuple[float, ...], f
     if len(rest) > len(STORAGE_SLOTS):
         raise RuntimeError(f"{len(rest)} objects left for {len(STORAGE_SLOTS)} storage slots: place at least "
                            f"{len(rest) - len(STORAGE_SLOTS)} more on the grid")
-    given = [(p, footprint_corners(p.x_m, p.y_m, p.yaw_rad, footprint_half(p.object_id), GAP_M / 2)) for p in placements]
+    given = [(p, _corners(p.x_m, p.y_m, p.yaw_rad, footprint_half(p.object_id), GAP_M / 2)) for p in placements]
     for _ in range(attempts):
         placed = list(given)
         if _store(rest, placed, rng):
