@@ -18,6 +18,8 @@ from collections.abc import Callable, Iterator
 import pytest
 
 from services.launcher import COMPOSE, Launcher
+from services.runtime.bus import Bus
+from services.runtime.config import BusConfig
 from tests.conftest import free_port
 
 README = pathlib.Path(__file__).resolve().parent.parent / "README.md"
@@ -190,12 +192,13 @@ def test_readme_runs_a_sentence_from_the_command_line(system_up: tuple[int, subp
                            env=UNBUFFERED)
     events = Output(sub)
     try:
+        _wait_until_listening(port, events)
         r = subprocess.run(zenoh_argv(run, port), capture_output=True, text=True, timeout=30)
         assert r.returncode == 0, r.stderr
         run_id = json.loads(r.stdout.strip())["run_id"]
-        # a valid sentence runs for minutes, phase after phase: the subscriber sees its progress
-        assert events.wait(lambda text: any(e.get("run_id") == run_id and "phase" in e for e in _events(text)),
-                           timeout_s=120), events.text
+        # the subscriber sees the run's events: its progress, phase after phase (or its end)
+        assert events.wait(lambda text: any(e.get("run_id") == run_id for e in _events(text)), timeout_s=120), \
+            events.text
         got = subprocess.run(zenoh_argv(report.replace("RUN_ID", run_id), port), capture_output=True, text=True,
                              timeout=30)
         assert got.returncode == 0, got.stderr
@@ -223,6 +226,20 @@ def test_readme_runs_a_sentence_from_the_command_line(system_up: tuple[int, subp
     assert {"executive", "llm", "planner", "perception", "skills", "sim"} <= set(ps.stdout.split())
     up.send_signal(signal.SIGINT)
     assert up.wait(timeout=60) == 0, "".join(up_out.lines[-40:])
+
+
+def _wait_until_listening(port: int, events: Output) -> None:
+    """Put a probe on a key under the subscriber's ``lab/executive/event/**`` until it prints it: from
+    then on it receives what the executive publishes there (the recorder matches every publisher, so a
+    publisher's matching status cannot tell)."""
+    with Bus.open(BusConfig(service="readme-test", endpoint=f"tcp/127.0.0.1:{port}")) as bus:
+        deadline = time.monotonic() + 60
+        while not events.wait(lambda text: PROBE in text, timeout_s=0.5):
+            assert time.monotonic() < deadline, "the zenoh subscriber never printed the probe"
+            bus.session.put("lab/executive/event/readme_probe", json.dumps({PROBE: True}))
+
+
+PROBE = "readme_probe"
 
 
 def _events(text: str) -> list[dict[str, object]]:
