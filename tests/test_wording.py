@@ -24,7 +24,7 @@ def test_a_numbered_development_session_is_named_with_its_line(tmp_path: pathlib
 
 def test_sessions_as_a_whole_are_found_too(tmp_path: pathlib.Path) -> None:
     bad = tmp_path / "README.md"
-    bad.write_text(f"No GPU was lent to these {WORD}s.\n")
+    bad.write_text(f"Figures measured over these {WORD}s.\n")
     assert check(bad).returncode == 1
 
 

@@ -18,6 +18,11 @@ SENTENCE = (Move(object="bottle_A", place="G4"), Transfer(from_vessel="beaker_A"
             Stir(vessel="flask_B", time_s=10.0))
 
 
+# the reasoner's decision for a Transfer: box_A goes to G12 first, with the suction tool
+BOX_A_FIRST = ReasonReply(main_tool="two_finger", rearrange=True, aux_tool="suction", target_cell="G12",
+                          rearrangements=(rearrange("box_A", "suction", "G12"),))
+
+
 def make(steps, **kw):  # type: ignore[no-untyped-def]
     events: list[RunProgress] = []
     parts = dict(language=FakeLanguage(steps, **kw.pop("language", {})), perception=FakePerception(dict(CELLS)),
@@ -61,10 +66,8 @@ def test_three_step_sentence_follows_algorithm_1() -> None:
 
 
 def test_rearrangement_uses_the_auxiliary_tool_first() -> None:
-    decision = ReasonReply(main_tool="two_finger", rearrange=True, aux_tool="suction", target_cell="G12",
-                           rearrangements=(rearrange("box_A", "suction", "G12"),))
     wf, p, _ = make((Transfer(from_vessel="beaker_A", to_vessel="flask_C", volume_ml=10.0),),
-                    language={"decisions": {"Transfer": decision}})
+                    language={"decisions": {"Transfer": BOX_A_FIRST}})
     report = wf.run("transfer 10 mL from beaker_A to flask_C")  # flask_C stands on the scale (G5)
     assert report.status == "succeeded"
     assert p["skills"].calls[:4] == ["tool suction", "execute MoveFree-Pick-MoveHolding-Place", "execute MoveFree",
@@ -122,10 +125,8 @@ def test_a_plan_that_fails_into_a_neighbour_moves_it_and_plans_again() -> None:
 
 
 def test_a_rearrangement_whose_plan_fails_into_another_object_moves_that_one_first() -> None:
-    decision = ReasonReply(main_tool="two_finger", rearrange=True, aux_tool="suction", target_cell="G12",
-                           rearrangements=(rearrange("box_A", "suction", "G12"),))
     wf, p, _ = make((Transfer(from_vessel="beaker_A", to_vessel="flask_C", volume_ml=10.0),),
-                    language={"decisions": {"Transfer": decision}}, planner=FakePlanner(blocked_by=["bottle_A"]))
+                    language={"decisions": {"Transfer": BOX_A_FIRST}}, planner=FakePlanner(blocked_by=["bottle_A"]))
     report = wf.run("x")
     assert report.status == "succeeded", report.error
     # the move of box_A reached into bottle_A: bottle_A goes first, then box_A, then the Transfer
@@ -137,10 +138,8 @@ def test_a_rearrangement_whose_plan_fails_into_another_object_moves_that_one_fir
 def test_a_failed_plan_never_moves_the_procedures_own_objects_out_of_the_way() -> None:
     # the move of box_A (a rearrangement for the Transfer) reaches into beaker_A, the Transfer's source:
     # beaker_A is not shuffled away; the failure stands
-    decision = ReasonReply(main_tool="two_finger", rearrange=True, aux_tool="suction", target_cell="G12",
-                           rearrangements=(rearrange("box_A", "suction", "G12"),))
     wf, p, _ = make((Transfer(from_vessel="beaker_A", to_vessel="flask_C", volume_ml=10.0),),
-                    language={"decisions": {"Transfer": decision}}, planner=FakePlanner(blocked_by=["beaker_A"]))
+                    language={"decisions": {"Transfer": BOX_A_FIRST}}, planner=FakePlanner(blocked_by=["beaker_A"]))
     report = wf.run("x")
     assert report.status == "failed" and report.error is not None and report.error.object_id == "beaker_A"
     assert not any("blocking" in c for c in p["language"].calls)
