@@ -213,10 +213,10 @@ class Reasoner:
                 blockers.append((o, r, hit))
         cells = self._assign(blockers, {o.cell for o in req.objects}, fixed, needs, next_needs, next_moved)
         moves: list[Rearrangement] = []
+        op = type(req.current).__name__
         for (o, r, hit), (cell, cat) in zip(blockers, cells, strict=True):
             tool = self.tool_for("Move", self.kind(o.kind))
             assert tool is not None
-            op = type(req.current).__name__
             if not hit:
                 moves.append(Rearrangement(object_id=o.id, tool=tool, target_cell=cell, category=cat,
                                            reason=f"a plan of {op} failed reaching into {o.id} in {o.cell}",

@@ -314,10 +314,11 @@ def _plan(req: PlanRequest, cfg: OptimizerCfg | None) -> PlanReply | Error:
             return Error(code="unknown_object", message=str(e).strip("'\""))
         except ValueError as e:
             return Error(code="infeasible", message=str(e))
-        scene, near_held = exact_around_held(scene, pb)
-        if near_held and attempt == 0:
-            log.info("an object the plan picks stands within the collision margin of %s: planned with their "
-                     "exact shapes", ", ".join(near_held))
+        if attempt == 0:  # the picked objects and where they stand are the same in every attempt
+            scene, near_held = exact_around_held(scene, pb)
+            if near_held:
+                log.info("an object the plan picks stands within the collision margin of %s: planned with their "
+                         "exact shapes", ", ".join(near_held))
         static = build_world(scene, exclude=pb.moved, dtype=robot.kin.dtype, device=robot.device)
         ev = Evaluator(pb, robot, static, q0, cfg)
         found: list[Trajectory] = []

@@ -78,8 +78,6 @@ def first_collision(robot: RobotModel, world: Scene, path: list[Waypoint], touch
     Uses fcl's broadphase (DynamicAABBTreeCollisionManager): the obstacles are rebuilt only when
     the set of moved-object poses or the held object changes, the robot bodies are moved per waypoint.
     """
-    import torch
-
     tT, th = table_box(torch.float64)
     _NAMES.clear()
     static: list[tuple[str, fcl.CollisionObject]] = [("table", _obj(fcl.Box(*(2 * th).tolist()), tT.numpy(), "table"))]
