@@ -17,7 +17,8 @@ from schemas.keys import Route
 from schemas.llm import Rearrangement, ReasonReply
 
 Phase = Literal[
-    "generate", "validate", "reason", "tool_change", "rearrange", "ground", "plan", "execute", "park", "finish"
+    "generate", "validate", "reason", "tool_change", "rearrange", "ground", "feasibility", "plan", "execute", "park",
+    "finish",
 ]
 RunStatus = Literal["running", "succeeded", "failed", "cancelled"]
 

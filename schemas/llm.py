@@ -187,7 +187,7 @@ class PlacedObject(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fie
 
 ToolChoice = Literal["two_finger", "three_finger", "suction"]
 GridCategory = Literal["zone", "edge"]
-RearrangementCause = Literal["geometry", "plan_failure"]
+RearrangementCause = Literal["geometry", "feasibility", "plan_failure"]
 
 
 class ReasonRequest(Message, frozen=True, kw_only=True):
@@ -195,8 +195,10 @@ class ReasonRequest(Message, frozen=True, kw_only=True):
 
     ``objects``: every object on the grid (the obstacle layout).
     ``unavailable_cells``: further cells the grid state marks as not free (besides objects and equipment).
-    ``blocking``: objects that block the procedure whatever the geometric test says, because a plan
-    for it failed reaching into them (the executive's replanning); each gets a rearrangement.
+    ``blocking``: objects that block the procedure whatever the geometric test says; each gets a
+    rearrangement. ``blocking_cause`` says why: ``feasibility`` when the planner's cheap test found
+    some block of the procedure without clear keyframes while they stand where they are,
+    ``plan_failure`` when a plan for it failed reaching into them (the executive's replanning).
     """
 
     current: Step
@@ -204,6 +206,7 @@ class ReasonRequest(Message, frozen=True, kw_only=True):
     objects: tuple[PlacedObject, ...]
     unavailable_cells: tuple[str, ...] = ()
     blocking: tuple[str, ...] = ()
+    blocking_cause: Literal["feasibility", "plan_failure"] = "plan_failure"
 
 
 class Rearrangement(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
@@ -211,8 +214,9 @@ class Rearrangement(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fi
 
     ``category``: ``zone`` when the next procedure needs the object (placed in its work zone),
     ``edge`` otherwise (a workspace edge cell, away from the work).
-    ``cause``: ``geometry`` when the blocking test chose it before any plan, ``plan_failure`` when a
-    failed plan of the procedure reached into it.
+    ``cause``: ``geometry`` when the blocking test chose it before any plan, ``feasibility`` when
+    the planner's feasibility test found the procedure cannot be done with it in place,
+    ``plan_failure`` when a failed plan of the procedure reached into it.
     """
 
     object_id: str

@@ -155,6 +155,31 @@ class PlanReply(Message, frozen=True, kw_only=True):
     placed: tuple[PlacedObject, ...] = ()
 
 
-PLAN = Route("planner", "rpc", "plan", PlanRequest, PlanReply, doc="World State + goal + tool -> trajectory")
+class BlockFeasibility(Message, frozen=True, kw_only=True):
+    """One operator block of a goal's skeleton (``pick``, ``place``, ``drop``, ...) and the object it
+    handles: ``clear`` of ``drawn`` parameter draws have keyframes with an IK branch clear of the
+    static world; where none has, ``freed_by`` names the neighbours whose absence gives clear ones."""
 
-ROUTES: tuple[Route, ...] = (PLAN,)
+    operator: str
+    object_id: str
+    clear: int
+    drawn: int
+    freed_by: tuple[str, ...] = ()
+
+
+class FeasibilityReply(Message, frozen=True, kw_only=True):
+    """Reply of ``planner/rpc/feasibility`` (the request is a PlanRequest; its budget and particles are
+    not used): every block's test, and ``blocking``, the neighbours that some block cannot be done
+    without moving (the union of the blocks' ``freed_by``)."""
+
+    header: Header = Header()
+    blocks: tuple[BlockFeasibility, ...]
+    blocking: tuple[str, ...] = ()
+    seconds: float = 0.0
+
+
+PLAN = Route("planner", "rpc", "plan", PlanRequest, PlanReply, doc="World State + goal + tool -> trajectory")
+FEASIBILITY = Route("planner", "rpc", "feasibility", PlanRequest, FeasibilityReply,
+                    doc="which blocks of a goal have clear keyframes, and which neighbours block the others")
+
+ROUTES: tuple[Route, ...] = (PLAN, FEASIBILITY)

@@ -12,7 +12,7 @@ from schemas.executive import PourOutcome
 from schemas.keys import Route
 from schemas.llm import GenerateReply, InventoryItem, ReasonReply, ReasonRequest, ValidateReply
 from schemas.perception import WorldState
-from schemas.planner import Goal, PlanReply, PlanRequest
+from schemas.planner import FeasibilityReply, Goal, PlanReply, PlanRequest
 from services.executive.ports import Joints, PortError
 from services.runtime.action import ActionClient
 from services.runtime.bus import Bus, RpcError
@@ -24,6 +24,7 @@ GENERATE_TIMEOUT_S = 60.0
 REASON_TIMEOUT_S = 10.0
 GROUND_TIMEOUT_S = 20.0
 PLAN_TIMEOUT_S = 120.0  # the planner's own budget is 60 s; this only catches a planner that hangs
+FEASIBILITY_TIMEOUT_S = 90.0  # a test takes well under a second, but waits behind a plan in progress
 TOOL_CHANGE_TIMEOUT_S = 180.0
 DEVICE_MARGIN_S = 300.0  # on top of the requested stir/heat time: spin-up, heat-up, settling
 
@@ -86,6 +87,11 @@ class BusPlanner:
     def plan(self, world: WorldState, goal: Goal, tool: str, q_start: Joints, seed: int) -> PlanReply:
         req = self.to_request(world, goal, tool, q_start, seed)
         reply: PlanReply = _call(lambda: self.bus.call(planner.PLAN, req, timeout_s=PLAN_TIMEOUT_S))
+        return reply
+
+    def feasibility(self, world: WorldState, goal: Goal, tool: str, q_start: Joints, seed: int) -> FeasibilityReply:
+        req = self.to_request(world, goal, tool, q_start, seed)
+        reply: FeasibilityReply = _call(lambda: self.bus.call(planner.FEASIBILITY, req, timeout_s=FEASIBILITY_TIMEOUT_S))
         return reply
 
 

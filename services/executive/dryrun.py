@@ -35,10 +35,11 @@ from schemas.llm import (
     ValidateRequest,
 )
 from schemas.perception import ObjectState, WorldState
-from schemas.planner import CARRY_TILT_LIMIT_DEG, Goal, PlanReply, PlanRequest
+from schemas.planner import CARRY_TILT_LIMIT_DEG, FeasibilityReply, Goal, PlanReply, PlanRequest
 from schemas.skills import PourSpec
 from services.executive.ports import Joints, PortError
 from services.llm.service import LlmConfig, LlmCore
+from services.planner.feasibility import check as check_feasibility
 from services.planner.optimizer import OptimizerCfg
 from services.planner.planner import plan as plan_motion
 from services.runtime import ServiceError
@@ -215,4 +216,11 @@ class InProcessPlanner:
             self.calls.append(PlanCall(type(goal).__name__, tool, dt, r.code, r.message))
             raise PortError(r)
         self.calls.append(PlanCall(type(goal).__name__, tool, dt))
+        return r
+
+    def feasibility(self, world: WorldState, goal: Goal, tool: str, q_start: Joints, seed: int) -> FeasibilityReply:
+        req = PlanRequest(world=world, goal=goal, tool=tool, q_start_rad=q_start, seed=seed)
+        r = check_feasibility(req, cfg=self.cfg)
+        if isinstance(r, Error):
+            raise PortError(r)
         return r

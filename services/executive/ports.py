@@ -12,7 +12,7 @@ from schemas.base import Error
 from schemas.executive import PourOutcome
 from schemas.llm import GenerateReply, InventoryItem, ReasonReply, ReasonRequest, Step, ValidateReply
 from schemas.perception import WorldState
-from schemas.planner import Goal, PlanReply
+from schemas.planner import FeasibilityReply, Goal, PlanReply
 from schemas.skills import PourSpec
 
 Joints = tuple[float, float, float, float, float, float]
@@ -40,6 +40,10 @@ class Perception(Protocol):
 
 class Planner(Protocol):
     def plan(self, world: WorldState, goal: Goal, tool: str, q_start: Joints, seed: int) -> PlanReply: ...
+
+    def feasibility(self, world: WorldState, goal: Goal, tool: str, q_start: Joints, seed: int) -> FeasibilityReply:
+        """The planner's cheap test of every block of ``goal``, and the neighbours that block one."""
+        ...
 
 
 class Skills(Protocol):

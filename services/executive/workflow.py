@@ -7,9 +7,12 @@ Per procedure P_i with successor P_{i+1}:
   2. (T_m, b_r, T_a, G*) = reason(P_i, P_{i+1}, layout);
   3. if b_r: change to T_a; for each obstacle: ground, plan Pick-MoveHolding-Place to G*, execute;
   4. change to T_m; ground again; plan P_i (up to PLAN_ATTEMPTS tries); execute through skills.
-     A plan (of P_i or of a rearrangement) that fails reaching into an object P_i does not handle
-     has that object moved out of the way, found a cell by the reasoner, and is planned again
-     (at most REPLAN_ROUNDS objects per procedure); one that fails against fixed equipment is final;
+     Before a plan, the planner's feasibility test names the neighbours without which some block of
+     it (a grasp, a placement) has no clear keyframes; the reasoner finds each a cell and it is moved
+     there first (at most FEASIBILITY_MOVES per procedure). A plan (of P_i or of a rearrangement)
+     that fails reaching into an object P_i does not handle has that object moved out of the way,
+     found a cell by the reasoner, and is planned again (at most REPLAN_ROUNDS objects per
+     procedure); one that fails against fixed equipment is final;
   5. the device part of P_i (pour on the scale is inside execute; stir, heat, add, clean after).
 A Transfer pours closed-loop on the scale, so a receiving vessel that stands elsewhere is first
 carried onto the scale (with the tool a Move of it takes), after any rearrangement.
@@ -48,6 +51,8 @@ from services.executive.ports import Lab, Language, Perception, Planner, PortErr
 PLAN_ATTEMPTS = 3
 REPLAN_ROUNDS = 2
 """How many objects a step's failed plans may have moved out of the way before the step fails."""
+FEASIBILITY_MOVES = 2
+"""How many objects the planner's feasibility test may have moved out of a procedure's way."""
 STIR_BAR = "stir_bar"
 # a pour further off its target than this fails its step (the pouring goal of the issue): what is
 # in the receiving vessel is then not what the protocol says, and the next step must not build on it
@@ -120,6 +125,7 @@ class _StepLog:
     plan_attempts: int = 0
     pour: PourOutcome | None = None
     replanned: list[str] = field(default_factory=list)  # objects moved because a plan reached into them
+    cleared: list[str] = field(default_factory=list)  # objects moved because the feasibility test named them
     targets: tuple[str, ...] = ()  # the procedure's own objects: no failed plan moves them out of the way
 
     def report(self, status: str, error: Error | None = None) -> StepReport:
@@ -262,12 +268,20 @@ class Workflow:
         what = type(step).__name__
         targets = step_objects(step)
 
-        def movable(e: Error) -> str | None:
-            oid = e.object_id
+        def movable_id(oid: str | None) -> str | None:
             ok = (oid is not None and oid in {o.id for o in world.objects} and oid not in targets
-                  and oid not in log.targets and oid not in log.replanned)
-            return oid if ok and len(log.replanned) < REPLAN_ROUNDS else None
+                  and oid not in log.targets and oid not in log.replanned and oid not in log.cleared)
+            return oid if ok else None
 
+        def movable(e: Error) -> str | None:
+            return movable_id(e.object_id) if len(log.replanned) < REPLAN_ROUNDS else None
+
+        cleared = self._clear_infeasible(i, op, step, nxt, world, goal, tool, log, movable_id)
+        if cleared:
+            self._tool(i, op, tool, log)
+            self._phase(i, op, "ground", f"before planning {what}")
+            world = self._ground(i, op, targets)
+            goal = goal_for(step, world) or goal
         while True:
             try:
                 return self._plan(i, op, world, goal, tool, log, give_up=lambda e: movable(e) is not None)
@@ -290,6 +304,38 @@ class Workflow:
             self._phase(i, op, "ground", f"before planning {what} again")
             world = self._ground(i, op, targets)
             goal = goal_for(step, world) or goal
+
+    def _clear_infeasible(self, i: int, op: str, step: Step, nxt: Step | None, world: WorldState, goal: Goal,
+                          tool: str, log: _StepLog, movable_id: Callable[[str | None], str | None]) -> bool:
+        """Ask the planner's feasibility test of ``goal``; for each block that has no clear keyframes
+        while a neighbour stands where it is (and has some without it), have the reasoner find the
+        nearest such neighbour a cell and move it there (at most FEASIBILITY_MOVES per procedure).
+        -> whether anything was moved. A planner that cannot run the test leaves the plan to find out."""
+        what = type(step).__name__
+        self._phase(i, op, "feasibility", f"{what} with {tool}")
+        try:
+            feas = self.planner.feasibility(world, goal, tool, self.skills.joints(), self.seed)
+        except PortError as exc:
+            self._phase(i, op, "feasibility", f"not checked: {exc.error.message}")
+            return False
+        chosen: list[str] = []
+        for b in feas.blocks:
+            if b.clear or not b.freed_by or set(b.freed_by) & set(chosen):
+                continue
+            oid = next((f for f in b.freed_by if movable_id(f) is not None), None)
+            if oid is not None and len(log.cleared) + len(chosen) < FEASIBILITY_MOVES:
+                chosen.append(oid)
+                self._phase(i, op, "feasibility", f"{b.operator} of {b.object_id}: none of {b.drawn} draws has clear "
+                            f"keyframes with {oid} where it stands; some have without it")
+        if not chosen:
+            return False
+        log.cleared += chosen
+        self._phase(i, op, "reason", f"finding {', '.join(chosen)} a cell so that {what} can be done")
+        decision = self.language.reason(ReasonRequest(current=step, next=nxt, objects=layout_of(world),
+                                                      blocking=tuple(chosen), blocking_cause="feasibility"))
+        for r in decision.rearrangements:
+            self._rearrange(i, op, r, log)
+        return True
 
     def _onto_scale(self, i: int, op: str, vessel: str, log: _StepLog) -> None:
         """Carry ``vessel`` onto the scale unless it stands there already."""

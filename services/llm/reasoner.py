@@ -218,9 +218,10 @@ class Reasoner:
             tool = self.tool_for("Move", self.kind(o.kind))
             assert tool is not None
             if not hit:
-                moves.append(Rearrangement(object_id=o.id, tool=tool, target_cell=cell, category=cat,
-                                           reason=f"a plan of {op} failed reaching into {o.id} in {o.cell}",
-                                           cause="plan_failure"))
+                why = (f"a plan of {op} failed reaching into {o.id} in {o.cell}" if req.blocking_cause == "plan_failure"
+                       else f"the planner finds no clear keyframes for {op} with {o.id} in {o.cell}")
+                moves.append(Rearrangement(object_id=o.id, tool=tool, target_cell=cell, category=cat, reason=why,
+                                           cause=req.blocking_cause))
                 continue
             why = "clearance" if math.dist(hit[0].site, self._pos(o)) < hit[0].radius_m + r else (
                 "pour circle" if hit[0].pour_m > 0 else "approach corridor")

@@ -1,4 +1,4 @@
-"""The planner service shell: ``lab/planner/rpc/plan`` over the pure core.
+"""The planner service shell: ``lab/planner/rpc/plan`` and ``lab/planner/rpc/feasibility`` over the pure core.
 
     python -m services.planner
 
@@ -28,7 +28,8 @@ import msgspec
 import torch
 
 from schemas.base import Error
-from schemas.planner import PLAN, PlanReply, PlanRequest
+from schemas.planner import FEASIBILITY, PLAN, FeasibilityReply, PlanReply, PlanRequest
+from services.planner.feasibility import check as check_feasibility
 from services.planner.optimizer import OptimizerCfg
 from services.planner.planner import plan
 from services.runtime import ConfigError, ServiceContext, ServiceError
@@ -112,6 +113,15 @@ class PlannerCore:
             raise ServiceError(r)
         return r
 
+    def feasibility(self, req: PlanRequest) -> FeasibilityReply:
+        """The cheap test of every block of the goal (``feasibility.check``); its budget and particles
+        are not used. Waits for a plan in progress, as a second plan would."""
+        with self._lock:
+            r = check_feasibility(req, cfg=self.opt)
+        if isinstance(r, Error):
+            raise ServiceError(r)
+        return r
+
 
 def warm_up(core: PlannerCore) -> tuple[float, PlanReply | Error]:
     """One Move plan on a fixed scene with the service's own settings: the first plan in a process
@@ -145,3 +155,4 @@ def setup(ctx: ServiceContext) -> None:
         cfg.threads,
     )
     ctx.bus.serve(PLAN, core.plan)
+    ctx.bus.serve(FEASIBILITY, core.feasibility)

@@ -18,7 +18,16 @@ from schemas.llm import (
     XdlProtocol,
 )
 from schemas.perception import EquipmentState, ObjectState, Primitive, WorldState
-from schemas.planner import Goal, PlacedObject, PlanReply, PlanStats, Segment, TrajectoryPoint
+from schemas.planner import (
+    BlockFeasibility,
+    FeasibilityReply,
+    Goal,
+    PlacedObject,
+    PlanReply,
+    PlanStats,
+    Segment,
+    TrajectoryPoint,
+)
 from schemas.skills import PourSpec
 from services.executive.ports import Joints, PortError
 
@@ -44,10 +53,11 @@ class FakeLanguage:
         op = type(request.current).__name__
         default = {"Transfer": "two_finger", "Move": "three_finger", "Stir": "three_finger",
                    "HeatChill": "three_finger"}.get(op)
-        if request.blocking:  # a failed plan reached into these: each goes to a free edge cell
-            self.calls.append(f"reason {op} blocking {', '.join(request.blocking)}")
+        if request.blocking:  # these block the procedure: each goes to a free edge cell
+            self.calls.append(f"reason {op} blocking {', '.join(request.blocking)}"
+                              + (" (feasibility)" if request.blocking_cause == "feasibility" else ""))
             moves = tuple(Rearrangement(object_id=b, tool="suction", target_cell="G12", category="edge",
-                                        reason=f"a plan of {op} failed reaching into {b}", cause="plan_failure")
+                                        reason=f"{op} is blocked by {b}", cause=request.blocking_cause)
                           for b in request.blocking)
             return ReasonReply(main_tool=default, rearrange=True, aux_tool="suction", target_cell="G12",  # type: ignore[arg-type]
                                rearrangements=moves)
@@ -88,7 +98,12 @@ class FakePlanner:
     fail_parks: int = 0  # the first this many ParkGoal plans fail
     # a step's plans fail reaching into the first of these until a Move plan takes it away
     blocked_by: list[str] = field(default_factory=list)
+    # the feasibility test finds no clear Pick of a step's object while the first of these stands
+    # where it is, until a Move plan takes it away
+    infeasible_with: list[str] = field(default_factory=list)
+    feasibility_down: bool = False  # the feasibility rpc answers with an error
     goals: list[tuple[str, str]] = field(default_factory=list)
+    checks: list[tuple[str, str]] = field(default_factory=list)  # the feasibility tests asked for
     worlds: list[WorldState] = field(default_factory=list)
 
     def plan(self, world: WorldState, goal: Goal, tool: str, q_start: Joints, seed: int) -> PlanReply:
@@ -106,6 +121,8 @@ class FakePlanner:
                                   f"particle: the grip reaches 4.0 mm into {self.blocked_by[0]} during Pick"))
         if moving in self.blocked_by:
             self.blocked_by.remove(moving)
+        if moving in self.infeasible_with:
+            self.infeasible_with.remove(moving)
         if kind == "ParkGoal" and self.fail_parks > 0:
             self.fail_parks -= 1
             raise PortError(Error(code="timeout", service="planner", message="no plan within 60 s"))
@@ -119,6 +136,17 @@ class FakePlanner:
         return PlanReply(points=pts, segments=segs, placed=placed,
                          stats=PlanStats(attempts=1, planning_time_s=0.01, particles=8, steps=10,
                                          satisfied_particles=8, max_tilt_deg=1.0))
+
+
+    def feasibility(self, world: WorldState, goal: Goal, tool: str, q_start: Joints, seed: int) -> FeasibilityReply:
+        self.checks.append((type(goal).__name__, tool))
+        if self.feasibility_down:
+            raise PortError(Error(code="unavailable", service="planner", message="no planner answers feasibility"))
+        subject = getattr(goal, "object_id", "") or getattr(goal, "from_vessel", "") or getattr(goal, "vessel", "")
+        blocked = bool(self.infeasible_with) and type(goal).__name__ != "ParkGoal" and subject not in self.infeasible_with
+        pick = BlockFeasibility(operator="pick", object_id=subject, clear=0 if blocked else 40, drawn=128,
+                                freed_by=(self.infeasible_with[0],) if blocked else ())
+        return FeasibilityReply(blocks=(pick,), blocking=pick.freed_by)
 
 
 @dataclass

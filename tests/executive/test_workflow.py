@@ -53,8 +53,12 @@ def test_three_step_sentence_follows_algorithm_1() -> None:
                                      ("beaker_A", "flask_B"), ()] + [("flask_B",)] * 2 + [()])
     phases = [(e.step, e.phase) for e in events]
     assert phases[:2] == [(0, "generate"), (0, "validate")] and phases[-1] == (0, "finish")
-    assert phases[2:8] == [(1, "ground"), (1, "reason"), (1, "tool_change"), (1, "ground"), (1, "plan"),
-                           (1, "execute")]
+    assert phases[2:9] == [(1, "ground"), (1, "reason"), (1, "tool_change"), (1, "ground"), (1, "feasibility"),
+                           (1, "plan"), (1, "execute")]
+    # each procedure's goal is checked for feasibility first, with the plan's tool (the carry onto
+    # the scale and the parks are not procedures)
+    assert p["planner"].checks == [("MoveGoal", "three_finger"), ("TransferGoal", "two_finger"),
+                                   ("StirGoal", "three_finger")]
     transfer = report.steps[1]
     assert transfer.pour is not None and transfer.pour.target_g == pytest.approx(10.0 * 0.789)
     spec = p["skills"].pours[0]
@@ -121,7 +125,44 @@ def test_a_plan_that_fails_into_a_neighbour_moves_it_and_plans_again() -> None:
     assert report.steps[0].plan_attempts == 3  # the failed Transfer, the move of box_A, the Transfer
     said = [e.detail for e in events if e.phase in ("reason", "rearrange")]
     assert any("reached into box_A" in d and "round 1 of" in d for d in said)
-    assert any(d.startswith("box_A -> G12 (edge): a plan of Transfer failed reaching into box_A") for d in said)
+    assert any(d.startswith("box_A -> G12 (edge): Transfer is blocked by box_A") for d in said)
+
+
+def test_a_grasp_that_needs_a_neighbour_moved_first_has_it_moved_before_the_plan() -> None:
+    # the feasibility test finds no clear Pick of beaker_A while bottle_A stands where it is (and some
+    # without it): bottle_A is found a cell and moved before the Transfer is planned at all
+    wf, p, events = make((Transfer(from_vessel="beaker_A", to_vessel="flask_C", volume_ml=10.0),),
+                         planner=FakePlanner(infeasible_with=["bottle_A"]))
+    report = wf.run("transfer 10 mL from beaker_A to flask_C")
+    assert report.status == "succeeded", report.error
+    assert p["language"].calls == ["generate", "validate", "reason Transfer",
+                                   "reason Transfer blocking bottle_A (feasibility)"]
+    # no Transfer plan was tried before the move: the check came first
+    assert p["planner"].goals == [("MoveGoal", "suction"), ("ParkGoal", "suction"),
+                                  ("TransferGoal", "two_finger"), ("ParkGoal", "two_finger")]
+    assert p["planner"].checks[0] == ("TransferGoal", "two_finger")
+    (moved,) = report.steps[0].rearrangements
+    assert (moved.object_id, moved.target_cell, moved.cause) == ("bottle_A", "G12", "feasibility")
+    said = [e.detail for e in events if e.phase == "feasibility"]
+    assert any(d.startswith("pick of beaker_A: none of 128 draws has clear keyframes with bottle_A") for d in said)
+
+
+def test_a_planner_without_the_feasibility_test_still_plans_the_step() -> None:
+    wf, p, events = make((Transfer(from_vessel="beaker_A", to_vessel="flask_C", volume_ml=10.0),),
+                         planner=FakePlanner(feasibility_down=True))
+    report = wf.run("x")
+    assert report.status == "succeeded", report.error
+    assert ("TransferGoal", "two_finger") in p["planner"].goals
+    assert any(e.phase == "feasibility" and e.detail.startswith("not checked: no planner answers") for e in events)
+
+
+def test_the_feasibility_test_never_moves_the_procedures_own_objects() -> None:
+    wf, p, _ = make((Transfer(from_vessel="beaker_A", to_vessel="flask_C", volume_ml=10.0),),
+                    planner=FakePlanner(infeasible_with=["flask_C"]))
+    report = wf.run("x")
+    assert report.status == "succeeded", report.error  # the plan is left to find out
+    assert not any("blocking" in c for c in p["language"].calls)
+    assert report.steps[0].rearrangements == ()
 
 
 def test_a_rearrangement_whose_plan_fails_into_another_object_moves_that_one_first() -> None:

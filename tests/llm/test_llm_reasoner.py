@@ -134,6 +134,16 @@ def test_an_object_a_failed_plan_reached_into_is_moved_whatever_the_geometry_say
     assert not any(R.blocks(n, R.layout.grid.centre(move.target_cell), R.radius_m(LW.kinds["beaker"])) for n in needs)
 
 
+def test_an_object_the_feasibility_test_names_is_moved_and_the_reply_says_why() -> None:
+    objs = (PlacedObject(id="beaker_A", kind="beaker", cell="G10"), PlacedObject(id="tube_A", kind="tube", cell="G2"),
+            PlacedObject(id="beaker_B", kind="beaker", cell="G12"))
+    step = Transfer(from_vessel="beaker_A", to_vessel="tube_A", volume_ml=5.0)
+    r = R.reason(ReasonRequest(current=step, objects=objs, blocking=("beaker_B",), blocking_cause="feasibility"))
+    (move,) = r.rearrangements
+    assert (move.object_id, move.cause) == ("beaker_B", "feasibility")
+    assert move.reason == "the planner finds no clear keyframes for Transfer with beaker_B in G12"
+
+
 def test_a_blocking_name_that_is_unknown_or_the_steps_own_object_is_refused() -> None:
     objs = (PlacedObject(id="beaker_A", kind="beaker", cell="G10"), PlacedObject(id="tube_A", kind="tube", cell="G2"))
     step = Transfer(from_vessel="beaker_A", to_vessel="tube_A", volume_ml=5.0)

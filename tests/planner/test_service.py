@@ -15,7 +15,7 @@ import pytest
 
 from schemas.base import Ping
 from schemas.keys import ping_route
-from schemas.planner import PLAN, MoveGoal, PlanRequest, TransferGoal
+from schemas.planner import FEASIBILITY, PLAN, MoveGoal, PlanRequest, TransferGoal
 from services.planner.scenes import Q_HOME, random_scene, walled_cell
 from services.planner.service import PlannerConfig
 from services.runtime import ConfigError
@@ -84,6 +84,21 @@ def test_an_infeasible_goal_is_planning_failed_naming_the_constraint(served: tup
     # and where: the closest particle's deepest contact is with the box that fills the cell
     assert "closest particle: the " in err.message and "mm into box_D during " in err.message, err.message
     assert err.object_id == "box_D"  # the object in the way, for the executive to move
+
+
+def test_feasibility_names_the_neighbour_that_closes_the_only_grasps(
+    served: tuple[Bus, subprocess.Popen[bytes]],
+) -> None:
+    bus, _ = served
+    world, goal, tool = random_scene("transfer", 21)  # flask_D in G11 closes the side grasps of beaker_A
+    rep = bus.call(FEASIBILITY, PlanRequest(world=world, goal=goal, tool=tool, q_start_rad=Q_HOME), timeout_s=60)
+    pick = rep.blocks[0]
+    assert (pick.operator, pick.object_id, pick.clear, pick.freed_by) == ("pick", "beaker_A", 0, ("flask_D",))
+    assert rep.blocking == ("flask_D",)
+    with pytest.raises(RpcError) as e:
+        bus.call(FEASIBILITY, PlanRequest(world=world, goal=MoveGoal(object_id="beaker_Z", cell="G1"), tool="suction",
+                                          q_start_rad=Q_HOME), timeout_s=30)
+    assert (e.value.error.code, e.value.error.object_id) == ("unknown_object", "beaker_Z")
 
 
 def test_unknown_object_names_it(served: tuple[Bus, subprocess.Popen[bytes]]) -> None:

@@ -1,0 +1,72 @@
+"""The planner's feasibility test: which blocks of a goal have keyframes clear of the static world,
+and which neighbour makes a block impossible. Checked against the exhaustive grid of
+``bench/grasp_grid.py`` on the benchmark scenes it names (Transfer seeds 21 and 41 have no clear
+first grasp; 22 has some)."""
+
+from __future__ import annotations
+
+import msgspec
+import pytest
+
+from schemas.base import Error
+from schemas.planner import FeasibilityReply, MoveGoal, PlanRequest
+from services.planner.feasibility import check
+from services.planner.scenes import START_CONFIGS, random_scene
+
+
+def request(task: str, seed: int) -> PlanRequest:
+    world, goal, tool = random_scene(task, seed)
+    return PlanRequest(world=world, goal=goal, tool=tool, q_start_rad=START_CONFIGS["park"], seed=seed)
+
+
+def checked(req: PlanRequest) -> FeasibilityReply:
+    r = check(req)
+    assert isinstance(r, FeasibilityReply), r
+    return r
+
+
+def test_a_grasp_closed_by_one_neighbour_names_that_neighbour() -> None:
+    r = checked(request("transfer", 21))
+    assert [b.operator for b in r.blocks] == ["pick", "pour", "place"]
+    pick = r.blocks[0]
+    assert (pick.object_id, pick.clear, pick.freed_by) == ("beaker_A", 0, ("flask_D",))
+    assert pick.drawn == 16 * 128  # every round was drawn before it was called blocked
+    assert r.blocking == ("flask_D",)
+    # and with flask_D elsewhere (taken off the bench) the pick has clear draws
+    world = msgspec.structs.replace(request("transfer", 21).world, objects=tuple(
+        o for o in request("transfer", 21).world.objects if o.id != "flask_D"))
+    free = checked(msgspec.structs.replace(request("transfer", 21), world=world))
+    assert free.blocks[0].clear > 0 and free.blocking == ()
+
+
+def test_a_scene_with_clear_grasps_blames_nobody() -> None:
+    r = checked(request("transfer", 22))
+    assert all(b.clear > 0 for b in r.blocks) and r.blocking == ()
+    assert all(b.freed_by == () for b in r.blocks)
+
+
+def test_every_block_of_a_stir_is_tested() -> None:
+    r = checked(request("stir", 4))
+    assert [(b.operator, b.object_id) for b in r.blocks] == [("pick", "flask_A"), ("place", "flask_A"),
+                                                              ("pick", "stir_bar"), ("drop", "stir_bar")]
+    assert all(0 < b.clear <= b.drawn for b in r.blocks)
+
+
+def test_a_request_it_cannot_take_is_a_typed_error() -> None:
+    req = request("move", 0)
+    bad = check(msgspec.structs.replace(req, goal=MoveGoal(object_id="beaker_Z", cell="G1")))
+    assert isinstance(bad, Error) and (bad.code, bad.object_id) == ("unknown_object", "beaker_Z")
+    tool = check(msgspec.structs.replace(req, tool="spatula"))
+    assert isinstance(tool, Error) and (tool.code, tool.field) == ("invalid_request", "tool")
+
+
+@pytest.mark.parametrize("seed", [41])
+def test_a_grasp_any_of_several_neighbours_closes_lists_them_nearest_first(seed: int) -> None:
+    r = checked(request("transfer", seed))
+    pick = r.blocks[0]
+    assert pick.clear == 0 and len(pick.freed_by) >= 2
+    world = request("transfer", seed).world
+    src = next(o for o in world.objects if o.id == pick.object_id).pose.position_m
+    dist = [((o.pose.position_m[0] - src[0]) ** 2 + (o.pose.position_m[1] - src[1]) ** 2) ** 0.5
+            for f in pick.freed_by for o in world.objects if o.id == f]
+    assert dist == sorted(dist)
