@@ -19,6 +19,10 @@ tool selection is the same in all three):
   random: the obstacles the reasoner flags go to a seeded random free cell that clears the current
     step (the reasoner's blocking test), ignoring the next procedure;
   context: the reasoner's own destinations (zone or edge cell chosen with the next procedure).
+The arm starts at park (``--start``): where the sim resets and where the executive leaves it after
+every step. From home, on the other shoulder branch, an object of the near row that stands inside
+the circle the shoulder housing sweeps (services/planner/README.md) blocks the first plan's j1
+rotation whatever the rearrangement does.
 Step 1 success: the first step (its rearrangements included) was planned; completion: both were. A
 planner failure or time-out fails the trial; nothing is skipped. Planning time: the executive's
 per-step planning time summed over the trial (every attempt, failures included; parks excluded).
@@ -60,7 +64,7 @@ from services.executive.notebook import Notebook
 from services.executive.workflow import Workflow, layout_of
 from services.llm.reasoner import Reasoner, ReasonError
 from services.llm.xdl import render
-from services.planner.scenes import Q_HOME, world_state
+from services.planner.scenes import START_CONFIGS, world_state
 
 SEQUENCES: dict[str, tuple[Step, ...]] = {
     "Transfer -> Stir": (Transfer(from_vessel="beaker_A", to_vessel="flask_B", volume_ml=10.0),
@@ -154,9 +158,10 @@ class Trial:
     plan_calls: list[dict[str, object]] = field(default_factory=list)
 
 
-def run_trial(sequence: str, condition: str, seed: int, particles: int, budget_s: float, n_obstacles: int) -> Trial:
+def run_trial(sequence: str, condition: str, seed: int, particles: int, budget_s: float, n_obstacles: int,
+              start: str = "park") -> Trial:
     world, inventory = scene(sequence, seed, n_obstacles)
-    lab = DryRunLab(world, Q_HOME, tool=None)
+    lab = DryRunLab(world, START_CONFIGS[start], tool=None)
     planner = InProcessPlanner(particles=particles, time_budget_s=budget_s)
     lang = ConditionLanguage(InProcessLanguage(), SEQUENCES[sequence], condition,
                              random.Random(f"random-destinations:{sequence}:{seed}"))
@@ -222,6 +227,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--budget-s", type=float, default=60.0, help="per planner call, as the executive asks")
     ap.add_argument("--obstacles", type=int, default=4)
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--start", choices=tuple(START_CONFIGS), default="park",
+                    help="where the arm starts: park (where the sim resets and the executive leaves it after every "
+                    "step, the default) or home (the other shoulder branch)")
     ap.add_argument("--out", required=True)
     ap.add_argument("--merge", nargs="+", metavar="JSON",
                     help="run nothing: summarise the trials of these earlier runs (say, one per core) into --out")
@@ -237,7 +245,7 @@ def main(argv: list[str] | None = None) -> int:
     out = pathlib.Path(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     config = {"seeds": a.seeds, "particles": a.particles, "budget_s": a.budget_s, "obstacles": a.obstacles,
-              "threads": a.threads, "execution": "kinematic dry run (services/executive/dryrun.py)"}
+              "threads": a.threads, "start": a.start, "execution": "kinematic dry run (services/executive/dryrun.py)"}
     trials: list[Trial] = []
     if a.merge:
         trials, config = read_trials(a.merge, Trial)
@@ -245,7 +253,7 @@ def main(argv: list[str] | None = None) -> int:
     for seed in parse_seeds(a.seeds) if not a.merge else ():
         for seq in seqs:
             for cond in conds:
-                tr = run_trial(seq, cond, seed, a.particles, a.budget_s, a.obstacles)
+                tr = run_trial(seq, cond, seed, a.particles, a.budget_s, a.obstacles, a.start)
                 trials.append(tr)
                 write(out, trials, config)
                 print(f"{seq:17s} {cond:8s} seed {seed:3d} {tr.status:9s} step1={tr.step1_ok!s:5s} "

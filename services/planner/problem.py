@@ -475,13 +475,27 @@ def add_drop(pb: Problem, vessel_id: str) -> None:
 # ---- target rectangles
 
 
-def cell_rect(cell: str, footprint_r: float) -> tuple[tuple[float, float], tuple[float, float]]:
-    """Grid cell centre and half extents shrunk by the object's footprint radius (m)."""
+SHOULDER_SWEEP_M = 0.27
+"""How far from the base axis the shoulder's j2 housing reaches, at 8-22 cm above the table, whatever
+the other joints do (services/planner/README.md): an object standing inside that circle blocks every
+j1 rotation across it, and the arm on the far side of it can reach nothing beyond."""
+SWEEP_CLEARANCE_M = 0.015  # the robot spheres' 5 mm inflation plus a non-target object's 10 mm margin
 
+
+def cell_rect(cell: str, footprint_r: float) -> tuple[tuple[float, float], tuple[float, float]]:
+    """Where in a grid cell an object of footprint radius ``footprint_r`` (m) may be set down: the
+    cell's centre and half extents shrunk by the footprint, and, in a near-row cell, with the edge
+    toward the base moved out so that the object stands clear of the circle the shoulder sweeps
+    (seen: a flask put down 3 cm inside G2 left no Stir and no park a way past it)."""
     g = load_layout().grid
     cx, cy = g.centre(cell)
-    hx, hy = g.cell_size_m[0] / 2 - footprint_r, g.cell_size_m[1] / 2 - footprint_r
-    return (cx, cy), (max(hx, 1e-3), max(hy, 1e-3))
+    hx, hy = max(g.cell_size_m[0] / 2 - footprint_r, 1e-3), max(g.cell_size_m[1] / 2 - footprint_r, 1e-3)
+    x0, x1, y0, y1 = cx - hx, cx + hx, cy - hy, cy + hy
+    r_min = SHOULDER_SWEEP_M + SWEEP_CLEARANCE_M + footprint_r
+    y_near = 0.0 if y0 <= 0.0 <= y1 else min(abs(y0), abs(y1))
+    if cx > 0 and y_near < r_min:
+        x0 = min(max(x0, math.sqrt(r_min**2 - y_near**2)), x1 - 2e-3)
+    return ((x0 + x1) / 2, cy), ((x1 - x0) / 2, hy)
 
 
 def _table_face() -> tuple[tuple[float, float], tuple[float, float]]:
