@@ -173,7 +173,9 @@ class TrajectoryResult(Message, frozen=True, kw_only=True):
     ``completed`` is False when it was stopped, replaced or cut short by a reset (``detail`` says
     which). ``final_error_rad`` is the largest joint error to the last waypoint when it ended.
     ``contacts`` lists every unexpected contact; a trajectory with contacts still completes (the
-    skill decides what that means)."""
+    skill decides what that means). ``slipped``: objects that slipped out of the grasp while it ran
+    (pushed past the tool's grip force limit); the tool's touching such an object afterwards is part
+    of the slip, not listed in ``contacts``."""
 
     header: Header
     completed: bool
@@ -182,6 +184,7 @@ class TrajectoryResult(Message, frozen=True, kw_only=True):
     final_error_rad: float
     goal_id: str = ""
     contacts: tuple[UnexpectedContact, ...] = ()
+    slipped: tuple[str, ...] = ()
     detail: str = ""
 
 

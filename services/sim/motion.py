@@ -32,6 +32,7 @@ class _Trajectory:
     q: np.ndarray
     v: np.ndarray
     allowed: frozenset[str] = frozenset()
+    slipped_from: int = 0  # how many slips the lab had counted when the trajectory started
     max_err: float = 0.0
     reached: bool = False
     contacts: dict[tuple[int, str], list[float]] = field(default_factory=dict)  # -> [first_s, max_depth_m]
@@ -98,7 +99,9 @@ class MotionMixin(LabBase):
         tr = self._traj
         if tr is None or tr.result is not None:
             return
-        ignore = set(tr.allowed)
+        # an object that slipped out of the grasp during this motion is reported as the slip it is,
+        # not as the tool's contact with it (the cup or the pads are still against it)
+        ignore = set(tr.allowed) | set(self.slipped[tr.slipped_from :])
         if self.held is not None:
             ignore.add(self.held)
             if self.bar_in == self.held:
@@ -127,6 +130,7 @@ class MotionMixin(LabBase):
             max_tracking_error_rad=tr.max_err,
             final_error_rad=float(np.max(np.abs(self.d.qpos[self._arm_qadr] - tr.q[-1]))),
             contacts=contacts,
+            slipped=tuple(self.slipped[tr.slipped_from :]),
             detail=detail,
         )
 
@@ -158,7 +162,7 @@ class MotionMixin(LabBase):
         v[0] = v[-1] = 0.0
         self._wrist_cmd = None
         self._path_cmd = None
-        self._traj = _Trajectory(self.d.time, t, q, v, frozenset(traj.allowed_contacts))
+        self._traj = _Trajectory(self.d.time, t, q, v, frozenset(traj.allowed_contacts), len(self.slipped))
 
     def run_trajectory(self, traj: JointTrajectory, settle_s: float = 0.3) -> TrajectoryResult:
         """Execute ``traj`` to its end plus ``settle_s`` and report tracking errors (final error

@@ -172,6 +172,10 @@ def run_checked(arm: Arm, points: Sequence[TrajectoryPoint], what: str, allowed:
     if not points:
         return 0.0
     res = arm.run(trajectory(points, arm.joints(), allowed))
+    if res.slipped:
+        arm.stop()
+        raise fail("execution_failed", f"{what}: {', '.join(res.slipped)} slipped out of the grasp (pushed past the "
+                   "tool's grip force limit); the arm is stopped", object_id=res.slipped[0])
     if res.contacts:
         arm.stop()
         touched = ", ".join(f"{c.robot_part} with {c.other}" for c in res.contacts)

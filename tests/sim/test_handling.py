@@ -173,6 +173,9 @@ def test_held_vessel_driven_into_the_table_slips_out(lab: Lab) -> None:
     p, R = lab.d.site_xpos[lab._flange].copy(), lab.d.site_xmat[lab._flange].reshape(3, 3).copy()
     q_down = solve_flange(lab.m, q_at, p - [0, 0, 0.05], R)  # 5 cm into the table
     q0 = np.array(lab.joint_states().position_rad)
-    lab.run_trajectory(JointTrajectory(t_s=(0.0, 1.0), q_rad=(tuple(q0), tuple(q_down))))
+    res = lab.run_trajectory(JointTrajectory(t_s=(0.0, 1.0), q_rad=(tuple(q0), tuple(q_down))))
     assert lab.held is None and lab.slipped == ["beaker_B"]
+    # the motion's outcome names the slip; the pads still against the beaker are not a contact
+    assert res.slipped == ("beaker_B",)
+    assert not [c for c in res.contacts if c.other == "beaker_B"], res.contacts
     assert lab.poses(("beaker_B",)).objects[0].T_base_obj.position_m[2] == pytest.approx(beaker[2], abs=0.003)

@@ -20,6 +20,7 @@ class FakeResult:
     completed: bool = True
     max_tracking_error_rad: float = 0.01
     contacts: tuple[UnexpectedContact, ...] = ()
+    slipped: tuple[str, ...] = ()
 
 
 @dataclass

@@ -102,6 +102,14 @@ def test_tracking_error_or_contact_aborts_and_stops_the_arm() -> None:
         execute_plan(FakeLab(PourPlant("water", seed=1)), lab, lab, plan, None)
 
 
+def test_an_object_that_slips_out_mid_motion_is_named_as_a_slip_not_a_contact() -> None:
+    lab = FakeLab(PourPlant("water", seed=1), results=[FakeResult(slipped=("beaker_A",))])
+    with pytest.raises(SkillError, match="beaker_A slipped out of the grasp") as e:
+        execute_plan(lab, lab, lab, plan_with_pour(), PourSpec(target_g=5, reagent="water", source="beaker_A",
+                                                               source_volume_ml=60, target="flask_B"))
+    assert e.value.error.object_id == "beaker_A" and lab.calls[-1] == "stop"
+
+
 class LaggingLab(FakeLab):
     """An arm that ends each motion ``lag`` rad behind on j1 and closes half the gap per sleep (or none)."""
 
