@@ -329,13 +329,13 @@ class Workflow:
                             f"keyframes with {oid} where it stands; some have without it")
         if not chosen:
             return False
-        log.cleared += chosen
         self._phase(i, op, "reason", f"finding {', '.join(chosen)} a cell so that {what} can be done")
         decision = self.language.reason(ReasonRequest(current=step, next=nxt, objects=layout_of(world),
                                                       blocking=tuple(chosen), blocking_cause="feasibility"))
         for r in decision.rearrangements:
             self._rearrange(i, op, r, log)
-        return True
+            log.cleared.append(r.object_id)
+        return bool(decision.rearrangements)
 
     def _onto_scale(self, i: int, op: str, vessel: str, log: _StepLog) -> None:
         """Carry ``vessel`` onto the scale unless it stands there already."""

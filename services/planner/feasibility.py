@@ -4,9 +4,12 @@ The planner's cheap test, run before a plan: for every operator block of the goa
 Pick, the Place onto the stirrer, the drop of the stir bar, ...), ``draws`` particles drawn from
 the block's own samplers (the paper's eqs. 4-6) are tested keyframe by keyframe for an IK branch
 within the joint limits whose arm and tool spheres clear the static world under the planner's
-margins (``seeding.block_clear``, the test the optimiser conditions its particles on). A block
-none of whose draws is clear is then tested once more for each nearby object with that object
-taken out of the world; the objects whose absence gives clear draws are the ones that block it.
+margins (the verdict of ``seeding.block_clear``, the test the optimiser conditions its particles
+on). A block none of whose draws is clear is blocked by each nearby object whose absence would
+give clear draws: draws whose every keyframe has a branch that meets that object and nothing else.
+
+One pass does both: every IK branch of every keyframe is tested against each obstacle apart, so
+a draw that meets only one movable neighbour shows that neighbour at once.
 
 That is the planner's answer to "blocking" (the issue the Action Reasoner's footprint discs
 cannot see: the arm's links, the tool's housing, the approach direction): the executive asks it
@@ -25,16 +28,17 @@ import time
 
 import msgspec
 import torch
+from torch import Tensor
 
 from schemas.base import Error
 from schemas.planner import BlockFeasibility, FeasibilityReply, PlanRequest
 from services.planner.evaluator import Evaluator
 from services.planner.geometry import G_TIP
+from services.planner.ik import ik_all
 from services.planner.optimizer_cfg import OptimizerCfg
 from services.planner.planner import exact_around_held
-from services.planner.problem import Block, Problem
+from services.planner.problem import Block, Problem, select
 from services.planner.robot import RobotModel
-from services.planner.seeding import block_clear
 from services.planner.skeletons import build_problem, tools_for
 from services.planner.world import RequestError, Scene, build_world, exact_where_touching, scene_from_request
 
@@ -43,9 +47,12 @@ ROUNDS = 16
 """Rounds of DRAWS a block gets while none is clear: a side grasp beside the stirrer has a clear
 window of about 15 degrees of approach at the top of its height range (2-19 of a 2400-point grid),
 which a few hundred draws often miss; an easy block is done after one round."""
+BLAME_AFTER = 512
+"""Draws after which a block that has no clear one but some that only a neighbour spoils stops
+drawing: that neighbour is named. Only a block that no neighbour explains gets every round."""
 NEAR_M = 0.30
-"""How far (horizontally, m) from the object a block handles a neighbour may stand and still be tried
-as its blocker: beyond the reach of the arm's lower links and the tool around a grasp."""
+"""How far (horizontally, m) from where a block works a neighbour may stand and still be named as
+its blocker: beyond the reach of the arm's lower links and the tool around a grasp."""
 
 
 def check(req: PlanRequest, draws: int = DRAWS, rounds: int = ROUNDS,
@@ -72,42 +79,79 @@ def check(req: PlanRequest, draws: int = DRAWS, rounds: int = ROUNDS,
     scene, _ = exact_where_touching(scene, robot.centers(robot.frames(q0))[solid], robot.radii[solid])
     pbs = [build_problem(scene, req.goal, req.tool, draws, seed=req.seed * rounds, dtype=dt, device=dev)]
     scene, _ = exact_around_held(scene, pbs[0])
-    moved = pbs[0].moved
-    movable = {o.id for o in req.world.objects} - moved
-    evaluators: dict[tuple[int, str], Evaluator] = {}
-
-    def clear(i: int, k: int, without: str = "") -> int:
-        """Clear draws of block ``i`` in round ``k``, with object ``without`` taken out of the world."""
-        while len(pbs) <= k:  # later rounds' draws, made when a round finds no clear one
-            pbs.append(build_problem(scene, req.goal, req.tool, draws, seed=req.seed * rounds + len(pbs), dtype=dt,
-                                     device=dev))
-        if (k, without) not in evaluators:
-            static = build_world(scene, exclude=moved | ({without} if without else set()), dtype=dt, device=dev)
-            evaluators[k, without] = Evaluator(pbs[k], robot, static, q0, cfg)
-        pb, blk = pbs[k], pbs[k].blocks[i]
-        fns = [fn for _, fn in pb.keyframes[blk.kf_start : blk.kf_end]]
-        return int(block_clear(evaluators[k, without], pb.params, fns, torch.arange(draws, device=dev)).sum())
-
-    def rounds_clear(i: int, without: str = "") -> tuple[int, int]:
-        """(clear draws, draws tried): round after round until one has a clear draw."""
-        for k in range(rounds):
-            n = clear(i, k, without)
-            if n:
-                return n, (k + 1) * draws
-        return 0, rounds * draws
+    static = build_world(scene, exclude=pbs[0].moved, dtype=dt, device=dev)
+    ev = Evaluator(pbs[0], robot, static, q0, cfg)
+    movable = {o.id for o in req.world.objects} - pbs[0].moved
+    columns = torch.tensor([j for j, name in enumerate(static.names) if name in movable], dtype=torch.long)
 
     blocks: list[BlockFeasibility] = []
     blocking: list[str] = []
     for i, blk in enumerate(pbs[0].blocks):
         if blk.kf_end == blk.kf_start:
             continue
-        n, tried = rounds_clear(i)
-        freed = [oid for oid in _near(scene, pbs[0], blk, movable) if n == 0 and rounds_clear(i, oid)[0] > 0]
+        n, freed_cols, tried = 0, torch.zeros(len(static.names), dtype=torch.bool, device=dev), 0
+        for k in range(rounds):
+            while len(pbs) <= k:  # a later round's draws, made only when the earlier ones had no clear one
+                pbs.append(build_problem(scene, req.goal, req.tool, draws, seed=req.seed * rounds + len(pbs),
+                                         dtype=dt, device=dev))
+            pb = pbs[k]
+            clear, freed = _block_verdict(ev, pb, pb.blocks[i])
+            n, tried = int(clear.sum()), tried + draws
+            freed_cols |= freed.any(0)
+            if n or (tried >= BLAME_AFTER and bool(freed_cols[columns].any())):
+                break
+        near = _near(scene, pbs[0], blk, {static.names[j] for j in columns.tolist() if bool(freed_cols[j])})
+        freed_by = tuple(near) if n == 0 else ()
         blocks.append(BlockFeasibility(operator=blk.name, object_id=_subject(pbs[0], blk), clear=n, drawn=tried,
-                                       freed_by=tuple(freed)))
-        blocking += [f for f in freed if f not in blocking]
+                                       freed_by=freed_by))
+        blocking += [f for f in freed_by if f not in blocking]
     return FeasibilityReply(header=req.header, blocks=tuple(blocks), blocking=tuple(blocking),
                             seconds=round(time.perf_counter() - t0, 4))
+
+
+def _violated(ev: Evaluator, q: Tensor) -> Tensor:
+    """(M, O) bool: which obstacles of the static world (its ``names``; the table first) configurations
+    q (M, 6) meet, by the robot-world test the optimiser uses (``Evaluator.static_terms``): solid
+    spheres against every obstacle (with their floor radii against the table), the finger corner
+    points against the table only. The objects' distances are taken only where the table is clear
+    (about half of the IK branches fold the arm through it)."""
+    r, margin = ev.robot, ev.c["robot_world"].margin_m
+    C = r.centers(r.frames(q[:, None]))[:, 0]  # (M, N, 3)
+    sol = ev.solid_mask
+    v = torch.zeros(q.shape[0], len(ev.static.names), dtype=torch.bool, device=q.device)
+    v[:, 0] = ~ev.floor_clear(C[:, None])
+    ok = ~v[:, 0]
+    if bool(ok.any()):
+        d = ev.static.signed_distance(C[ok][:, sol]) - r.radii[sol][None, :, None]  # (m, Ns, O)
+        w = (margin - d).amax(1) > 0
+        w[:, 0] = False  # the table's verdict is floor_clear's
+        v[ok] = w
+    return v
+
+
+def _block_verdict(ev: Evaluator, pb: Problem, blk: Block) -> tuple[Tensor, Tensor]:
+    """For the draws of ``pb`` -> (clear (B,) bool: every keyframe of ``blk`` has an IK branch within
+    the joint limits that meets nothing; freed (B, O) bool: every keyframe has a branch that meets
+    nothing but obstacle o, which is not the table). Keyframe by keyframe, each tested only for the
+    draws still in the running."""
+    n_obs = len(ev.static.names)
+    clear = torch.ones(pb.B, dtype=torch.bool, device=pb.device)
+    freed = torch.ones(pb.B, n_obs, dtype=torch.bool, device=pb.device)
+    freed[:, 0] = False
+    with torch.no_grad():
+        for _, fn in pb.keyframes[blk.kf_start : blk.kf_end]:
+            live = torch.nonzero(clear | freed.any(-1))[:, 0]
+            if len(live) == 0:
+                break
+            qs, valid = ik_all(ev.kin, fn(select(pb.params, live)))  # (n, 8, 6), (n, 8)
+            v = torch.ones(len(live), 8, n_obs, dtype=torch.bool, device=pb.device)
+            if bool(valid.any()):
+                v[valid] = _violated(ev, qs[valid])
+            count = v.sum(-1)  # (n, 8)
+            clear[live] &= (count == 0).any(-1)
+            only = (count == 1)[..., None] & v  # (n, 8, O): the one obstacle a branch meets
+            freed[live] &= ((count == 0)[..., None] | only).any(1)
+    return clear, freed & ~clear[:, None]
 
 
 def _subject(pb: Problem, blk: Block) -> str:
@@ -117,11 +161,11 @@ def _subject(pb: Problem, blk: Block) -> str:
     return keys[0].removeprefix("fixed:").split(":")[0].split("@")[0].split(">")[0] if keys else ""
 
 
-def _near(scene: Scene, pb: Problem, blk: Block, movable: set[str]) -> list[str]:
-    """Movable objects within NEAR_M (horizontally) of where the block works, the mean of its
+def _near(scene: Scene, pb: Problem, blk: Block, candidates: set[str]) -> list[str]:
+    """Those of ``candidates`` within NEAR_M (horizontally) of where the block works, the mean of its
     keyframes' TCP positions over the draws; nearest first."""
     xy = torch.stack([fn(pb.params)[:, :2, 3] for _, fn in pb.keyframes[blk.kf_start : blk.kf_end]]).mean((0, 1))
     x, y = float(xy[0]), float(xy[1])
     dist = sorted((math.hypot(o.pose.position_m[0] - x, o.pose.position_m[1] - y), o.id)
-                  for o in scene.objects if o.id in movable)
+                  for o in scene.objects if o.id in candidates)
     return [oid for d, oid in dist if d <= NEAR_M]

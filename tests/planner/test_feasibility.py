@@ -7,10 +7,17 @@ from __future__ import annotations
 
 import msgspec
 import pytest
+import torch
 
 from schemas.base import Error
 from schemas.planner import FeasibilityReply, MoveGoal, PlanRequest
-from services.planner.feasibility import check
+from services.planner.evaluator import Evaluator
+from services.planner.feasibility import BLAME_AFTER, _block_verdict, check
+from services.planner.optimizer_cfg import OptimizerCfg
+from services.planner.robot import RobotModel
+from services.planner.seeding import block_clear
+from services.planner.skeletons import build_problem
+from services.planner.world import build_world, scene_from_request
 from services.planner.scenes import START_CONFIGS, random_scene
 
 
@@ -30,7 +37,7 @@ def test_a_grasp_closed_by_one_neighbour_names_that_neighbour() -> None:
     assert [b.operator for b in r.blocks] == ["pick", "pour", "place"]
     pick = r.blocks[0]
     assert (pick.object_id, pick.clear, pick.freed_by) == ("beaker_A", 0, ("flask_D",))
-    assert pick.drawn == 16 * 128  # every round was drawn before it was called blocked
+    assert pick.drawn >= BLAME_AFTER  # drawn at least that often before a neighbour is named
     assert r.blocking == ("flask_D",)
     # and with flask_D elsewhere (taken off the bench) the pick has clear draws
     world = msgspec.structs.replace(request("transfer", 21).world, objects=tuple(
@@ -50,6 +57,22 @@ def test_every_block_of_a_stir_is_tested() -> None:
     assert [(b.operator, b.object_id) for b in r.blocks] == [("pick", "flask_A"), ("place", "flask_A"),
                                                               ("pick", "stir_bar"), ("drop", "stir_bar")]
     assert all(0 < b.clear <= b.drawn for b in r.blocks)
+
+
+@pytest.mark.parametrize(("task", "seed"), [("stir", 4), ("transfer", 22), ("move", 3)])
+def test_the_clear_verdict_is_the_optimisers_conditioning_test(task: str, seed: int) -> None:
+    # the one-pass verdict per obstacle agrees, draw by draw, with seeding.block_clear on the whole world
+    req = request(task, seed)
+    scene = scene_from_request(req.world, req.goal, req.tool)
+    robot = RobotModel.shared(req.tool, "cpu")
+    pb = build_problem(scene, req.goal, req.tool, 128, seed=seed, dtype=robot.kin.dtype)
+    static = build_world(scene, exclude=pb.moved, dtype=robot.kin.dtype)
+    ev = Evaluator(pb, robot, static, torch.tensor(req.q_start_rad, dtype=robot.kin.dtype), OptimizerCfg())
+    for blk in pb.blocks:
+        fns = [fn for _, fn in pb.keyframes[blk.kf_start : blk.kf_end]]
+        clear, freed = _block_verdict(ev, pb, blk)
+        assert torch.equal(clear, block_clear(ev, pb.params, fns, torch.arange(128))), blk.name
+        assert not freed[:, 0].any() and not (freed.any(1) & clear).any()  # never the table, never a clear draw
 
 
 def test_a_request_it_cannot_take_is_a_typed_error() -> None:
