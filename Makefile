@@ -6,7 +6,7 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.autochem-installed
 
-.PHONY: setup demo up test test-all lint bench-bus clean
+.PHONY: setup demo up certs test test-all lint bench-bus clean
 
 setup: $(STAMP)
 
@@ -19,6 +19,10 @@ demo: setup
 
 up: setup
 	MUJOCO_GL=egl $(PY) -m services up
+
+# the bus's local CA and one certificate per identity, in ./certs (the launcher also creates them)
+certs: setup
+	$(PY) -m services.certs
 
 lint: setup
 	$(PY) -m ruff check schemas services recorder models bench tests scripts

@@ -2,6 +2,9 @@
 # Without Docker: `python -m services up` starts the same services from this file as local
 # processes (endpoints rewritten to 127.0.0.1, volumes to local folders). This file is the only
 # list of services; tests parse it and run its commands.
+# Every link is mutual TLS, each service known by its certificate (./certs, mounted at /certs;
+# `python -m services.certs` creates them, the launcher does on its first run), and the router
+# enforces the access control of services/router/acl.py (docs/operations.md#security).
 name: autochem
 
 x-autochem: &autochem
@@ -11,9 +14,12 @@ x-autochem: &autochem
   depends_on:
     router:
       condition: service_healthy
+  volumes:
+    - ./certs:/certs:ro
 
 x-env: &env
-  AUTOCHEM_ZENOH_ENDPOINT: tcp/router:7447
+  AUTOCHEM_ZENOH_ENDPOINT: tls/router:7447
+  AUTOCHEM_CERTS_DIR: /certs
   AUTOCHEM_BUS_ROOT: lab
   AUTOCHEM_LOG_LEVEL: INFO
   AUTOCHEM_CONNECT_TIMEOUT_S: "60"
@@ -33,10 +39,15 @@ services:
     build: .
     command: ["python", "-m", "services.router"]
     environment:
-      AUTOCHEM_ROUTER_LISTEN: tcp/0.0.0.0:7447
-      AUTOCHEM_ZENOH_ENDPOINT: tcp/127.0.0.1:7447  # what its healthcheck probes
+      # every interface of the container, for the other services; the host publishes it on loopback
+      AUTOCHEM_ROUTER_LISTEN: tls/0.0.0.0:7447
+      AUTOCHEM_ZENOH_ENDPOINT: tls/127.0.0.1:7447  # what its healthcheck probes
+      AUTOCHEM_CERTS_DIR: /certs
+    volumes:
+      - ./certs:/certs:ro
     ports:
-      - "7447:7447"
+      # 127.0.0.1 unless AUTOCHEM_ROUTER_PUBLISH names an address of the host (0.0.0.0: all of them)
+      - "${AUTOCHEM_ROUTER_PUBLISH:-127.0.0.1}:7447:7447"
     healthcheck:
       <<: *health
       test: ["CMD", "python", "-m", "services.probe", "router"]
@@ -49,6 +60,7 @@ services:
       <<: *env
     volumes:
       - ./recordings:/data
+      - ./certs:/certs:ro
     healthcheck:
       <<: *health
       test: ["CMD", "python", "-m", "services.probe", "recorder", "--liveliness"]

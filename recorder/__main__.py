@@ -1,14 +1,14 @@
 """``python -m recorder {record,info,cat,play,recover}``: record the bus to MCAP, inspect it, replay it.
 
-    AUTOCHEM_ZENOH_ENDPOINT=tcp/127.0.0.1:7447 python -m recorder record --out run.mcap --duration 10
+    python -m recorder record --out run.mcap --duration 10   # the local system, as the recorder identity
     python -m recorder info run.mcap
     python -m recorder cat run.mcap --include 'lab/heartbeat/**' | head
     python -m recorder play run.mcap --prefix replay --rate 2
     python -m recorder recover cut.mcap fixed.mcap
 
-The bus settings come from the environment (``services.runtime.config``); ``--endpoint`` and
-``--root`` override them. Exit codes: 0 done, 1 a file problem (missing, not MCAP, truncated),
-2 bad usage, 3 no router.
+The bus settings come from the environment (``services.runtime.config``; with no endpoint set, the
+local system over TLS with ``./certs``); ``--endpoint`` and ``--root`` override them. Exit codes:
+0 done, 1 a file problem (missing, not MCAP, truncated), 2 bad usage, 3 no router.
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ from recorder.keys import KeyFilter
 from recorder.play import PlayOptions, play
 from recorder.record import RecordOptions, record
 from recorder.recover import recover
-from services.runtime.config import BusConfig, ConfigError
+from services.runtime.config import BusConfig, ConfigError, local_system_env
 from services.runtime.log import setup_logging
 
 
@@ -110,7 +110,8 @@ def parser() -> argparse.ArgumentParser:
 
 
 def _config(args: argparse.Namespace) -> BusConfig:
-    cfg = BusConfig.from_env("recorder", os.environ)
+    # by hand, with nothing set, it joins the local system (python -m services up) as the recorder
+    cfg = BusConfig.from_env("recorder", os.environ if args.endpoint else local_system_env(os.environ))
     if args.endpoint:
         cfg = replace(cfg, endpoint=args.endpoint)
     if args.root:

@@ -5,6 +5,9 @@
     python -m services up --port 17447         # the router on another port
     python -m services demo                    # start, exercise, stop, and show the recording
     python -m services ps                      # which services are alive on the bus
+
+Every link is mutual TLS with the certificates in ./certs (created on the first ``up``); the router
+listens on 127.0.0.1 unless AUTOCHEM_ROUTER_PUBLISH names another address (0.0.0.0: every interface).
 """
 
 from __future__ import annotations
@@ -15,14 +18,19 @@ import pathlib
 import signal
 import sys
 import threading
+from typing import TYPE_CHECKING
 
 from services.launcher import COMPOSE, ROUTER_PORT, ComposeError, Launcher
 from services.runtime.service import on_signals
 
+if TYPE_CHECKING:
+    from services.runtime.config import BusConfig
+
 
 def _up(args: argparse.Namespace) -> int:
     try:
-        launcher = Launcher(args.file, port=args.port, only=args.only or ())
+        launcher = Launcher(args.file, port=args.port, only=args.only or (),
+                            publish_host=os.environ.get("AUTOCHEM_ROUTER_PUBLISH", "127.0.0.1"))
     except ComposeError as exc:
         print(f"autochem: {exc}", file=sys.stderr)
         return 2
@@ -49,14 +57,18 @@ def _interrupt(*_: object) -> None:
 
 
 def _ps(args: argparse.Namespace) -> int:
-    from services.runtime.bus import Bus, BusUnavailable
-    from services.runtime.config import BusConfig
+    from dataclasses import replace
 
-    env = dict(os.environ)
-    env.setdefault("AUTOCHEM_ZENOH_ENDPOINT", f"tcp/127.0.0.1:{args.port}")
-    env.setdefault("AUTOCHEM_CONNECT_TIMEOUT_S", "3")
+    from services.runtime.bus import Bus, BusUnavailable
+    from services.runtime.config import ConfigError
+
     try:
-        bus = Bus.open(BusConfig.from_env("ps", env))
+        cfg = _operator_config(args)
+    except ConfigError as exc:
+        print(f"autochem: {exc}", file=sys.stderr)
+        return 2
+    try:
+        bus = Bus.open(cfg if "AUTOCHEM_CONNECT_TIMEOUT_S" in os.environ else replace(cfg, connect_timeout_s=3.0))
     except BusUnavailable as exc:
         print(f"autochem: {exc}", file=sys.stderr)
         return 1
@@ -64,6 +76,14 @@ def _ps(args: argparse.Namespace) -> int:
         alive = bus.alive_services()
     print("\n".join(alive) if alive else "no service is alive")
     return 0
+
+
+def _operator_config(args: argparse.Namespace) -> BusConfig:
+    """The CLI joins as the ``operator`` identity: the local system on ``--port`` unless the
+    environment names an endpoint (and AUTOCHEM_CERTS_DIR the certificates)."""
+    from services.runtime.config import BusConfig, local_system_env
+
+    return BusConfig.from_env("ps", local_system_env(os.environ, args.port), identity="operator")
 
 
 def _demo(args: argparse.Namespace) -> int:

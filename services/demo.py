@@ -22,7 +22,6 @@ from schemas.base import EchoRequest, Ping
 from schemas.keys import HEARTBEAT, HEARTBEAT_CMD, HEARTBEAT_ECHO, HEARTBEAT_SAID, ping_route
 from services.launcher import Launcher
 from services.runtime.bus import Bus, RpcError
-from services.runtime.config import BusConfig
 
 
 def run_demo(compose: pathlib.Path, *, port: int, seconds: float, data_dir: pathlib.Path | None) -> int:
@@ -32,7 +31,7 @@ def run_demo(compose: pathlib.Path, *, port: int, seconds: float, data_dir: path
     with launcher:
         launcher.wait_all_healthy()
         print(f"demo: healthy: {', '.join(launcher.order)}", flush=True)
-        cfg = BusConfig(service="executive", endpoint=f"tcp/127.0.0.1:{port}")
+        cfg = launcher.bus_config("executive")  # the demo drives the system as the executive does
         beats: list[int] = []
         said = threading.Event()
         with Bus.open(cfg) as bus:

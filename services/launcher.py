@@ -2,11 +2,15 @@
 
 For each compose service, in ``depends_on`` order, the launcher runs its ``command`` with its
 ``environment``, after three rewrites that turn a container network into one machine:
-- endpoints: ``tcp/<service>:<port>`` and ``tcp/0.0.0.0:<port>`` become ``tcp/127.0.0.1:<port>``,
-  and the router's port can be moved (``port=``) so that a test never collides with a live system;
+- endpoints: ``tcp/<service>:<port>`` becomes ``tcp/127.0.0.1:<port>`` (and ``tls/`` likewise), a
+  listen address ``0.0.0.0`` becomes ``publish_host`` (127.0.0.1 unless AUTOCHEM_ROUTER_PUBLISH
+  says otherwise), and the router's port can be moved (``port=``) so that a test never collides
+  with a live system;
 - volumes: a bind mount ``./recordings:/data`` maps ``/data`` in arguments and environment values
   to the local folder (created if missing);
 - ``python`` becomes this interpreter.
+Before the router starts, the certificates folder that compose mounts at ``/certs`` gets what is
+missing (``services.certs.ensure_certs``): a local CA and one certificate per identity.
 A dependent starts once its dependencies are healthy (their compose healthcheck, run locally)
 or started, as their ``condition`` says. Output lines are prefixed with the service name.
 Stopping sends SIGTERM in reverse start order, then SIGKILL after a grace period. On Linux each
@@ -30,6 +34,9 @@ from dataclasses import dataclass, field
 from typing import IO, Any
 
 import yaml
+
+from services.certs import IDENTITIES, ensure_certs
+from services.runtime.config import BusConfig, TlsIdentity
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 COMPOSE = ROOT / "compose.yaml"
@@ -187,11 +194,14 @@ class LocalRewrite:
     service_names: frozenset[str]
     port_map: Mapping[int, int]
     volume_map: tuple[tuple[str, str], ...]  # (container path, local absolute path)
+    publish_host: str = "127.0.0.1"  # what a listen-on-every-interface address becomes
 
     def value(self, v: str) -> str:
         def endpoint(m: re.Match[str]) -> str:
             host, port = m.group(2), int(m.group(3))
-            if host in self.service_names or host in ("0.0.0.0", "[::]", "localhost", "127.0.0.1"):
+            if host in ("0.0.0.0", "[::]"):
+                host = self.publish_host
+            elif host in self.service_names or host in ("localhost", "127.0.0.1"):
                 host = "127.0.0.1"
             return f"{m.group(1)}/{host}:{self.port_map.get(port, port)}"
 
@@ -222,12 +232,15 @@ class Launcher:
 
     port: the local router port (default 7447); only: start just these services (and what they
     depend on); env: extra environment for every service (overrides compose); echo: print service
-    output prefixed by name; log_dir: also write each service's output to ``<log_dir>/<svc>.log``.
+    output prefixed by name; log_dir: also write each service's output to ``<log_dir>/<svc>.log``;
+    publish_host: the address the router listens on where compose says every interface (loopback
+    by default: reaching it from the network is a choice, AUTOCHEM_ROUTER_PUBLISH).
     """
 
     def __init__(self, compose: pathlib.Path = COMPOSE, *, port: int = ROUTER_PORT, only: Sequence[str] = (),
                  env: Mapping[str, str] | None = None, echo: bool = True, data_dir: pathlib.Path | None = None,
-                 health_timeout_s: float = 60.0, out: IO[str] | None = None) -> None:
+                 health_timeout_s: float = 60.0, out: IO[str] | None = None,
+                 publish_host: str = "127.0.0.1") -> None:
         self.specs = load_compose(compose)
         unknown = [s for s in only if s not in self.specs]
         if unknown:
@@ -239,6 +252,7 @@ class Launcher:
         self.base_dir = compose.resolve().parent
         self.data_dir = data_dir
         self.port = port
+        self.publish_host = publish_host
         self.extra_env = dict(env or {})
         self.echo = echo
         self.health_timeout_s = health_timeout_s
@@ -262,7 +276,7 @@ class Launcher:
                 local = (self.base_dir / host).resolve()
             local.mkdir(parents=True, exist_ok=True)
             vols.append((cont, str(local)))
-        return LocalRewrite(frozenset(self.specs), {ROUTER_PORT: self.port}, tuple(vols))
+        return LocalRewrite(frozenset(self.specs), {ROUTER_PORT: self.port}, tuple(vols), self.publish_host)
 
     def environment(self, spec: ServiceSpec) -> dict[str, str]:
         rw = self.rewrite_for(spec)
@@ -327,8 +341,31 @@ class Launcher:
             time.sleep(0.2)
         raise RuntimeError(f"{name} was not healthy within {timeout_s or self.health_timeout_s:g} s")
 
+    def certs_dir(self) -> pathlib.Path | None:
+        """The local certificates folder: the router's AUTOCHEM_CERTS_DIR, rewritten (None without)."""
+        router = self.specs.get("router")
+        where = router.environment.get("AUTOCHEM_CERTS_DIR") if router is not None else None
+        return pathlib.Path(self.rewrite_for(router).value(where)) if router is not None and where else None
+
+    def prepare_certs(self) -> None:
+        """Create the certificates that are missing: every built-in identity and every compose service."""
+        folder = self.certs_dir()
+        if folder is not None:
+            issued = ensure_certs(folder, tuple(dict.fromkeys(IDENTITIES + tuple(self.specs))))
+            if issued:
+                self._say("launcher", f"created certificates in {folder} for {', '.join(issued)}")
+
+    def bus_config(self, identity: str, service: str | None = None) -> BusConfig:
+        """How a process on this machine joins this system as ``identity`` (mutual TLS when compose
+        mounts certificates), e.g. a test or the demo acting as the executive or the operator."""
+        folder = self.certs_dir()
+        tls = TlsIdentity(identity, folder.resolve()) if folder is not None else None
+        scheme = "tls" if tls is not None else "tcp"
+        return BusConfig(service=service or identity, endpoint=f"{scheme}/127.0.0.1:{self.port}", tls=tls)
+
     def start(self) -> None:
         """Start every service in dependency order, waiting on the conditions compose states."""
+        self.prepare_certs()
         for name in self.order:
             spec = self.specs[name]
             for dep, cond in spec.depends_on.items():

@@ -48,7 +48,8 @@ def main(argv: list[str] | None = None) -> int:
     env = dict(os.environ)
     env.setdefault("AUTOCHEM_CONNECT_TIMEOUT_S", str(args.timeout))
     try:
-        cfg = BusConfig.from_env("probe", env)
+        # it presents the certificate of the service it probes (compose runs it beside that service)
+        cfg = BusConfig.from_env("probe", env, identity=args.service)
     except ConfigError as exc:
         print(f"probe: {exc}", file=sys.stderr)
         return 2

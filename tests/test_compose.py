@@ -16,7 +16,6 @@ from schemas.base import EchoRequest, Ping
 from schemas.keys import HEARTBEAT_ECHO, ping_route
 from services.launcher import COMPOSE, ComposeError, Launcher, LocalRewrite, load_compose, start_order
 from services.runtime.bus import Bus
-from services.runtime.config import BusConfig
 from tests.conftest import free_port
 
 
@@ -32,7 +31,8 @@ def test_compose_parses_and_every_command_exists() -> None:
         assert probe[:3] == ("python", "-m", "services.probe") and probe[3] == name
         assert spec.restart == "unless-stopped"
         if name != "router":
-            assert spec.environment["AUTOCHEM_ZENOH_ENDPOINT"] == "tcp/router:7447"
+            assert spec.environment["AUTOCHEM_ZENOH_ENDPOINT"] == "tls/router:7447"
+            assert spec.environment["AUTOCHEM_CERTS_DIR"] == "/certs" and ("./certs", "/certs") in spec.volumes
             assert spec.depends_on.get("router") == "service_healthy"
             assert set(spec.depends_on.values()) == {"service_healthy"}
     assert start_order(specs)[0] == "router"
@@ -53,6 +53,9 @@ def test_local_rewrite_of_endpoints_volumes_and_python(tmp_path: pathlib.Path) -
     assert rw.value("tcp/example.org:7447") == "tcp/example.org:17000"
     assert rw.value("/data/x.mcap") == f"{tmp_path}/x.mcap"
     assert rw.value("/database") == "/database"
+    published = LocalRewrite(frozenset({"router"}), {7447: 17000}, (), publish_host="0.0.0.0")
+    assert published.value("tls/0.0.0.0:7447") == "tls/0.0.0.0:17000"
+    assert published.value("tls/router:7447") == "tls/127.0.0.1:17000"
     assert rw.command(["python", "-m", "recorder", "--out", "/data/a.mcap"]) == [
         sys.executable, "-m", "recorder", "--out", f"{tmp_path}/a.mcap"]
 
@@ -78,7 +81,7 @@ def test_launcher_runs_compose_services_as_processes(tmp_path: pathlib.Path) -> 
     with Launcher(COMPOSE, port=port, only=["heartbeat"], echo=False, data_dir=tmp_path) as up:
         assert up.order == ["router", "heartbeat"]
         up.wait_all_healthy()
-        with Bus.open(BusConfig(service="executive", endpoint=f"tcp/127.0.0.1:{port}")) as bus:
+        with Bus.open(up.bus_config("executive")) as bus:
             assert bus.call(ping_route("heartbeat"), Ping()).service == "heartbeat"
             assert bus.call(HEARTBEAT_ECHO, EchoRequest(text="x", repeat=2)).text == "xx"
             assert bus.alive_services() == ["heartbeat"]

@@ -25,7 +25,6 @@ from schemas.base import Pose
 from schemas.executive import RunReport
 from services.launcher import COMPOSE, Launcher
 from services.runtime.bus import Bus
-from services.runtime.config import BusConfig
 from tests.conftest import free_port
 
 SENTENCE = "move bottle_A to G4, then transfer 10 mL from beaker_A to flask_B, then stir flask_B for 10 s"
@@ -130,7 +129,7 @@ def system(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Bus, path
     env = {"AUTOCHEM_SIM_RTF": RTF, "AUTOCHEM_LOG_LEVEL": "WARNING"}
     with Launcher(COMPOSE, port=port, echo=False, data_dir=data, env=env, health_timeout_s=180) as up:
         up.wait_all_healthy()
-        with Bus.open(BusConfig(service="executive", endpoint=f"tcp/127.0.0.1:{port}")) as bus:
+        with Bus.open(up.bus_config("executive")) as bus:
             yield bus, data / "recordings"
 
 

@@ -17,9 +17,10 @@ from collections.abc import Callable, Iterator
 
 import pytest
 
+from schemas.executive import PROGRESS
 from services.launcher import COMPOSE, Launcher
 from services.runtime.bus import Bus
-from services.runtime.config import BusConfig
+from services.runtime.config import LOCAL_CERTS_DIR, BusConfig, TlsIdentity
 from tests.conftest import free_port
 
 README = pathlib.Path(__file__).resolve().parent.parent / "README.md"
@@ -69,20 +70,22 @@ def test_readme_heartbeat_lines_work(tmp_path: pathlib.Path) -> None:
     port = free_port()
     lines = [ln for ln in readme_lines("zenoh ") if "lab/executive" not in ln]
     assert len(lines) == 5
+    # the launcher keeps this system's certificates in tmp_path/certs: the README's certs/ from there
     with Launcher(COMPOSE, port=port, only=["heartbeat"], echo=False, data_dir=tmp_path) as up:
         up.wait_all_healthy()
         out: list[str] = []
         for ln in lines:
             argv = zenoh_argv(ln, port)
             if "subscribe" in argv:
-                p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=UNBUFFERED)
+                p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=UNBUFFERED,
+                                     cwd=tmp_path)
                 beats = Output(p)
                 assert beats.wait(lambda text: '"seq"' in text, timeout_s=30), beats.text  # it beats at 1 Hz
                 p.terminate()
                 p.wait(timeout=10)
                 out.append(beats.text)
                 continue
-            r = subprocess.run(argv, capture_output=True, text=True, timeout=30)
+            r = subprocess.run(argv, capture_output=True, text=True, timeout=30, cwd=tmp_path)
             assert r.returncode == 0, f"{ln}\n{r.stderr}"
             out.append(r.stdout)
         echo, ping, _put, alive, sub = out
@@ -91,10 +94,10 @@ def test_readme_heartbeat_lines_work(tmp_path: pathlib.Path) -> None:
         assert "lab/heartbeat/alive" in alive
         assert '"seq"' in sub
         ps = subprocess.run([sys.executable, "-m", "services", "ps", "--port", str(port)], capture_output=True,
-                            text=True, timeout=30)
+                            text=True, timeout=30, env=dict(os.environ, AUTOCHEM_CERTS_DIR=str(tmp_path / "certs")))
         assert ps.stdout.split() == ["heartbeat"]
         bad_argv = zenoh_argv(lines[0].split(" -v ")[0], port) + ["-v", '{"text": 5}', "--decoder", "json"]
-        bad = subprocess.run(bad_argv, capture_output=True, text=True, timeout=30)
+        bad = subprocess.run(bad_argv, capture_output=True, text=True, timeout=30, cwd=tmp_path)
         assert '"code":"validation"' in bad.stderr and '"field":"text"' in bad.stderr
 
 
@@ -102,7 +105,7 @@ def test_readme_recorder_lines_work(tmp_path: pathlib.Path) -> None:
     port = free_port()
     lines = readme_lines("python -m recorder ")
     assert [ln.split()[3] for ln in lines] == ["record", "info", "cat", "play", "recover"]
-    env = dict(os.environ, AUTOCHEM_ZENOH_ENDPOINT=f"tcp/127.0.0.1:{port}")
+    env = dict(os.environ, AUTOCHEM_ZENOH_ENDPOINT=f"tls/127.0.0.1:{port}", AUTOCHEM_CERTS_DIR=str(tmp_path / "certs"))
     with Launcher(COMPOSE, port=port, only=["heartbeat"], echo=False, data_dir=tmp_path) as up:
         up.wait_all_healthy()
         outs = []
@@ -188,25 +191,26 @@ def test_readme_runs_a_sentence_from_the_command_line(system_up: tuple[int, subp
     port, up, up_out = system_up
     executive = [ln for ln in readme_lines("zenoh ") if "lab/executive" in ln]
     subscribe, run, report, cancel = executive
+    # `python -m services up` keeps its certificates in the project's certs/, where the README's lines look
     sub = subprocess.Popen(zenoh_argv(subscribe, port), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                           env=UNBUFFERED)
+                           env=UNBUFFERED, cwd=README.parent)
     events = Output(sub)
     try:
         _wait_until_listening(port, events)
-        r = subprocess.run(zenoh_argv(run, port), capture_output=True, text=True, timeout=30)
+        r = subprocess.run(zenoh_argv(run, port), capture_output=True, text=True, timeout=30, cwd=README.parent)
         assert r.returncode == 0, r.stderr
         run_id = json.loads(r.stdout.strip())["run_id"]
         # the subscriber sees the run's events: its progress, phase after phase (or its end)
         assert events.wait(lambda text: any(e.get("run_id") == run_id for e in _events(text)), timeout_s=120), \
             events.text
         got = subprocess.run(zenoh_argv(report.replace("RUN_ID", run_id), port), capture_output=True, text=True,
-                             timeout=30)
+                             timeout=30, cwd=README.parent)
         assert got.returncode == 0, got.stderr
         so_far = json.loads(got.stdout.strip())
         sentence = json.loads(shlex.split(run)[-3])["text"]
         assert so_far["run_id"] == run_id and so_far["text"] == sentence
         stopped = subprocess.run(zenoh_argv(cancel.replace("RUN_ID", run_id), port), capture_output=True, text=True,
-                                 timeout=30)
+                                 timeout=30, cwd=README.parent)
         assert stopped.returncode == 0, stopped.stderr
         reply = json.loads(stopped.stdout.strip())
         assert reply["run_id"] == run_id
@@ -231,12 +235,14 @@ def test_readme_runs_a_sentence_from_the_command_line(system_up: tuple[int, subp
 def _wait_until_listening(port: int, events: Output) -> None:
     """Put a probe on a key under the subscriber's ``lab/executive/event/**`` until it prints it: from
     then on it receives what the executive publishes there (the recorder matches every publisher, so a
-    publisher's matching status cannot tell)."""
-    with Bus.open(BusConfig(service="readme-test", endpoint=f"tcp/127.0.0.1:{port}")) as bus:
+    publisher's matching status cannot tell). Only the executive may publish there: the probe does so
+    with its certificate, on one of its keys."""
+    tls = TlsIdentity("executive", LOCAL_CERTS_DIR)
+    with Bus.open(BusConfig(service="readme-test", endpoint=f"tls/127.0.0.1:{port}", tls=tls)) as bus:
         deadline = time.monotonic() + 60
         while not events.wait(lambda text: PROBE in text, timeout_s=0.5):
             assert time.monotonic() < deadline, "the zenoh subscriber never printed the probe"
-            bus.session.put("lab/executive/event/readme_probe", json.dumps({PROBE: True}))
+            bus.session.put(PROGRESS.key(), json.dumps({PROBE: True}))
 
 
 PROBE = "readme_probe"

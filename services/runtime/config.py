@@ -6,23 +6,95 @@ Environment (as compose sets it):
     AUTOCHEM_BUS_ROOT         key root, default ``lab``
     AUTOCHEM_CONNECT_TIMEOUT_S  how long to retry the router before giving up (default 30)
     AUTOCHEM_LOG_LEVEL        DEBUG, INFO (default), WARNING, ERROR
+    AUTOCHEM_CERTS_DIR        the certificates folder (``python -m services.certs``): with it the
+                              process joins over mutual TLS as AUTOCHEM_IDENTITY
+    AUTOCHEM_IDENTITY         whose certificate to present (default: the service's own name)
 """
 
 from __future__ import annotations
 
 import json
+import pathlib
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
-from typing import Literal
+from typing import Any, Literal
 
 import zenoh
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+# where ``python -m services up`` keeps the certificates of the system it runs on this machine
+LOCAL_CERTS_DIR = pathlib.Path(__file__).resolve().parents[2] / "certs"
 Mode = Literal["client", "peer", "router"]
 
 
 class ConfigError(ValueError):
     """A setting is missing or malformed; the message names the variable."""
+
+
+@dataclass(frozen=True)
+class TlsIdentity:
+    """Who a process is on the bus: ``<certs_dir>/<name>.pem`` and ``.key``, signed by ``ca.pem``.
+
+    The router's access control knows each process by its certificate's common name, which is
+    ``name`` (``python -m services.certs`` writes them so).
+    """
+
+    name: str
+    certs_dir: pathlib.Path
+
+    @property
+    def ca(self) -> pathlib.Path:
+        return self.certs_dir / "ca.pem"
+
+    @property
+    def cert(self) -> pathlib.Path:
+        return self.certs_dir / f"{self.name}.pem"
+
+    @property
+    def key(self) -> pathlib.Path:
+        return self.certs_dir / f"{self.name}.key"
+
+    def check(self) -> None:
+        """Raises ConfigError naming the first file that is missing."""
+        for f in (self.ca, self.cert, self.key):
+            if not f.is_file():
+                raise ConfigError(f"AUTOCHEM_CERTS_DIR={self.certs_dir}: no {f.name} for identity {self.name!r} "
+                                  "(python -m services.certs creates them)")
+
+    def link_config(self) -> dict[str, Any]:
+        """Zenoh's ``transport/link/tls``: the same certificate to listen and to connect, the peer's
+        certificate required and checked against the CA (mutual TLS), the server's name checked."""
+        return {
+            "root_ca_certificate": str(self.ca),
+            "listen_certificate": str(self.cert),
+            "listen_private_key": str(self.key),
+            "connect_certificate": str(self.cert),
+            "connect_private_key": str(self.key),
+            "enable_mtls": True,
+            "verify_name_on_connect": True,
+        }
+
+
+def local_system_env(env: Mapping[str, str], port: int = 7447) -> dict[str, str]:
+    """``env`` with, where it names no endpoint, the system ``python -m services up`` runs here:
+    its router on 127.0.0.1:``port`` over TLS, with the certificates in ``LOCAL_CERTS_DIR``.
+    For the commands a person types (``ps``, the recorder), never for a service."""
+    out = dict(env)
+    if "AUTOCHEM_ZENOH_ENDPOINT" not in out:
+        out["AUTOCHEM_ZENOH_ENDPOINT"] = f"tls/127.0.0.1:{port}"
+        out.setdefault("AUTOCHEM_CERTS_DIR", str(LOCAL_CERTS_DIR))
+    return out
+
+
+def tls_from_env(default_identity: str, env: Mapping[str, str]) -> TlsIdentity | None:
+    """The identity from AUTOCHEM_CERTS_DIR and AUTOCHEM_IDENTITY; None when no folder is set.
+    Raises ConfigError when a file of the identity is missing."""
+    certs = env.get("AUTOCHEM_CERTS_DIR", "").strip()
+    if not certs:
+        return None
+    tls = TlsIdentity(env.get("AUTOCHEM_IDENTITY", "").strip() or default_identity, pathlib.Path(certs).resolve())
+    tls.check()
+    return tls
 
 
 @dataclass(frozen=True)
@@ -43,6 +115,7 @@ class BusConfig:
     root: str = "lab"
     connect_timeout_s: float = 30.0
     log_level: str = "INFO"
+    tls: TlsIdentity | None = None
 
     def __post_init__(self) -> None:
         if self.mode not in ("client", "peer", "router"):
@@ -53,10 +126,14 @@ class BusConfig:
             raise ConfigError(f"AUTOCHEM_BUS_ROOT {self.root!r} is not a plain key prefix")
         if self.connect_timeout_s <= 0:
             raise ConfigError("AUTOCHEM_CONNECT_TIMEOUT_S must be > 0")
+        if self.tls is not None and not self.endpoint.startswith("tls/"):
+            raise ConfigError(f"AUTOCHEM_CERTS_DIR is set, so AUTOCHEM_ZENOH_ENDPOINT must be tls/host:port, "
+                              f"not {self.endpoint!r}")
 
     @classmethod
-    def from_env(cls, service: str, env: Mapping[str, str]) -> BusConfig:
-        """Build from environment variables (see the module docstring). Raises ConfigError."""
+    def from_env(cls, service: str, env: Mapping[str, str], identity: str | None = None) -> BusConfig:
+        """Build from environment variables (see the module docstring). ``identity``: whose
+        certificate to present when AUTOCHEM_IDENTITY is unset (default: ``service``). Raises ConfigError."""
         try:
             timeout = float(env.get("AUTOCHEM_CONNECT_TIMEOUT_S", "30"))
         except ValueError:
@@ -71,6 +148,7 @@ class BusConfig:
             root=env.get("AUTOCHEM_BUS_ROOT", "lab").strip("/"),
             connect_timeout_s=timeout,
             log_level=env.get("AUTOCHEM_LOG_LEVEL", "INFO").upper(),
+            tls=tls_from_env(identity or service, env),
         )
 
     def with_service(self, service: str) -> BusConfig:
@@ -81,7 +159,8 @@ def zenoh_config(cfg: BusConfig) -> zenoh.Config:
     """The Zenoh config for ``cfg``: multicast scouting and shared memory off, explicit endpoints.
 
     A client connects to ``cfg.endpoint``; a router listens on it; a peer (in-process tests)
-    neither listens nor connects, so nothing leaves the process.
+    neither listens nor connects, so nothing leaves the process. With ``cfg.tls`` every link is
+    mutual TLS with that identity's certificate.
     """
     c = zenoh.Config()
     c.insert_json5("mode", json.dumps(cfg.mode))
@@ -92,4 +171,6 @@ def zenoh_config(cfg: BusConfig) -> zenoh.Config:
     c.insert_json5("scouting/multicast/enabled", "false")
     c.insert_json5("scouting/gossip/enabled", json.dumps(cfg.mode != "peer"))
     c.insert_json5("transport/shared_memory/enabled", "false")
+    if cfg.tls is not None:
+        c.insert_json5("transport/link/tls", json.dumps(cfg.tls.link_config()))
     return c

@@ -58,7 +58,8 @@ class Router:
 def start_router(port: int | None = None) -> Router:
     """Start ``python -m services.router`` on ``port`` (a free one by default) and wait until it listens."""
     port = port or free_port()
-    env = dict(os.environ, AUTOCHEM_ROUTER_LISTEN=f"tcp/127.0.0.1:{port}")
+    # an open router: the tests that use it are on loopback and test the services, not the access control
+    env = dict(os.environ, AUTOCHEM_ROUTER_LISTEN=f"tcp/127.0.0.1:{port}", AUTOCHEM_BUS_INSECURE="1")
     proc = subprocess.Popen([sys.executable, "-m", "services.router"], env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
