@@ -153,7 +153,8 @@ def publish(endpoint: str, seed: int, minutes: float, speedup: float) -> dict[st
 def run_one(seed: int, minutes: float, speedup: float, workdir: Path) -> dict[str, Any]:
     endpoint = f"tcp/127.0.0.1:{_free_port()}"
     env = {**{k: v for k, v in os.environ.items() if not k.startswith("AUTOCHEM_")},
-           "AUTOCHEM_ZENOH_ENDPOINT": endpoint, "AUTOCHEM_ROUTER_LISTEN": endpoint, "PYTHONUNBUFFERED": "1"}
+           "AUTOCHEM_ZENOH_ENDPOINT": endpoint, "AUTOCHEM_ROUTER_LISTEN": endpoint, "PYTHONUNBUFFERED": "1",
+           "AUTOCHEM_BUS_INSECURE": "1"}  # an open router on loopback: this measures the recorder
     out = workdir / f"seed{seed}.mcap"
     total = len(schedule(minutes))
     row: dict[str, Any] = {"seed": seed, "published": 0, "recorded": 0, "lost": 0, "failed": False, "note": ""}
@@ -246,7 +247,8 @@ def run_kill(seed: int, kill_after_s: float, workdir: Path) -> dict[str, Any]:
 
     endpoint = f"tcp/127.0.0.1:{_free_port()}"
     env = {**{k: v for k, v in os.environ.items() if not k.startswith("AUTOCHEM_")},
-           "AUTOCHEM_ZENOH_ENDPOINT": endpoint, "AUTOCHEM_ROUTER_LISTEN": endpoint, "PYTHONUNBUFFERED": "1"}
+           "AUTOCHEM_ZENOH_ENDPOINT": endpoint, "AUTOCHEM_ROUTER_LISTEN": endpoint, "PYTHONUNBUFFERED": "1",
+           "AUTOCHEM_BUS_INSECURE": "1"}  # an open router on loopback: this measures the recorder
     out, fixed = workdir / f"kill{seed}.mcap", workdir / f"kill{seed}.fixed.mcap"
     row: dict[str, Any] = {"seed": seed, "kill_after_s": kill_after_s, "sent_before_kill": 0, "recovered": 0,
                            "kill_lost": 0, "kill_loss_s": 0.0, "in_order": False, "failed": False, "note": ""}

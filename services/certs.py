@@ -179,6 +179,7 @@ def common_name(cert_pem: pathlib.Path) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """``python -m services.certs [--dir D] [--identity N]... [--host H]...``: 0 done, 1 cannot, 2 bad usage."""
     ap = argparse.ArgumentParser(prog="python -m services.certs",
                                  description="create a local CA and a certificate per bus identity (mutual TLS)")
     ap.add_argument("--dir", type=pathlib.Path, default=DEFAULT_DIR, help=f"the folder (default {DEFAULT_DIR})")
@@ -187,7 +188,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--host", action="append", default=[],
                     help="one more name or address clients use to reach the router (repeatable; "
                          "for a router certificate created by this run)")
-    args = ap.parse_args(argv)
+    try:
+        args = ap.parse_args(argv)
+    except SystemExit as exit_:  # --help or a usage error: an exit code, so that a wrapping CLI can return it
+        return exit_.code if isinstance(exit_.code, int) else 2
     bad = [i for i in args.identity if not i.replace("_", "").replace("-", "").isalnum()]
     if bad:
         print(f"certs: identity {bad[0]!r} must be letters, digits, - and _", file=sys.stderr)

@@ -23,6 +23,9 @@ def _accepts(host: str, port: int) -> bool:
         return s.connect_ex((host, port)) == 0
 
 
+ROOT = pathlib.Path(__file__).resolve().parent.parent  # this checkout's services, wherever pytest runs
+
+
 @dataclass
 class SecureRouter:
     port: int
@@ -52,7 +55,7 @@ def start_secure_router(certs: pathlib.Path, port: int | None = None, host: str 
     """``python -m services.router`` with ``certs``, listening on ``tls/host:port``, once it accepts."""
     port = port or free_port()
     proc = subprocess.Popen([sys.executable, "-m", "services.router"],
-                            env=router_env(certs, f"tls/{host}:{port}"),
+                            env=router_env(certs, f"tls/{host}:{port}"), cwd=ROOT,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     try:
         wait_until(lambda: _accepts(host, port) or proc.poll() is not None, 15.0, f"a router on {host}:{port}")

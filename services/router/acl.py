@@ -44,7 +44,6 @@ CALLERS_BY_ROUTE: dict[str, frozenset[str]] = {
     "sim/rpc/manifest": frozenset({"executive", "skills"}),
     "sim/rpc/reset": frozenset({"executive"}),
     "sim/rpc/poses": frozenset({"executive"}),
-    "skills/rpc/status": frozenset({"executive", OPERATOR}),
     "executive/rpc/report": frozenset({OPERATOR}),
 }
 # every identity may ping any service (the health probes, ``python -m services ps``)

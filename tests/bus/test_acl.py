@@ -254,7 +254,7 @@ def test_the_rules_follow_the_key_table() -> None:
     assert {"sim/cmd/wrist_velocity", "sim/rpc/gripper", "sim/rpc/tool", "sim/rpc/trajectory"} <= {r.rel for r in arm}
     assert all(callers(r) == {"sim", "skills"} for r in arm)
     assert all(callers(r) == {"skills", "executive"} for r in ROUTES
-               if r.service == "skills" and r.kind == "rpc" and r.name not in ("ping", "status"))
+               if r.service == "skills" and r.kind == "rpc" and r.name != "ping")
     assert callers(by_rel["executive/rpc/run"]) == callers(by_rel["executive/rpc/cancel"]) == {"executive", "operator"}
     acl = acl_config()
     assert acl["default_permission"] == "deny"
