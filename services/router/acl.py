@@ -11,7 +11,13 @@ certificate's common name (``services.certs``). Nothing is allowed unless a rule
   enforces the same rules on its own clients.
 
 Every message may leave the router to any identity (egress): what reaches a process is decided
-where it enters. A route missing from ``CALLERS`` is callable by nobody.
+where it enters. A route that ``CALLERS_BY_SERVICE`` and ``CALLERS_BY_ROUTE`` leave out is callable
+by its own service only.
+
+How the bus's acts map to Zenoh's ACL messages: a publication or a command is ``put``; an rpc call
+is ``query`` and its answer ``reply``; serving rpcs is ``declare_queryable``; a subscription is
+``declare_subscriber``; the ``alive`` token is ``liveliness_token``, and reading tokens is
+``liveliness_query`` (``python -m services ps``) or ``declare_liveliness_subscriber``.
 """
 
 from __future__ import annotations
