@@ -202,12 +202,12 @@ def test_no_other_identity_answers_a_services_queryable(router: SecureRouter, ce
     with open_as(certs, "executive", router.endpoint) as caller:
         for rogue in ("viewer", "operator", "planner", "sim"):
             with open_as(certs, rogue, router.endpoint) as s:
-                _q = _serve(s, "lab/skills/rpc/**", b'{"forged": true}', [])
-                _serve(s, key, b'{"forged": true}', [])
+                _forged = (_serve(s, "lab/skills/rpc/**", b'{"forged": true}', []),  # the service's own and the
+                       _serve(s, key, b'{"forged": true}', []))  # exact key: neither is declared
                 _heard_marker(Heard(caller, [HEARTBEAT_CMD.key()]), s, f"{rogue} declared")
                 assert _answers(caller, key) == [], f"{rogue} answered {key}"
         with open_as(certs, "skills", router.endpoint) as s:
-            _q = _serve(s, "lab/skills/rpc/**", b'{"genuine": true}', [])
+            _genuine = _serve(s, "lab/skills/rpc/**", b'{"genuine": true}', [])
             assert _answers_until(caller, key, b'{"genuine": true}') == [b'{"genuine": true}']
 
 

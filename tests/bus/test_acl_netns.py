@@ -20,6 +20,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 
 import pytest
+import zenoh
 
 from schemas import skills
 from services.certs import ensure_certs
@@ -96,24 +97,25 @@ def _output(p: subprocess.Popen[bytes]) -> str:
     return p.stdout.read().decode("utf-8", "replace") if p.stdout else ""
 
 
-def _in_ns(ns: Netns, *argv: str, env: dict[str, str]) -> list[str]:
+def _in_ns(ns: Netns, *argv: str) -> list[str]:
     return ["ip", "netns", "exec", ns.name, *argv]
 
 
 @pytest.mark.timeout(180)
 def test_the_access_control_holds_across_two_routers_in_two_namespaces(netns: Netns, tmp_path: pathlib.Path) -> None:
     certs = tmp_path / "certs"
-    ensure_certs(certs, hosts=[netns.host_ip])  # router A is reached at its veth address
+    # router A listens on its veth address only: B, in the other namespace, reaches it over the veth pair
+    ensure_certs(certs, hosts=[netns.host_ip])
     router_a = start_secure_router(certs, host=netns.host_ip)
     port_b = free_port()
     env_b = router_env(certs, f"tls/127.0.0.1:{port_b}", connect=[router_a.endpoint])
-    router_b = subprocess.Popen(_in_ns(netns, sys.executable, "-m", "services.router", env=env_b), env=env_b, cwd=ROOT,
+    router_b = subprocess.Popen(_in_ns(netns, sys.executable, "-m", "services.router"), env=env_b, cwd=ROOT,
                                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     env = dict(os.environ, PYTHONPATH=str(ROOT))
 
     def call_through_b(identity: str, tries: int) -> list[str]:
         r = subprocess.run(_in_ns(netns, sys.executable, "-c", CLIENT, str(certs), identity, f"tls/127.0.0.1:{port_b}",
-                                  skills.STATUS.key(), str(tries), env=env), env=env, cwd=ROOT,
+                                  skills.STATUS.key(), str(tries)), env=env, cwd=ROOT,
                            capture_output=True, text=True, timeout=60)
         assert r.returncode == 0, r.stderr
         return list(json.loads(r.stdout))
@@ -122,9 +124,9 @@ def test_the_access_control_holds_across_two_routers_in_two_namespaces(netns: Ne
         with open_as(certs, "skills", router_a.endpoint) as the_skills:
             served: list[str] = []
 
-            def on_query(q: object) -> None:
-                served.append(str(q.key_expr))  # type: ignore[attr-defined]
-                q.reply(q.key_expr, b'{"from": "skills"}')  # type: ignore[attr-defined]
+            def on_query(q: zenoh.Query) -> None:
+                served.append(str(q.key_expr))
+                q.reply(q.key_expr, b'{"from": "skills"}')
 
             _q = the_skills.declare_queryable("lab/skills/rpc/**", on_query)
             got = call_through_b("executive", tries=20)
@@ -136,8 +138,7 @@ def test_the_access_control_holds_across_two_routers_in_two_namespaces(netns: Ne
             assert call_through_b("viewer", tries=1) == []
             assert call_through_b("operator", tries=1) == []
             assert len(served) == n, f"the skills saw {served[n:]}"
-            # the link between the routers is the veth pair: B's only way to A
-            assert router_a.host == netns.host_ip and router_b.poll() is None
+            assert router_b.poll() is None, _output(router_b)
     finally:
         stop_process(router_b)
         router_a.stop()
