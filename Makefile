@@ -21,8 +21,8 @@ up: setup
 	MUJOCO_GL=egl $(PY) -m services up
 
 lint: setup
-	$(PY) -m ruff check schemas services recorder models bench tests scripts
-	$(PY) -m mypy schemas services recorder models bench scripts
+	$(PY) -m ruff check schemas services recorder models bench training tests scripts
+	$(PY) -m mypy schemas services recorder models bench training scripts
 	$(PY) scripts/check_wording.py
 
 test: setup lint

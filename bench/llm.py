@@ -2,15 +2,15 @@
 
     python bench/llm.py --seeds 0-0 --out /tmp/llm.json
 
-Per seed: 100 iid + 100 heldout + 100 novel-verb + 100 fair (services/llm/fair.py: verbs and templates
-written apart from the parser; a dev split) + 100 dev2 (services/llm/dev2.py: a second dev split, another
-chemist's phrasing) + 100 dev3 (services/llm/dev3.py: a third dev split, lab-notebook style) + 100 dev4
-(services/llm/dev4.py: a fourth dev split, terse SOP style) + 100 dev5 (services/llm/dev5.py: a fifth dev split,
-chatty conversational phrasing) + 100 dev6 (services/llm/dev6.py: a sixth dev split, experimental-section
-passives, key-value records, order words and gapping) + 100 blind (services/llm/blind.py: written without
-reading the parser or the other splits' wording; the test split nobody tunes on) NL->XDL samples (exact match
-after unit normalisation), 100 valid + 400 injected-error protocols for the validator, 600 reasoner scenarios.
-The dev2-dev6 wording, too, was written without reading the parser.
+Per seed, 100 NL->XDL samples of each split (exact match after unit normalisation): iid, heldout and
+novel-verb (bench/llm_data/templates.py), and the hand-written development splits of bench/llm_data/: indirect
+(verbs and sentence shapes where the operator is not the first word), passive (passives, object first, purpose
+clauses, number words), notebook (lab-notebook lines, asides, arrows), sop (terse SOP steps, unusual units),
+chatty (conversational requests, self-corrections) and structures (experimental-section passives, key-value
+records, order words, gapping); then blind (bench/llm_data/blind.py: written without reading the parser or the
+other splits' wording; the test split nobody tunes on). Also 100 valid + 400 injected-error protocols for the
+validator and 600 reasoner scenarios (bench/llm_data/reasoner_scenes.py). The development splits' wording, too,
+was written without reading the parser.
 Failures and errors are counted as misses, never skipped. One CPU thread.
 
 Every generator backend that can be built here is benchmarked (``backends`` in the summary); one that cannot
@@ -32,16 +32,17 @@ from typing import Literal
 import torch
 
 from bench.common import parse_seeds
+from bench.llm_data.blind import blind_pairs
+from bench.llm_data.chatty import chatty_pairs
+from bench.llm_data.indirect import indirect_pairs
+from bench.llm_data.notebook import notebook_pairs
+from bench.llm_data.passive import passive_pairs
+from bench.llm_data.reasoner_scenes import reasoner_cases
+from bench.llm_data.sop import sop_pairs
+from bench.llm_data.structures import structures_pairs
+from bench.llm_data.templates import xdl_pairs
 from schemas.llm import Move, ReasonReply, Stir, Transfer
 from services.llm.backend import BackendUnavailable
-from services.llm.blind import blind_pairs
-from services.llm.datasets import reasoner_cases, xdl_pairs
-from services.llm.dev2 import dev2_pairs
-from services.llm.dev3 import dev3_pairs
-from services.llm.dev4 import dev4_pairs
-from services.llm.dev5 import dev5_pairs
-from services.llm.dev6 import dev6_pairs
-from services.llm.fair import fair_pairs
 from services.llm.generator import BACKENDS, Generator, GeneratorConfig
 from services.llm.reasoner import Reasoner, ReasonError
 from services.llm.service import DEFAULT_BACKEND, LlmConfig
@@ -67,8 +68,9 @@ def _injections(pair, rng: random.Random) -> list[tuple[str, str]]:
     return out
 
 
-SPLITS: tuple[Literal["iid", "heldout", "novel", "fair", "dev2", "dev3", "dev4", "dev5", "dev6", "blind"], ...] = (
-    "iid", "heldout", "novel", "fair", "dev2", "dev3", "dev4", "dev5", "dev6", "blind")
+SplitName = Literal["iid", "heldout", "novel", "indirect", "passive", "notebook", "sop", "chatty", "structures", "blind"]
+SPLITS: tuple[SplitName, ...] = (
+    "iid", "heldout", "novel", "indirect", "passive", "notebook", "sop", "chatty", "structures", "blind")
 
 
 def build(names: list[str]) -> tuple[dict[str, Generator], dict[str, str]]:
@@ -85,8 +87,8 @@ def build(names: list[str]) -> tuple[dict[str, Generator], dict[str, str]]:
     return gens, missing
 
 
-PAIRS = {"fair": fair_pairs, "dev2": dev2_pairs, "dev3": dev3_pairs, "dev4": dev4_pairs, "dev5": dev5_pairs,
-         "dev6": dev6_pairs, "blind": blind_pairs}
+PAIRS = {"indirect": indirect_pairs, "passive": passive_pairs, "notebook": notebook_pairs, "sop": sop_pairs,
+         "chatty": chatty_pairs, "structures": structures_pairs, "blind": blind_pairs}
 
 
 def split_pairs(split: str, seed: int, n: int) -> list:
@@ -190,10 +192,11 @@ def run_seed(seed: int, gens: dict[str, Generator], splits: tuple[str, ...] = SP
 
 
 LABELS = {"iid": "iid", "heldout": "held-out phrasing", "novel": "verbs outside the parser lexicon",
-          "fair": "fair (dev: verbs/templates written apart from the parser)",
-          "dev2": "dev2 (dev: another chemist's phrasing)", "dev3": "dev3 (dev: lab-notebook phrasing)",
-          "dev4": "dev4 (dev: terse SOP phrasing)", "dev5": "dev5 (dev: chatty conversational phrasing)",
-          "dev6": "dev6 (dev: passives, records, order words, gapping)",
+          "indirect": "indirect (dev: verbs/templates written apart from the parser)",
+          "passive": "passive (dev: passives, object first, purpose clauses)",
+          "notebook": "notebook (dev: lab-notebook phrasing)", "sop": "sop (dev: terse SOP phrasing)",
+          "chatty": "chatty (dev: chatty conversational phrasing)",
+          "structures": "structures (dev: experimental-section passives, records, order words, gapping)",
           "blind": "blind test (written without reading the parser)"}
 KEYS = {"novel": "xdl_exact_novel_verbs"}
 

@@ -1,4 +1,4 @@
-"""Conversational normalisation for the structured parser, on ``nlnorm.normalise``d text (issue 6, dev5).
+"""Conversational normalisation for the structured parser, on ``nlnorm.normalise``d text (issue 6, the chatty split).
 
 Chatty requests carry words that name no slot but confuse slot extraction. This pass, run between
 ``normalise`` and ``slots.split_clauses``, rewrites them into the plain form the parser reads:

@@ -55,7 +55,7 @@ def shipped_adapter() -> str:
     path = ADAPTERS / "smollm2"
     if not (path / "adapter_config.json").is_file():
         raise BackendUnavailable(f"no SmolLM2 LoRA adapter at {path}: train one with "
-                                 "python -m services.llm.train_lora --preset smollm2-135m --out " + str(path))
+                                 "python -m training.lora --preset smollm2-135m --out " + str(path))
     return str(path)
 
 
@@ -98,7 +98,7 @@ def form_regex(inventory: Sequence[InventoryItem]) -> str:
 def lora_prompt(tok: Any, text: str, inventory: Sequence[InventoryItem],
                 feedback: Sequence[ValidationIssue] = ()) -> str:
     """The model input before the answer: the chat template when the tokenizer has one, else plain text.
-    The same function builds training inputs (train_lora.py), so training and inference agree."""
+    The same function builds training inputs (training/lora.py), so training and inference agree."""
     user = prompt(text, inventory, feedback)
     if getattr(tok, "chat_template", None):
         return str(tok.apply_chat_template([{"role": "user", "content": user}], tokenize=False,

@@ -25,6 +25,18 @@ def forms(*bases: str) -> list[str]:
     return sorted(out, key=len, reverse=True)
 
 
+# The paper's training verbs, operator -> (imperative, gerund): MiniLM's exemplars (embed.py) are built from
+# them, and the ``train``/``iid`` template splits (bench/llm_data/templates.py) are worded with them.
+TRAIN_LEXICON: dict[Operator, tuple[tuple[str, str], ...]] = {
+    "Add": (("add", "adding"), ("dispense", "dispensing")),
+    "Transfer": (("transfer", "transferring"), ("pour", "pouring")),
+    "Stir": (("stir", "stirring"), ("mix", "mixing")),
+    "HeatChill": (("heat", "heating"), ("cool", "cooling")),
+    "CleanVessel": (("clean", "cleaning"), ("wash", "washing")),
+    "Move": (("move", "moving"), ("place", "placing")),
+}
+
+
 # Verb lexicon (base forms; VERBS adds the inflections). AMBIGUOUS verbs name more than one operator;
 # the slots decide.
 BASE_VERBS: dict[Operator, tuple[str, ...]] = {

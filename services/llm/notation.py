@@ -1,5 +1,5 @@
-"""Written notation the structured parser reads before normalising (issue 6, dev6): key-value records, title lines,
-stopwatch and prime times, decimal commas, abbreviation dots, grid cells by row and column.
+"""Written notation the structured parser reads before normalising (issue 6, structures split): key-value records,
+title lines, stopwatch and prime times, decimal commas, abbreviation dots, grid cells by row and column.
 
 This pass runs on the raw text, first thing in ``nlnorm.normalise``:
 

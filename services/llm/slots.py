@@ -20,8 +20,8 @@ with no slot ("to dissolve the solid", "so that it can be reused") is dropped; a
 sequence marker ("then for 20 s, stir it") opens the next clause; a topic or grasp ("as for flask_B, shake it",
 "pick beaker_A up and set it down in G4") lends its object to the next clause's pronoun; a verb with no object
 or slot that repeats its neighbour's operator ("empty and rinse beaker_A") joins it, unless a sequence marker
-stands between them ("..., then rinse, then water-rinse it": two steps). From dev6: "Having moved X, ..." opening
-a sentence is in order (only a later "having first Xed" goes before); a slot piece that ends in "first" ("(stir
+stands between them ("..., then rinse, then water-rinse it": two steps). From the structures split: "Having moved X, ..."
+opening a sentence is in order (only a later "having first Xed" goes before); a slot piece that ends in "first" ("(stir
 it for 13 s, speed 500 rpm first)") sends the clause it completes first; slots after a sequence marker that repeat
 the clause before ("rinse X with acetone and then with water, then rinse Y ..."; "..., then to 44 °c for 5 s,
 then cool Y ...") are a step of their own when the clause after them has such slots itself or a verb that does

@@ -1,12 +1,12 @@
-"""Checks shared by the tests of the hand-written splits (dev2, dev3): seeded, feasible, every object named."""
+"""Checks shared by the tests of the hand-written splits (passive, notebook, ...): seeded, feasible, every object named."""
 
 from __future__ import annotations
 
 import re
 from collections.abc import Callable, Sequence
 
+from bench.llm_data.templates import XdlPair
 from schemas.llm import Step
-from services.llm.datasets import XdlPair
 from services.llm.validator import Validator
 
 Pairs = Callable[[int, int], Sequence[XdlPair]]
@@ -24,7 +24,7 @@ def step_ids(steps: tuple[Step, ...]) -> set[str]:
 
 def assert_seeded_and_feasible(pairs: Pairs, seed: int) -> None:
     """The same seed gives the same pairs, another seed others; every protocol validates; the
-    step-count mix of ``datasets`` holds (about 40 % two-step protocols)."""
+    step-count mix of ``templates`` holds (about 40 % two-step protocols)."""
     a, b = pairs(seed, 50), pairs(seed, 50)
     assert [(p.text, p.steps) for p in a] == [(p.text, p.steps) for p in b]
     assert [p.text for p in a] != [p.text for p in pairs(seed + 1, 50)]

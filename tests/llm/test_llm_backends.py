@@ -1,5 +1,5 @@
 """The ``minilm`` backend: the nearest-neighbour rule on a hand-made encoder, then all-MiniLM-L6-v2 itself;
-and the ``fair`` split's construction."""
+and the ``indirect`` split's construction."""
 
 from __future__ import annotations
 
@@ -9,11 +9,11 @@ import re
 import numpy as np
 import pytest
 
+from bench.llm_data.indirect import INDIRECT_VERBS, indirect_pairs, indirect_realise
+from bench.llm_data.templates import HELDOUT_LEXICON, NOVEL_LEXICON, TRAIN_LEXICON, xdl_pairs
 from schemas.llm import Add, CleanVessel, InventoryItem, Step, Stir
 from services.llm.backend import GenerationError
-from services.llm.datasets import HELDOUT_LEXICON, NOVEL_LEXICON, TRAIN_LEXICON, xdl_pairs
 from services.llm.embed import EmbeddingChooser
-from services.llm.fair import FAIR_VERBS, fair_pairs, fair_realise
 from services.llm.generator import Generator
 from services.llm.parser import StructuredParser
 from services.llm.validator import Validator
@@ -104,18 +104,18 @@ def test_minilm_on_novel_verbs_of_an_untuned_seed(minilm: StructuredParser) -> N
     assert hits >= 55, hits
 
 
-def test_fair_split_is_seeded_valid_and_uses_its_own_verbs() -> None:
-    a, b = fair_pairs(3, 40), fair_pairs(3, 40)
-    assert a == b and a != fair_pairs(4, 40)
+def test_indirect_split_is_seeded_valid_and_uses_its_own_verbs() -> None:
+    a, b = indirect_pairs(3, 40), indirect_pairs(3, 40)
+    assert a == b and a != indirect_pairs(4, 40)
     v = Validator()
     assert all(v.validate_steps(p.steps, p.inventory).ok for p in a)
-    fair = {w for vs in FAIR_VERBS.values() for pair in vs for w in pair}
+    indirect = {w for vs in INDIRECT_VERBS.values() for pair in vs for w in pair}
     others = {w for lex in (TRAIN_LEXICON, HELDOUT_LEXICON, NOVEL_LEXICON) for vs in lex.values() for pair in vs
               for w in pair}
-    assert not fair & others
-    texts = " ".join(p.text.lower() for p in fair_pairs(0, 200))
+    assert not indirect & others
+    texts = " ".join(p.text.lower() for p in indirect_pairs(0, 200))
     assert " it " in texts and "revs per minute" in texts and "should receive" in texts
     # cataphora: the pronoun before its object (rare in the sampled split: Add then Stir of the same vessel)
     steps: list[Step] = [Add(vessel="beaker_A", reagent="water", volume_ml=5.0), Stir(vessel="beaker_A", time_s=20.0)]
-    cata = [t for t in {fair_realise(steps, random.Random(k)) for k in range(20)} if t.startswith("before ")]
+    cata = [t for t in {indirect_realise(steps, random.Random(k)) for k in range(20)} if t.startswith("before ")]
     assert cata and all(re.match(r"before \w+ it for (?:20|twenty) (?:s|secs|seconds), .*beaker", t) for t in cata)

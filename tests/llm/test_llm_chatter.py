@@ -1,5 +1,6 @@
-"""Conversational normalisation (``services/llm/chatter.py``, issue 6, mechanisms added while tuning on dev5 seeds
-0-3): corrections, restated quantities, negated alternatives, request frames, back references. Hand-written."""
+"""Conversational normalisation (``services/llm/chatter.py``, issue 6, mechanisms added while tuning on the
+chatty split's seeds 0-3): corrections, restated quantities, negated alternatives, request frames, back references.
+Hand-written."""
 
 from __future__ import annotations
 

@@ -8,9 +8,9 @@ import sys
 
 import pytest
 
+from bench.llm_data.templates import HELDOUT_LEXICON, NOVEL_LEXICON, TRAIN_LEXICON, xdl_pairs
 from schemas.llm import Add, CleanVessel, HeatChill, InventoryItem, Move, Stir, Transfer
 from services.llm.backend import GenerationError
-from services.llm.datasets import HELDOUT_LEXICON, NOVEL_LEXICON, TRAIN_LEXICON, xdl_pairs
 from services.llm.generator import Generator, GeneratorConfig, make_backend
 from services.llm.parser import StructuredParser
 from services.llm.xdl import parse

@@ -1,4 +1,4 @@
-"""The LoRA path end to end on a tiny randomly initialised Llama (no download): SFT with train_lora, save,
+"""The LoRA path end to end on a tiny randomly initialised Llama (no download): SFT with training.lora, save,
 load base + adapter in the hf-lora backend, constrained decoding to the JSON form."""
 
 from __future__ import annotations
@@ -12,13 +12,13 @@ pytest.importorskip("peft")
 import regex  # noqa: E402
 import torch  # noqa: E402
 
+from bench.llm_data.templates import xdl_pairs  # noqa: E402
 from schemas.llm import InventoryItem, Stir  # noqa: E402
 from services.llm.backend import BackendUnavailable  # noqa: E402
-from services.llm.datasets import xdl_pairs  # noqa: E402
 from services.llm.generator import BackendSettings, Generator, GeneratorConfig  # noqa: E402
 from services.llm.hf_backend import HFLoraBackend, form_regex, lora_prompt  # noqa: E402
 from services.llm.jsonform import decode_steps, encode_steps  # noqa: E402
-from services.llm.train_lora import PRESETS, LoraSftConfig, examples, train  # noqa: E402
+from training.lora import PRESETS, LoraSftConfig, examples, train  # noqa: E402
 
 INV = (InventoryItem(id="beaker_A", kind="beaker", volume_ml=20.0), InventoryItem(id="flask_B", kind="flask"))
 
@@ -109,14 +109,14 @@ def test_paper_preset() -> None:
 
 
 def test_the_dev_mix_trains_on_seeds_the_benchmark_never_draws() -> None:
-    from services.llm.dev6 import dev6_pairs
-    from services.llm.fair import fair_pairs
-    from services.llm.train_lora import training_pairs
+    from bench.llm_data.indirect import indirect_pairs
+    from bench.llm_data.structures import structures_pairs
+    from training.lora import training_pairs
 
     mix = training_pairs(0, 60, "dev")
     assert len(mix) == 60 and mix == training_pairs(0, 60, "dev")
     assert sum(p.split == "train" for p in mix) == 30  # half the train split, half the six dev generators
-    bench_texts = {p.text for s in range(6) for fn in (fair_pairs, dev6_pairs) for p in fn(s, 100)}
+    bench_texts = {p.text for s in range(6) for fn in (indirect_pairs, structures_pairs) for p in fn(s, 100)}
     assert not bench_texts & {p.text for p in mix}
     assert training_pairs(0, 10) == xdl_pairs(0, 10, "train")
     with pytest.raises(ValueError, match="unknown mix 'blind'"):

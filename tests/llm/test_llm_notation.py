@@ -1,4 +1,5 @@
-"""Mechanisms added while tuning on dev6 seeds 0-3 (issue 6): written notation (``services/llm/notation.py``:
+"""Mechanisms added while tuning on the structures split's seeds 0-3 (issue 6): written notation
+(``services/llm/notation.py``:
 key-value records, titles, prime and mm:ss times, decimal commas, unit abbreviation dots, row/column cells,
 arrows as "to" or as separators) and the parser's coordination and order words (reagent ellipsis, "twice",
 subject ellipsis, "having ...", "but only after", "as soon as", a solvent repeated after "then"). Written by

@@ -6,9 +6,9 @@ import time
 
 import pytest
 
+from bench.llm_data.reasoner_scenes import reasoner_cases
 from models import load_labware
 from schemas.llm import Move, PlacedObject, ReasonRequest, Stir, Transfer
-from services.llm.datasets import reasoner_cases
 from services.llm.reasoner import Reasoner, ReasonError, _Need
 
 R = Reasoner()

@@ -1,4 +1,4 @@
-"""The structured parser on SOP-style writing (issue 6, the mechanisms added while tuning on dev4 seeds 0-3):
+"""The structured parser on SOP-style writing (issue 6, the mechanisms added while tuning on the sop split's seeds 0-3):
 unusual unit spellings, enumerated steps, role nouns before ids, order markers ("beforehand", "having first",
 "prior to"), coordination ("... and 2 mL of water to flask_B", "at the same speed"), two places in one clause,
 tool phrases and adjectives between a determiner and a kind. Written by hand, one mechanism per case."""

@@ -1,4 +1,4 @@
-"""Spellings of the ``dev6`` split (services/llm/dev6.py): quantities, places, reagents and object references.
+"""Spellings of the ``structures`` split (bench/llm_data/structures.py): quantities, places, reagents and object references.
 
 Written without reading the parser. Each function returns an exact rendering of one value: decimal commas
 ("7,5 mL", "10,0 mL"), trailing zeros ("5.00 mL"), fractions ("7½ mL"), abbreviation dots ("20 sec.",

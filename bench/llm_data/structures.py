@@ -1,8 +1,8 @@
-"""The ``dev6`` development split: a sixth chemist's structures, written without reading the parser.
+"""The ``structures`` development split: a chemist's sentence structures, written without reading the parser.
 
-Ground truth comes from ``datasets.draw_pairs`` (the same step mix as every split); a third of the Stir and
-HeatChill times are stretched to whole or half minutes (at most 15 min), as in dev5. What it adds over the five
-earlier dev splits is mostly sentence STRUCTURE:
+Ground truth comes from ``templates.draw_pairs`` (the same step mix as every split); a third of the Stir and
+HeatChill times are stretched to whole or half minutes (at most 15 min), as in the chatty split. What it adds over the other
+dev splits is mostly sentence STRUCTURE:
 
 - ``paper``: an experimental section pasted as the protocol: past-tense passives ("To beaker_A was added water
   (5.0 mL, 278 mmol)", "the mixture was stirred for a further 20 s"), subject ellipsis ("flask_B was placed on
@@ -16,15 +16,15 @@ earlier dev splits is mostly sentence STRUCTURE:
   beaker_A and flask_B, respectively", "rinse tube_C twice with acetone"), or one vessel heading two steps
   ("flask_B: add 5 mL water, then stir for 20 s").
 
-Verbs none of the five used (pump, draw off, pour off, carry over, treat, quench, trickle, condition, preheat,
+Verbs none of the other dev splits used (pump, draw off, pour off, carry over, treat, quench, trickle, condition, preheat,
 precool, refrigerate, degrease, stage, mount, seat, deposit, return, ...), some crossing operators ("pour 5 mL of
 water into beaker_A" is an Add, "load flask_B onto the balance" a Move, "place beaker_A in a 60 °C bath for 20 s"
-a HeatChill), and the spellings of ``dev6_words``. Every sentence names every value exactly and every object by
+a HeatChill), and the spellings of ``structure_words``. Every sentence names every value exactly and every object by
 its id at least once; a reference back ("it", "the mixture", "the receiving flask") means one object only.
 
 The parser is tuned on its seeds 0-3; seeds 4-5 are not tuned on.
 
-    pairs = dev6_pairs(seed=0, n=100)
+    pairs = structures_pairs(seed=0, n=100)
 """
 
 from __future__ import annotations
@@ -34,10 +34,10 @@ from collections.abc import Callable
 
 import msgspec
 
+from bench.llm_data.structure_forms import can_group, form_line, grouped, nominal, paper
+from bench.llm_data.structure_words import Refs, slots
+from bench.llm_data.templates import XdlPair, draw_pairs
 from schemas.llm import Add, CleanVessel, HeatChill, Move, Step, Stir, Transfer
-from services.llm.datasets import XdlPair, draw_pairs
-from services.llm.dev6_forms import can_group, form_line, grouped, nominal, paper
-from services.llm.dev6_words import Refs, slots
 
 # (imperative, gerund, past participle, active pattern, passive pattern or ""): {V} is the verb in the form
 # asked for; slots {q} {r} {v} {src} {dst} {tail} {c} {t} {sv} {o} {p} {adv}
@@ -179,7 +179,7 @@ def _form(steps: list[Step], refs: Refs, rng: random.Random) -> str:
     return (title + "\n" if rng.random() < 0.8 else "") + "\n".join(lines)
 
 
-def dev6_realise(steps: list[Step], rng: random.Random) -> str:
+def structures_realise(steps: list[Step], rng: random.Random) -> str:
     """One instruction for ``steps`` in one of this split's four structures."""
     ids = [getattr(s, a) for s in steps for a in ("vessel", "from_vessel", "to_vessel", "object") if hasattr(s, a)]
     kinds = [i.rsplit("_", 1)[0] for i in set(ids)]
@@ -207,11 +207,11 @@ def _stretch(s: Step, rng: random.Random) -> Step:
     return s
 
 
-def dev6_pairs(seed: int, n: int) -> list[XdlPair]:
+def structures_pairs(seed: int, n: int) -> list[XdlPair]:
     """``n`` feasible samples in this split's styles, deterministic in ``seed`` (stream ``xdl/dev6/{seed}``)."""
     rng = random.Random(f"xdl/dev6/{seed}")
     out: list[XdlPair] = []
     for p in draw_pairs(rng, n, lambda steps, r: "", "heldout"):
         steps = [_stretch(s, rng) for s in p.steps]
-        out.append(XdlPair(dev6_realise(steps, rng), p.inventory, tuple(steps), "heldout"))
+        out.append(XdlPair(structures_realise(steps, rng), p.inventory, tuple(steps), "heldout"))
     return out

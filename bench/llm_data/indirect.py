@@ -1,27 +1,27 @@
-"""The ``fair`` split: verbs, sentence templates and spellings written by a second engineer (issue 6)
+"""The ``indirect`` split: verbs, sentence templates and spellings written by a second engineer (issue 6)
 without reference to the structured parser's lexicon. It is a DEVELOPMENT split: the parser's
 slot-driven rules are tuned on its failures, so its figure is a tuning figure, not a test. The
-test split is ``blind`` (services/llm/blind.py), which nobody tunes on.
+test split is ``blind`` (bench/llm_data/blind.py), which nobody tunes on.
 
-It reuses the ground-truth step sampler and the feasible inventories of ``datasets``, so it measures
+It reuses the ground-truth step sampler and the feasible inventories of ``templates``, so it measures
 phrasing only. What it adds over ``heldout``: new verbs, sentence shapes where the operator is not the first
 word ("beaker_A needs 5 mL of water", "let flask_B spin for 20 s", "give tube_C a rinse"), new unit spellings
 ("revs per minute", "degC", "secs"), new connectives, and cataphora ("before vortexing it, add ... to
 beaker_A").
 
-    pairs = fair_pairs(seed=0, n=200)
+    pairs = indirect_pairs(seed=0, n=200)
 """
 
 from __future__ import annotations
 
 import random
 
+from bench.llm_data.templates import XdlPair, draw_pairs
 from schemas.llm import Add, CleanVessel, HeatChill, Move, Step, Stir, Transfer
-from services.llm.datasets import XdlPair, draw_pairs
 from services.llm.units import format_number
 
 # operator -> (imperative, gerund); written for this split only
-FAIR_VERBS: dict[str, tuple[tuple[str, str], ...]] = {
+INDIRECT_VERBS: dict[str, tuple[tuple[str, str], ...]] = {
     "Add": (("squirt", "squirting"), ("drip", "dripping"), ("meter", "metering"), ("aliquot", "aliquoting")),
     "Transfer": (("tip", "tipping"), ("drain", "draining"), ("syringe", "syringing"), ("funnel", "funnelling")),
     "Stir": (("vortex", "vortexing"), ("spin", "spinning"), ("churn", "churning"), ("whirl", "whirling")),
@@ -94,7 +94,7 @@ def _ref(oid: str, prev: str | None, rng: random.Random) -> str:
 
 def _clause(s: Step, prev: str | None, rng: random.Random) -> str:
     op = type(s).__name__
-    imp, _ = rng.choice(FAIR_VERBS[op])
+    imp, _ = rng.choice(INDIRECT_VERBS[op])
 
     def r(o: str) -> str:
         return _ref(o, prev, rng)
@@ -129,14 +129,14 @@ def _focus(s: Step) -> str:
     return s.to_vessel if isinstance(s, Transfer) else s.object if isinstance(s, Move) else s.vessel
 
 
-def fair_realise(steps: list[Step], rng: random.Random) -> str:
+def indirect_realise(steps: list[Step], rng: random.Random) -> str:
     """Instruction text for ``steps`` with this split's phrasing."""
     if (len(steps) == 2 and isinstance(steps[1], Stir | CleanVessel) and isinstance(steps[0], Add)
             and steps[1].vessel == steps[0].vessel
             and not (isinstance(steps[1], CleanVessel) and steps[1].solvent is not None) and rng.random() < 0.5):
         # cataphora: the pronoun comes before the object it means
         s2 = steps[1]
-        _, ger = rng.choice(FAIR_VERBS[type(s2).__name__])
+        _, ger = rng.choice(INDIRECT_VERBS[type(s2).__name__])
         tail = f" for {_time(s2.time_s, rng)}" if isinstance(s2, Stir) else ""
         if isinstance(s2, Stir) and s2.stir_speed_rpm != 250.0:
             tail += f" at {_rpm(s2.stir_speed_rpm, rng)}"
@@ -153,6 +153,6 @@ def fair_realise(steps: list[Step], rng: random.Random) -> str:
     return text[0].upper() + text[1:]
 
 
-def fair_pairs(seed: int, n: int) -> list[XdlPair]:
+def indirect_pairs(seed: int, n: int) -> list[XdlPair]:
     """``n`` samples, deterministic in ``seed`` (its own seed stream). ``split`` is recorded as ``heldout``."""
-    return draw_pairs(random.Random(f"xdl/fair/{seed}"), n, fair_realise, "heldout")
+    return draw_pairs(random.Random(f"xdl/fair/{seed}"), n, indirect_realise, "heldout")

@@ -1,7 +1,7 @@
-"""The ``dev2`` split: a second development set (issue 6), written as another chemist types, without
+"""The ``passive`` split: a development set (issue 6) written as another chemist types, without
 reference to the parser's internals and without copying any other split's templates.
 
-What it adds over ``fair``: passive voice ("5 mL of EtOH is to be delivered to beaker_A"), object first
+What it adds over ``indirect``: passive voice ("5 mL of EtOH is to be delivered to beaker_A"), object first
 ("as for flask B, shake it for 20 s", "tube_C: load ..."), purpose clauses ("to dissolve the solid, ..."),
 reversed order ("..., but before that, ..."), numbered lists ("1) ... 2) ..."), pronouns across clauses ("it",
 "the same flask"), number words ("seven and a half millilitres", "three hundred rpm"), more unit spellings
@@ -12,7 +12,7 @@ protocol: a pronoun only ever means an object of the clause just before it (in t
 
 It is a DEVELOPMENT split (the parser is tuned on it); the test split stays ``blind``.
 
-    pairs = dev2_pairs(seed=0, n=200)
+    pairs = passive_pairs(seed=0, n=200)
 """
 
 from __future__ import annotations
@@ -20,12 +20,12 @@ from __future__ import annotations
 import random
 from collections.abc import Callable
 
+from bench.llm_data.templates import XdlPair, draw_pairs
 from schemas.llm import Add, CleanVessel, HeatChill, Move, Step, Stir, Transfer
-from services.llm.datasets import XdlPair, draw_pairs
 from services.llm.units import format_number
 
 # operator -> (imperative, past participle); phrasal and cross-operator verbs are on purpose
-DEV2_VERBS: dict[str, tuple[tuple[str, str], ...]] = {
+PASSIVE_VERBS: dict[str, tuple[tuple[str, str], ...]] = {
     "Add": (("deliver", "delivered"), ("inject", "injected"), ("load", "loaded"), ("put", "put"), ("feed", "fed")),
     "Transfer": (("send", "sent"), ("pass", "passed"), ("empty", "emptied"), ("run", "run")),
     "Stir": (("shake", "shaken"), ("blend", "blended"), ("homogenise", "homogenised"), ("rock", "rocked")),
@@ -49,7 +49,7 @@ _PURPOSE = {"Add": ("to start the reaction", "to dilute the sample"),
             "Move": ("to make room", "to clear the work area")}
 _JOINS = (", then ", ". Then ", "; after that, ", ", and once that is done, ", ". Next, ", " and then ")
 _OPENERS = ("", "", "", "please ", "could you ", "I'd like you to ", "ok, ")
-_IMPERATIVE = {v.split()[0] for vs in (*DEV2_VERBS.values(), _HOT, _COLD) for v, _ in vs} | {
+_IMPERATIVE = {v.split()[0] for vs in (*PASSIVE_VERBS.values(), _HOT, _COLD) for v, _ in vs} | {
     "fill", "take", "add", "run", "set", "get", "have", "pick"}
 """First words after which an opener such as "could you" reads as English."""
 _UNITS = {"one": 1, "two": 2, "three": 3, "four": 4, "five": 5, "six": 6, "seven": 7, "eight": 8, "nine": 9,
@@ -174,7 +174,7 @@ def _objects(s: Step) -> list[str]:
 def _clause(s: Step, ref: _Refs, rng: random.Random) -> str:
     """One step as a clause, in one of several shapes (active, passive, object first)."""
     op = type(s).__name__
-    imp, pp = rng.choice(DEV2_VERBS[op])
+    imp, pp = rng.choice(PASSIVE_VERBS[op])
     shapes: list[Callable[[], str]]
     match s:
         case Add(vessel=v, reagent=g, volume_ml=x):
@@ -231,7 +231,7 @@ def _clause(s: Step, ref: _Refs, rng: random.Random) -> str:
     return text
 
 
-def dev2_realise(steps: list[Step], rng: random.Random) -> str:
+def passive_realise(steps: list[Step], rng: random.Random) -> str:
     """Instruction text for ``steps``: a joined sentence, a numbered list, or reversed order."""
     ref = _Refs(rng, steps)
     r = rng.random()
@@ -260,6 +260,6 @@ def dev2_realise(steps: list[Step], rng: random.Random) -> str:
     return text + rng.choice((".", ".", "", " please.", ", thanks."))
 
 
-def dev2_pairs(seed: int, n: int) -> list[XdlPair]:
+def passive_pairs(seed: int, n: int) -> list[XdlPair]:
     """``n`` samples, deterministic in ``seed`` (own seed stream ``xdl/dev2/{seed}``); recorded as ``heldout``."""
-    return draw_pairs(random.Random(f"xdl/dev2/{seed}"), n, dev2_realise, "heldout")
+    return draw_pairs(random.Random(f"xdl/dev2/{seed}"), n, passive_realise, "heldout")

@@ -1,6 +1,6 @@
-"""The ``dev4`` development split: a fourth chemist's terse SOP phrasing, written without reading the parser.
+"""The ``sop`` development split: a chemist's terse SOP phrasing, written without reading the parser.
 
-Ground truth comes from ``datasets.draw_pairs`` (the same step mix as every split); a third of the Stir and
+Ground truth comes from ``templates.draw_pairs`` (the same step mix as every split); a third of the Stir and
 HeatChill times are then multiplied by 5, 10 or 30 (at most 15 min), so that "2 min 30 s", "150 sec" and
 "00:02:30" occur. The wording is this module's own: numbered SOP steps ("1)", "(i)", "a.", "Step 2 -"),
 semicolon bullet lists, nominal steps ("Addition of 5 mL water to beaker_A"), ordinal sequencing without
@@ -12,7 +12,7 @@ parenthetical notes, role names ("source beaker_A", "receiver flask_B"), and unu
 
 The parser is tuned on its seeds 0-3; seeds 4-5 are not tuned on.
 
-    pairs = dev4_pairs(seed=0, n=100)
+    pairs = sop_pairs(seed=0, n=100)
 """
 
 from __future__ import annotations
@@ -23,9 +23,9 @@ from dataclasses import dataclass, field
 
 import msgspec
 
+from bench.llm_data.notebook import spelled_out
+from bench.llm_data.templates import XdlPair, draw_pairs
 from schemas.llm import Add, CleanVessel, HeatChill, Move, Step, Stir, Transfer
-from services.llm.datasets import XdlPair, draw_pairs
-from services.llm.dev3 import spelled_out
 from services.llm.units import format_number
 
 # (imperative pattern, gerund pattern); slots: {q} volume, {r} reagent, {v} vessel, {src}/{dst} transfer ends,
@@ -374,7 +374,7 @@ def _reversed(steps: list[Step], refs: _Refs, rng: random.Random) -> str:
     return _cap(text) + "."
 
 
-def dev4_realise(steps: list[Step], rng: random.Random) -> str:
+def sop_realise(steps: list[Step], rng: random.Random) -> str:
     """One instruction for ``steps``: SOP list, ordinal prose, polite request, or reversed order."""
     refs = _Refs(rng)
     style = rng.choices(("sop", "ordinal", "request", "reversed"), weights=(35, 30, 25, 10))[0]
@@ -393,11 +393,11 @@ def _stretch(s: Step, rng: random.Random) -> Step:
     return s
 
 
-def dev4_pairs(seed: int, n: int) -> list[XdlPair]:
+def sop_pairs(seed: int, n: int) -> list[XdlPair]:
     """``n`` feasible samples in this split's styles, deterministic in ``seed`` (stream ``xdl/dev4/{seed}``)."""
     rng = random.Random(f"xdl/dev4/{seed}")
     out: list[XdlPair] = []
     for p in draw_pairs(rng, n, lambda steps, r: "", "heldout"):
         steps = [_stretch(s, rng) for s in p.steps]
-        out.append(XdlPair(dev4_realise(steps, rng), p.inventory, tuple(steps), "heldout"))
+        out.append(XdlPair(sop_realise(steps, rng), p.inventory, tuple(steps), "heldout"))
     return out

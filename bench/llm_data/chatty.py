@@ -1,6 +1,6 @@
-"""The ``dev5`` development split: a fifth chemist's chatty, indirect, conversational phrasing.
+"""The ``chatty`` development split: a chemist's chatty, indirect, conversational phrasing.
 
-Written without reading the parser. Ground truth comes from ``datasets.draw_pairs`` (the same step mix as every
+Written without reading the parser. Ground truth comes from ``templates.draw_pairs`` (the same step mix as every
 split); a third of the Stir and HeatChill times are stretched to whole or half minutes, so that equivalences
 ("90 seconds, i.e. a minute and a half") occur. The wording is this module's own: requests embedded in
 explanations ("I need flask_B stirred, say 300 rpm, ..."), hedges and fillers ("basically", "if you could",
@@ -9,7 +9,7 @@ explanations ("I need flask_B stirred, say 300 rpm, ..."), hedges and fillers ("
 ("it", "that one", "the same vessel", "the former", "the latter") and mixed US/UK spellings. Every sentence
 names every value exactly (a correction's last value is the one meant) and every object by its id once.
 
-    pairs = dev5_pairs(seed=0, n=100)
+    pairs = chatty_pairs(seed=0, n=100)
 """
 
 from __future__ import annotations
@@ -19,8 +19,8 @@ from dataclasses import dataclass, field
 
 import msgspec
 
+from bench.llm_data.templates import LETTERS, XdlPair, draw_pairs
 from schemas.llm import DEFAULT_STIR_SPEED_RPM, Add, CleanVessel, HeatChill, Move, Step, Stir, Transfer
-from services.llm.datasets import LETTERS, XdlPair, draw_pairs
 from services.llm.units import format_number
 
 _SMALL = ("zero", "one", "two", "three", "four", "five", "six", "seven", "eight", "nine", "ten", "eleven",
@@ -216,7 +216,7 @@ def _cap(text: str) -> str:
     return text[:1].upper() + text[1:]
 
 
-def dev5_realise(steps: list[Step], rng: random.Random) -> str:
+def chatty_realise(steps: list[Step], rng: random.Random) -> str:
     """One chatty instruction for ``steps``: clauses joined by conversational connectives, with asides."""
     kinds = [i.rsplit("_", 1)[0] for i in {getattr(s, a) for s in steps
                                              for a in ("vessel", "from_vessel", "to_vessel", "object") if hasattr(s, a)}]
@@ -246,11 +246,11 @@ def _stretch(s: Step, rng: random.Random) -> Step:
     return s
 
 
-def dev5_pairs(seed: int, n: int) -> list[XdlPair]:
+def chatty_pairs(seed: int, n: int) -> list[XdlPair]:
     """``n`` feasible samples worded in this split's style, deterministic in ``seed`` (stream ``xdl/dev5/{seed}``)."""
     rng = random.Random(f"xdl/dev5/{seed}")
     out: list[XdlPair] = []
     for p in draw_pairs(rng, n, lambda steps, r: "", "heldout"):
         steps = [_stretch(s, rng) for s in p.steps]
-        out.append(XdlPair(dev5_realise(steps, rng), p.inventory, tuple(steps), "heldout"))
+        out.append(XdlPair(chatty_realise(steps, rng), p.inventory, tuple(steps), "heldout"))
     return out

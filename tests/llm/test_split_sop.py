@@ -1,25 +1,25 @@
-"""The ``dev4`` development split: seeded, feasible, every object named, and the phrasings it promises occur."""
+"""The ``sop`` development split: seeded, feasible, every object named, and the phrasings it promises occur."""
 
 from __future__ import annotations
 
 import random
 import re
 
+from bench.llm_data.sop import clock, duration, kelvin, min_sec, sop_pairs, temperature, volume
 from schemas.llm import HeatChill, Stir
-from services.llm.dev4 import clock, dev4_pairs, duration, kelvin, min_sec, temperature, volume
 from tests.llm.split_checks import assert_ids_named, assert_seeded_and_feasible
 
 
-def test_dev4_is_seeded_and_feasible() -> None:
-    assert_seeded_and_feasible(dev4_pairs, 0)
+def test_sop_split_is_seeded_and_feasible() -> None:
+    assert_seeded_and_feasible(sop_pairs, 0)
 
 
 def test_every_object_is_named_by_its_id() -> None:
-    assert_ids_named(dev4_pairs, "_ -")
+    assert_ids_named(sop_pairs, "_ -")
 
 
 def test_the_promised_phrasings_occur() -> None:
-    texts = "\n\n".join(p.text for p in dev4_pairs(0, 300))
+    texts = "\n\n".join(p.text for p in sop_pairs(0, 300))
     for needle in ("1) ", "(i) ", "(ii) ", "a. ", "Step 2 - ", "; ", "Could you ", "Would you mind ", "?",
                    "afterwards", "inally", "beforehand", "prior to ", "Addition of ", "mls", "millilitres", " L ",
                    "e1 mL", "min 30 s", "00:0", " sec", "degC", " K ", " oC", "rev min-1", "min^-1", "receiver ",
@@ -31,7 +31,7 @@ def test_the_promised_phrasings_occur() -> None:
 
 
 def test_times_are_stretched_but_bounded() -> None:
-    pairs = dev4_pairs(1, 300)
+    pairs = sop_pairs(1, 300)
     times = [s.time_s for p in pairs for s in p.steps if isinstance(s, Stir | HeatChill)]
     assert any(t >= 60 and t % 60 for t in times) and any(t <= 30 for t in times)
     assert max(times) <= 900

@@ -1,12 +1,11 @@
-"""Sentence shapes of the ``dev6`` split (services/llm/dev6.py) that do not start with a verb: experimental-section
+"""Sentence shapes of the ``structures`` split (structures.py) that do not start with a verb: experimental-section
 passives, key-value records, headless fragments, and two steps under one verb or one vessel."""
 
 from __future__ import annotations
 
 import random
 
-from schemas.llm import DEFAULT_STIR_SPEED_RPM, Add, CleanVessel, HeatChill, Move, Step, Stir, Transfer
-from services.llm.dev6_words import (
+from bench.llm_data.structure_words import (
     MMOL_PER_ML,
     SOLVENT,
     Refs,
@@ -21,6 +20,7 @@ from services.llm.dev6_words import (
     temperature,
     volume,
 )
+from schemas.llm import DEFAULT_STIR_SPEED_RPM, Add, CleanVessel, HeatChill, Move, Step, Stir, Transfer
 from services.llm.units import format_number
 
 

@@ -1,27 +1,27 @@
-"""The ``dev3`` development split: seeded, feasible, every object named, and the phrasings it promises occur."""
+"""The ``notebook`` development split: seeded, feasible, every object named, and the phrasings it promises occur."""
 
 from __future__ import annotations
 
 import re
 from collections.abc import Sequence
 
+from bench.llm_data.notebook import duration, notebook_pairs
+from bench.llm_data.notebook import spelled_out as words
 from schemas.llm import HeatChill, Stir
-from services.llm.dev3 import dev3_pairs, duration
-from services.llm.dev3 import spelled_out as words
 from services.llm.units import parse_quantity
 from tests.llm.split_checks import assert_ids_named, assert_seeded_and_feasible
 
 
-def test_dev3_is_seeded_and_feasible() -> None:
-    assert_seeded_and_feasible(dev3_pairs, 0)
+def test_notebook_split_is_seeded_and_feasible() -> None:
+    assert_seeded_and_feasible(notebook_pairs, 0)
 
 
 def test_every_object_is_named_by_its_id() -> None:
-    assert_ids_named(dev3_pairs, "_ -")
+    assert_ids_named(notebook_pairs, "_ -")
 
 
 def test_the_promised_phrasings_occur() -> None:
-    texts = "\n\n".join(p.text for p in dev3_pairs(0, 300))
+    texts = "\n\n".join(p.text for p in notebook_pairs(0, 300))
     for needle in ("but before that", "\n", "Step 2: ", "µL", "millilitres", "cc ", "EtOH", "the balance",
                    "slot G", "swill", "homogenis", "rev/min", "℃", " K ", "degrees", "(it is the one with the blue tag)",
                    " is to be ", "-> ", "once you have", "before ", "it up"):
@@ -32,7 +32,7 @@ def test_the_promised_phrasings_occur() -> None:
 
 
 def test_times_reach_minutes_and_are_written_exactly() -> None:
-    pairs = dev3_pairs(0, 300)
+    pairs = notebook_pairs(0, 300)
     times = [s.time_s for p in pairs for s in p.steps if isinstance(s, Stir | HeatChill)]
     assert any(t > 30 and t % 60 == 30 for t in times) and any(t >= 60 and t % 60 == 0 for t in times)
     assert max(times) <= 1800

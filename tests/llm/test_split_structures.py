@@ -1,4 +1,4 @@
-"""The ``dev6`` development split: seeded, feasible, every object named, the promised structures occur, and its
+"""The ``structures`` development split: seeded, feasible, every object named, the promised structures occur, and its
 spellings of a value are exact."""
 
 from __future__ import annotations
@@ -6,22 +6,22 @@ from __future__ import annotations
 import random
 import re
 
+from bench.llm_data.structure_words import duration, place, seconds_adj, volume
+from bench.llm_data.structures import structures_pairs
 from schemas.llm import HeatChill, Stir
-from services.llm.dev6 import dev6_pairs
-from services.llm.dev6_words import duration, place, seconds_adj, volume
 from tests.llm.split_checks import assert_ids_named, assert_seeded_and_feasible
 
 
-def test_dev6_is_seeded_and_feasible() -> None:
-    assert_seeded_and_feasible(dev6_pairs, 0)
+def test_structures_split_is_seeded_and_feasible() -> None:
+    assert_seeded_and_feasible(structures_pairs, 0)
 
 
 def test_every_object_is_named_by_its_id() -> None:
-    assert_ids_named(dev6_pairs, "_ ")
+    assert_ids_named(structures_pairs, "_ ")
 
 
 def test_the_promised_structures_occur() -> None:
-    texts = "\n\n".join(p.text for p in dev6_pairs(0, 400))
+    texts = "\n\n".join(p.text for p in structures_pairs(0, 400))
     for needle in ("Having ", ", but only after ", " has been ", "As soon as ", " first)", ", and only then ", " → ",
                    " was added ", " mmol)", "respectively", " twice", "Run ", "(a) ", "[2] ",
                    "T (°C)", "vol (mL)", "(mm:ss)", "′", "1/min", "row ", "-second stir", "aliquot",
@@ -34,7 +34,7 @@ def test_the_promised_structures_occur() -> None:
 
 
 def test_times_are_stretched_but_bounded() -> None:
-    times = [s.time_s for p in dev6_pairs(1, 300) for s in p.steps if isinstance(s, Stir | HeatChill)]
+    times = [s.time_s for p in structures_pairs(1, 300) for s in p.steps if isinstance(s, Stir | HeatChill)]
     assert any(t >= 60 and t % 60 for t in times) and any(t <= 30 for t in times)
     assert max(times) <= 900
 

@@ -1,6 +1,6 @@
-"""The ``dev3`` development split: a third chemist's lab-notebook phrasing, written without reading the parser.
+"""The ``notebook`` development split: a chemist's lab-notebook phrasing, written without reading the parser.
 
-Ground truth comes from ``datasets.draw_pairs`` (the same step mix as every split); a third of the Stir and
+Ground truth comes from ``templates.draw_pairs`` (the same step mix as every split); a third of the Stir and
 HeatChill times are then stretched to whole or half minutes (30 s .. 30 min), so that "1.5 min", "90 seconds"
 and "a minute and a half" occur. The wording is this module's own: long chatty sentences with asides,
 object-first notebook lines ("flask B: 5 mL EtOH"), arrows, passive voice, purpose clauses, reversed order
@@ -10,7 +10,7 @@ Every sentence names every value exactly and every object by its id at least onc
 
 The parser is tuned on its seeds 0-3; seeds 4-5 are not tuned on.
 
-    pairs = dev3_pairs(seed=0, n=100)
+    pairs = notebook_pairs(seed=0, n=100)
 """
 
 from __future__ import annotations
@@ -22,8 +22,8 @@ from dataclasses import dataclass, field
 
 import msgspec
 
+from bench.llm_data.templates import XdlPair, draw_pairs
 from schemas.llm import Add, CleanVessel, HeatChill, Move, Step, Stir, Transfer
-from services.llm.datasets import XdlPair, draw_pairs
 from services.llm.units import format_number
 
 # (imperative, gerund, past participle, active pattern, passive pattern); {verb}/{pp} are the verb's forms,
@@ -111,7 +111,7 @@ _MOVE: tuple[_Entry, ...] = (
     ("park", "parking", "parked", "{verb} {o} {on} {p}", "{o} {be} {pp} {on} {p}"),
     ("transfer", "transferring", "transferred", "{verb} {o} {to} {p}", "{o} {be} {pp} {to} {p}"),
 )
-DEV3_VERBS: dict[str, tuple[_Entry, ...]] = {"Add": _ADD, "Transfer": _TRANSFER, "Stir": _STIR,
+NOTEBOOK_VERBS: dict[str, tuple[_Entry, ...]] = {"Add": _ADD, "Transfer": _TRANSFER, "Stir": _STIR,
                                              "HeatChill": _HOT + _COLD + _HOLD, "CleanVessel": _CLEAN, "Move": _MOVE}
 
 _BE = ("is", "should be", "is to be", "needs to be", "has to be")
@@ -235,7 +235,7 @@ class _Refs:
 def _fill(s: Step, refs: _Refs, rng: random.Random, form: str, pronoun: bool) -> tuple[str, str | None]:
     """One clause for ``s`` (form: active, passive, gerund, pp, note) and the single object "it" may then mean."""
     op = type(s).__name__
-    entries = DEV3_VERBS[op]
+    entries = NOTEBOOK_VERBS[op]
     if isinstance(s, HeatChill):
         entries = _HOLD + (_HOT if s.temp_c > 25 else _COLD if s.temp_c < 18 else ())
     if form in ("gerund", "pp"):
@@ -337,7 +337,7 @@ def _prose(steps: list[Step], clause: Callable[[Step, str, bool], str], rng: ran
     return opening + (_cap(body) if opening == "" else body) + _stop(body) + rng.choice(_CLOSE)
 
 
-def dev3_realise(steps: list[Step], rng: random.Random) -> str:
+def notebook_realise(steps: list[Step], rng: random.Random) -> str:
     """One instruction for ``steps`` in this split's styles: chatty prose, lists, or notebook lines."""
     refs = _Refs(rng)
     style = rng.choices(("prose", "lines", "numbered", "sequence"), weights=(50, 15, 20, 15))[0]
@@ -373,11 +373,11 @@ def _stretch(s: Step, rng: random.Random) -> Step:
     return s
 
 
-def dev3_pairs(seed: int, n: int) -> list[XdlPair]:
+def notebook_pairs(seed: int, n: int) -> list[XdlPair]:
     """``n`` feasible samples worded in this split's styles, deterministic in ``seed`` (stream ``xdl/dev3/{seed}``)."""
     rng = random.Random(f"xdl/dev3/{seed}")
     out: list[XdlPair] = []
     for p in draw_pairs(rng, n, lambda steps, r: "", "heldout"):
         steps = [_stretch(s, rng) for s in p.steps]
-        out.append(XdlPair(dev3_realise(steps, rng), p.inventory, tuple(steps), "heldout"))
+        out.append(XdlPair(notebook_realise(steps, rng), p.inventory, tuple(steps), "heldout"))
     return out

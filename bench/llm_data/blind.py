@@ -1,14 +1,14 @@
 """The "blind" NL -> XDL test split (issue #6): sentences written without reading the parser.
 
-Ground truth comes from the same sampler as every other split (``datasets.draw_pairs``); only the wording
+Ground truth comes from the same sampler as every other split (``templates.draw_pairs``); only the wording
 is new. The wording was written from the XDL schema alone, without opening the parser, its normaliser,
-its embeddings, the "fair" split or the lexicons of ``datasets.py``, and nothing is tuned on it. Every
+its embeddings, the "indirect" split or the lexicons of ``templates.py``, and nothing is tuned on it. Every
 sentence carries every attribute value exactly (a chemist could write the XDL from it): volumes in mL
 spellings or, for at most 2 mL, in µL; times in seconds or a fraction of a minute; a Stir without a speed
 means the default speed. A pronoun or "the same <kind>" only ever names the previous step's object, and
 each object id is written out at least once per sentence.
 
-    from services.llm.blind import blind_pairs
+    from bench.llm_data.blind import blind_pairs
     pairs = blind_pairs(seed=0, n=100)
 """
 
@@ -16,8 +16,8 @@ from __future__ import annotations
 
 import random
 
+from bench.llm_data.templates import Split, XdlPair, draw_pairs
 from schemas.llm import DEFAULT_STIR_SPEED_RPM, Add, CleanVessel, HeatChill, Move, Step, Stir, Transfer
-from services.llm.datasets import Split, XdlPair, draw_pairs
 from services.llm.units import format_number
 
 BLIND: Split = "blind"

@@ -1,25 +1,25 @@
-"""The ``dev5`` development split: seeded, feasible, every object named, and the phrasings it promises occur."""
+"""The ``chatty`` development split: seeded, feasible, every object named, and the phrasings it promises occur."""
 
 from __future__ import annotations
 
 import random
 import re
 
+from bench.llm_data.chatty import chatty_pairs, duration, volume
 from schemas.llm import HeatChill, Stir
-from services.llm.dev5 import dev5_pairs, duration, volume
 from tests.llm.split_checks import assert_ids_named, assert_seeded_and_feasible
 
 
-def test_dev5_is_seeded_and_feasible() -> None:
-    assert_seeded_and_feasible(dev5_pairs, 0)
+def test_chatty_split_is_seeded_and_feasible() -> None:
+    assert_seeded_and_feasible(chatty_pairs, 0)
 
 
 def test_every_object_is_named_by_its_id() -> None:
-    assert_ids_named(dev5_pairs, "_ -")
+    assert_ids_named(chatty_pairs, "_ -")
 
 
 def test_the_promised_phrasings_occur() -> None:
-    texts = "\n\n".join(p.text for p in dev5_pairs(0, 300))
+    texts = "\n\n".join(p.text for p in chatty_pairs(0, 300))
     for needle in ("I need ", "should end up with ", "basically ", "go ahead and ", "if you could", "(not ",
                    "rather than ", ", sorry, ", "no wait", "the former", "the latter", "that one", "the same vessel",
                    ", i.e. ", "favour", "favor", "milliliters", "millilitres", "deionised", "deionized", " - say "):
@@ -27,7 +27,7 @@ def test_the_promised_phrasings_occur() -> None:
 
 
 def test_times_are_stretched_but_bounded() -> None:
-    times = [s.time_s for p in dev5_pairs(1, 300) for s in p.steps if isinstance(s, Stir | HeatChill)]
+    times = [s.time_s for p in chatty_pairs(1, 300) for s in p.steps if isinstance(s, Stir | HeatChill)]
     assert any(t >= 60 and t % 60 for t in times) and any(t <= 30 for t in times)
     assert max(times) <= 900
 

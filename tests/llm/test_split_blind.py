@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import re
 
+from bench.llm_data.blind import blind_pairs
 from schemas.llm import DEFAULT_STIR_SPEED_RPM, Add, Move, Step, Stir, Transfer
-from services.llm.blind import blind_pairs
 from services.llm.validator import Validator
 
 
