@@ -52,6 +52,8 @@ ErrorCode = Literal[
     "unknown_method",  # an rpc key that the service does not serve
     "unknown_object",  # an id that is not in the inventory
     "invalid_request",  # well-formed, but the request cannot be taken as given
+    "too_large",  # a field longer than the service's configured limit (refused before any work on it)
+    "not_allowed",  # a choice (a backend, say) that the service's configuration does not allow
     "infeasible",  # physically impossible
     "planning_failed",
     "execution_failed",

@@ -9,7 +9,8 @@ Batch mode, no bus, for evaluation:
 
 Each input line is ``{"text": ..., "inventory": [{"id": ..., "kind": ..., "volume_ml"?: ..., "reagent"?: ...}]}``;
 each output line is ``{"xdl": ...}`` or ``{"error": ..., "code": ...}``, in input order. A line that does not
-decode gets an ``{"error": ...}`` line naming the problem; the run goes on.
+decode, or whose text is over AUTOCHEM_LLM_MAX_INSTRUCTION_BYTES, gets an ``{"error": ...}`` line naming the
+problem; the run goes on.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ import msgspec
 from schemas.llm import InventoryItem
 from services.llm.backend import BackendUnavailable
 from services.llm.generator import BACKENDS, Generator, GeneratorConfig
-from services.llm.service import LlmConfig, setup
+from services.llm.service import MAX_INSTRUCTION_BYTES, LlmConfig, setup, size_error
 from services.runtime import ConfigError, run_service
 
 
@@ -34,7 +35,7 @@ class BatchLine(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields
     inventory: tuple[InventoryItem, ...]
 
 
-def _batch(gen: Generator, lines: Sequence[str] | None = None) -> int:
+def _batch(gen: Generator, lines: Sequence[str] | None = None, max_bytes: int = MAX_INSTRUCTION_BYTES) -> int:
     decoder = msgspec.json.Decoder(BatchLine)
     enc = msgspec.json.Encoder()
     out = sys.stdout
@@ -46,6 +47,9 @@ def _batch(gen: Generator, lines: Sequence[str] | None = None) -> int:
             req = decoder.decode(line)
         except msgspec.DecodeError as e:
             out.write(enc.encode({"error": f"line {n}: {e}", "code": "validation"}).decode() + "\n")
+            continue
+        if err := size_error(req.text, max_bytes):
+            out.write(enc.encode({"error": f"line {n}: {err.message}", "code": err.code}).decode() + "\n")
             continue
         reply = gen.generate(req.text, req.inventory)
         if reply.protocol is not None:
@@ -78,7 +82,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ConfigError, BackendUnavailable, ValueError) as exc:
         print(f"python -m services.llm: {exc}", file=sys.stderr)
         return 2
-    return _batch(gen)
+    return _batch(gen, max_bytes=cfg.max_instruction_bytes)
 
 
 if __name__ == "__main__":

@@ -7,6 +7,11 @@ Environment (besides the bus variables of services.runtime.config):
                                 best measured on held-out phrasing; see bench/llm.py)
     AUTOCHEM_LLM_MAX_ROUNDS     the most validator-feedback rounds a request gets (default 3, at most
                                 10); a request that asks for more gets this many
+    AUTOCHEM_LLM_MAX_INSTRUCTION_BYTES  the longest instruction taken, in UTF-8 bytes (default 4096); a
+                                longer one gets a ``too_large`` Error before any parsing
+    AUTOCHEM_LLM_ALLOWED_BACKENDS  comma-separated backends a request may name (default: the default
+                                backend and ``parser``); any other gets a ``not_allowed`` Error listing
+                                these, so that no caller can have the service load a model
     AUTOCHEM_LLM_OPENAI_URL     ``openai`` backend: base URL up to /v1, e.g. http://127.0.0.1:11434/v1
     AUTOCHEM_LLM_OPENAI_MODEL   ``openai`` backend: the model name the server knows
     AUTOCHEM_LLM_OPENAI_API_KEY ``openai`` backend: Bearer token (optional)
@@ -15,8 +20,9 @@ Environment (besides the bus variables of services.runtime.config):
     AUTOCHEM_LLM_HF_ADAPTER     ``hf-lora``/``smollm2-lora``: LoRA adapter folder (optional)
 
 Replies: ``generate`` answers a GenerateReply whose ``error``/``issues`` say why an instruction was
-refused (impossible, ambiguous, absent objects); a request that cannot be taken at all (an unknown
-backend, max_rounds out of range) and a backend that cannot run here get a typed Error instead.
+refused (impossible, ambiguous, absent objects); a request that cannot be taken at all (an instruction
+over the size limit, a backend outside the allow-list, max_rounds out of range) and a backend that cannot
+run here get a typed Error instead.
 ``reason`` answers a ReasonReply, or an Error naming the object or why no tool or cell fits.
 """
 
@@ -51,6 +57,13 @@ DEFAULT_BACKEND = "minilm"
 and answers ``unavailable`` for it; set AUTOCHEM_LLM_BACKEND=parser there."""
 MAX_ROUNDS_LIMIT = 10
 """CLAIRify's bound on generate/validate rounds."""
+MAX_INSTRUCTION_BYTES = 4096
+"""A protocol instruction is a few sentences. The parser costs about 0.07 ms of CPU a byte (4 KB 0.3 s,
+64 KB 4.4 s), so a 1 MB text would hold an rpc worker for over a minute: longer ones are refused unread."""
+
+
+def _names(raw: str) -> tuple[str, ...]:
+    return tuple(dict.fromkeys(x.strip() for x in raw.split(",") if x.strip()))
 
 
 @dataclass(frozen=True)
@@ -64,6 +77,10 @@ class LlmConfig:
     max_rounds: int = 3
     # what the optional backends need (endpoint, model and adapter paths), from the environment
     settings: BackendSettings = BackendSettings()
+    # the longest instruction taken, in UTF-8 bytes (MAX_INSTRUCTION_BYTES: why)
+    max_instruction_bytes: int = MAX_INSTRUCTION_BYTES
+    # the backends a request may name; () means ``backend`` and ``parser`` (which loads no model)
+    allowed_backends: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:
@@ -71,6 +88,19 @@ class LlmConfig:
                               f"choices: {', '.join(sorted(BACKENDS))}")
         if not 1 <= self.max_rounds <= MAX_ROUNDS_LIMIT:
             raise ConfigError(f"AUTOCHEM_LLM_MAX_ROUNDS must be 1..{MAX_ROUNDS_LIMIT}, got {self.max_rounds}")
+        if self.max_instruction_bytes < 1:
+            raise ConfigError(f"AUTOCHEM_LLM_MAX_INSTRUCTION_BYTES must be >= 1, got {self.max_instruction_bytes}")
+        if unknown := [b for b in self.allowed_backends if b not in BACKENDS]:
+            raise ConfigError(f"AUTOCHEM_LLM_ALLOWED_BACKENDS names {', '.join(unknown)}, not backends; "
+                              f"choices: {', '.join(sorted(BACKENDS))}")
+        if self.allowed_backends and self.backend not in self.allowed_backends:
+            raise ConfigError(f"AUTOCHEM_LLM_ALLOWED_BACKENDS ({', '.join(self.allowed_backends)}) must include "
+                              f"the default backend {self.backend}")
+
+    @property
+    def allowed(self) -> tuple[str, ...]:
+        """The backends a request may name, sorted."""
+        return tuple(sorted(set(self.allowed_backends or (self.backend, "parser"))))
 
     @classmethod
     def from_env(cls, env: Mapping[str, str]) -> LlmConfig:
@@ -88,6 +118,8 @@ class LlmConfig:
         return cls(
             backend=env.get("AUTOCHEM_LLM_BACKEND", DEFAULT_BACKEND),
             max_rounds=int(num("AUTOCHEM_LLM_MAX_ROUNDS", "3", int)),
+            max_instruction_bytes=int(num("AUTOCHEM_LLM_MAX_INSTRUCTION_BYTES", str(MAX_INSTRUCTION_BYTES), int)),
+            allowed_backends=_names(env.get("AUTOCHEM_LLM_ALLOWED_BACKENDS", "")),
             settings=BackendSettings(
                 openai_url=env.get("AUTOCHEM_LLM_OPENAI_URL", ""),
                 openai_model=env.get("AUTOCHEM_LLM_OPENAI_MODEL", ""),
@@ -115,10 +147,11 @@ class LlmCore:
         self._gens: dict[str, tuple[Generator, threading.Lock] | BackendUnavailable] = {}
 
     def generator(self, name: str) -> tuple[Generator, threading.Lock]:
-        """The generator for backend ``name``. Raises ServiceError (invalid_request, unavailable)."""
-        if name not in BACKENDS:
-            raise ServiceError(Error(code="invalid_request", field="backend",
-                                     message=f"unknown backend {name!r}; backends: {', '.join(sorted(BACKENDS))}"))
+        """The generator for backend ``name``. Raises ServiceError (not_allowed, unavailable)."""
+        if name not in self.config.allowed:
+            raise ServiceError(Error(code="not_allowed", field="backend",
+                                     message=f"backend {name!r} is not allowed here; allowed: "
+                                             f"{', '.join(self.config.allowed)} (AUTOCHEM_LLM_ALLOWED_BACKENDS)"))
         with self._lock:
             got = self._gens.get(name)
             if got is None:
@@ -134,6 +167,8 @@ class LlmCore:
         return got
 
     def generate(self, req: GenerateRequest, request_id: str = "") -> GenerateReply:
+        if err := size_error(req.text, self.config.max_instruction_bytes):
+            raise ServiceError(err)
         if not 1 <= req.max_rounds <= MAX_ROUNDS_LIMIT:
             raise ServiceError(Error(code="invalid_request", field="max_rounds",
                                      message=f"max_rounds must be 1..{MAX_ROUNDS_LIMIT}, got {req.max_rounds}"))
@@ -158,6 +193,17 @@ class LlmCore:
             raise ServiceError(Error(code=exc.code, object_id=exc.object_id, message=str(exc))) from None
 
 
+def size_error(text: str, limit: int) -> Error | None:
+    """A ``too_large`` Error when ``text`` is over ``limit`` UTF-8 bytes, else None. Encoding is linear and
+    cheap; it is the only work a too-long instruction costs."""
+    size = len(text.encode("utf-8"))
+    if size <= limit:
+        return None
+    return Error(code="too_large", field="text", service="llm",
+                 message=f"the instruction is {size} bytes (UTF-8); the most taken is {limit} "
+                         "(AUTOCHEM_LLM_MAX_INSTRUCTION_BYTES)")
+
+
 def _rid() -> str:
     rid = current_request_id()
     return "" if rid == "-" else rid
@@ -173,7 +219,8 @@ def setup(ctx: ServiceContext) -> None:
     except ServiceError as exc:
         ctx.status = "degraded"
         ctx.log.error("default backend unavailable: %s", exc.error.message)
-    ctx.log.info("default backend %s, max_rounds %d", cfg.backend, cfg.max_rounds)
+    ctx.log.info("default backend %s, allowed %s, max_rounds %d, instructions up to %d bytes", cfg.backend,
+                 ",".join(cfg.allowed), cfg.max_rounds, cfg.max_instruction_bytes)
     ctx.bus.serve(GENERATE, lambda req: core.generate(req, _rid()))
     ctx.bus.serve(VALIDATE, core.validate)
     ctx.bus.serve(REASON, core.reason)

@@ -105,14 +105,17 @@ def test_batch_cli_round_trip() -> None:
         {"text": "add 5 mL water to beaker_A then stir it for 20 s", "inventory": [{"id": "beaker_A", "kind": "beaker"}]},
         {"text": "stir beaker_A for 20 s", "inventory": [{"id": "beaker_A", "kind": "beaker"}]},
     ]
+    lines.append({"text": "stir beaker_A for 20 s. " * 200, "inventory": [{"id": "beaker_A", "kind": "beaker"}]})
     stdin = "\n".join(json.dumps(x) for x in lines) + "\nnot json\n"
     out = subprocess.run([sys.executable, "-m", "services.llm", "generate", "--batch"], input=stdin,
                          capture_output=True, text=True, timeout=60, check=True).stdout.splitlines()
     rows = [json.loads(x) for x in out]
-    assert len(rows) == 3
+    assert len(rows) == 4
     assert '<Add vessel="beaker_A" reagent="water" volume="5 mL"/>' in rows[0]["xdl"]
     assert rows[1] == {"error": "step 1 (Stir): cannot stir empty vessel beaker_A", "code": "infeasible"}
-    assert rows[2]["code"] == "validation" and rows[2]["error"].startswith("line 3: JSON is malformed")
+    assert rows[2] == {"error": "line 3: the instruction is 4800 bytes (UTF-8); the most taken is 4096 "
+                                "(AUTOCHEM_LLM_MAX_INSTRUCTION_BYTES)", "code": "too_large"}
+    assert rows[3]["code"] == "validation" and rows[3]["error"].startswith("line 4: JSON is malformed")
 
 
 @pytest.mark.parametrize("oid", ["tube_Z", "beaker_E", "flask_1"])

@@ -1,5 +1,6 @@
 """The llm service in its own process over a real loopback router: generate, validate, reason, bad
-payloads, a backend that cannot run here, and that it keeps serving after each."""
+payloads, an instruction over the size limit, a backend outside the allow-list, a backend that cannot run
+here, and that it keeps serving after each."""
 
 from __future__ import annotations
 
@@ -24,7 +25,7 @@ from schemas.llm import (
     ValidateRequest,
 )
 from services.llm.service import LlmConfig, LlmCore
-from services.runtime import ConfigError
+from services.runtime import ConfigError, ServiceError
 from services.runtime.bus import Bus, RpcError
 from services.runtime.config import BusConfig
 from tests.conftest import Router, spawn, stop
@@ -39,7 +40,7 @@ def client() -> Iterator[Bus]:
 
     router: Router = start_router()
     # the parser backend keeps the start-up fast; the minilm default is covered in test_llm_backends.py
-    svc = spawn("services.llm", router, AUTOCHEM_LLM_BACKEND="parser")
+    svc = spawn("services.llm", router, AUTOCHEM_LLM_BACKEND="parser", AUTOCHEM_LLM_ALLOWED_BACKENDS="parser,hf-lora,openai")
     try:
         with Bus.open(BusConfig(service="executive", endpoint=router.endpoint)) as bus:
             wait_alive(bus, "llm", svc, timeout_s=30)
@@ -78,13 +79,36 @@ def raw_get(bus: Bus, key: str, payload: bytes) -> tuple[str, dict]:
     (b'{"text": "x", "inventory": [{"id": "beaker_A"}]}', "validation", "inventory[0]"),
     (b'{"text": "x", "inventory": [], "colour": 1}', "validation", "colour"),
     (b'{"text": "x", "inventory": [], "max_rounds": 0}', "invalid_request", "max_rounds"),
-    (b'{"text": "x", "inventory": [], "backend": "gpt"}', "invalid_request", "backend"),
+    (b'{"text": "x", "inventory": [], "backend": "gpt"}', "not_allowed", "backend"),
+    (b'{"text": "x", "inventory": [], "backend": "minilm"}', "not_allowed", "backend"),
     (b"{not json", "decode", None),
 ])
 def test_malformed_payload_gets_a_typed_error_naming_the_field(client: Bus, payload: bytes, code: str,
                                                               field: str | None) -> None:
     kind, body = raw_get(client, client.key(GENERATE), payload)
     assert kind == "err" and body["code"] == code and body["field"] == field and body["service"] == "llm"
+
+
+def test_a_backend_outside_the_allow_list_is_refused_with_the_allowed_ones(client: Bus) -> None:
+    with pytest.raises(RpcError) as e:  # a backend that exists but would load a model
+        client.call(GENERATE, GenerateRequest(text="stir beaker_A for 2 s", inventory=INV, backend="smollm2-lora"),
+                    timeout_s=10)
+    assert (e.value.error.code, e.value.error.field) == ("not_allowed", "backend")
+    assert e.value.error.message == ("backend 'smollm2-lora' is not allowed here; allowed: hf-lora, openai, parser "
+                                     "(AUTOCHEM_LLM_ALLOWED_BACKENDS)")
+
+
+def test_an_instruction_over_the_limit_is_refused_at_once(client: Bus) -> None:
+    # 1 MB: the parser would spend minutes on it; the refusal comes well inside the call's 10 s
+    with pytest.raises(RpcError) as e:
+        client.call(GENERATE, GenerateRequest(text="stir beaker_A for 2 s, " * 46_000, inventory=INV), timeout_s=10)
+    assert (e.value.error.code, e.value.error.field) == ("too_large", "text")
+    assert "1058000 bytes" in e.value.error.message and "4096" in e.value.error.message
+    # bytes, not characters: 2,048 two-byte characters fit, one more does not
+    kind, body = raw_get(client, client.key(GENERATE), json.dumps({"text": "é" * 2049, "inventory": []}).encode())
+    assert kind == "err" and body["code"] == "too_large"
+    rep = client.call(GENERATE, GenerateRequest(text="stir beaker_A for 2 s" + " " * 4075, inventory=INV), timeout_s=20)
+    assert rep.protocol is not None and rep.protocol.steps == (Stir(vessel="beaker_A", time_s=2.0),)
 
 
 def test_untyped_json_from_a_foreign_client_is_served(client: Bus) -> None:
@@ -142,6 +166,39 @@ def test_config_from_env() -> None:
         LlmConfig.from_env({"AUTOCHEM_LLM_BACKEND": "gpt"})
     with pytest.raises(ConfigError, match="AUTOCHEM_LLM_MAX_ROUNDS='x' is not an integer"):
         LlmConfig.from_env({"AUTOCHEM_LLM_MAX_ROUNDS": "x"})
+    assert (LlmConfig.from_env({}).max_instruction_bytes, LlmConfig.from_env({}).allowed) == (4096, ("minilm", "parser"))
+    cfg = LlmConfig.from_env({"AUTOCHEM_LLM_MAX_INSTRUCTION_BYTES": "100", "AUTOCHEM_LLM_BACKEND": "parser",
+                              "AUTOCHEM_LLM_ALLOWED_BACKENDS": " parser , openai,parser"})
+    assert (cfg.max_instruction_bytes, cfg.allowed) == (100, ("openai", "parser"))
+    with pytest.raises(ConfigError, match="AUTOCHEM_LLM_MAX_INSTRUCTION_BYTES must be >= 1, got 0"):
+        LlmConfig.from_env({"AUTOCHEM_LLM_MAX_INSTRUCTION_BYTES": "0"})
+    with pytest.raises(ConfigError, match="AUTOCHEM_LLM_ALLOWED_BACKENDS names gpt, not backends"):
+        LlmConfig.from_env({"AUTOCHEM_LLM_ALLOWED_BACKENDS": "minilm,gpt"})
+    with pytest.raises(ConfigError, match="must include the default backend minilm"):
+        LlmConfig.from_env({"AUTOCHEM_LLM_ALLOWED_BACKENDS": "parser"})
+
+
+def test_the_core_refuses_a_long_instruction_before_any_backend_reads_it() -> None:
+    core = LlmCore(LlmConfig(backend="parser", max_instruction_bytes=64))
+    gen, _ = core.generator("parser")
+
+    def read(*_: object, **__: object) -> GenerateReply:
+        raise AssertionError("the generator was given a text over the limit")
+
+    gen.generate = read  # type: ignore[method-assign]
+    with pytest.raises(ServiceError) as e:
+        core.generate(GenerateRequest(text="x" * 65, inventory=INV))
+    assert (e.value.error.code, e.value.error.field, e.value.error.service) == ("too_large", "text", "llm")
+    with pytest.raises(AssertionError, match="over the limit"):  # 64 bytes reach the generator
+        core.generate(GenerateRequest(text="x" * 64, inventory=INV))
+
+
+def test_the_core_refuses_a_backend_it_does_not_allow() -> None:
+    core = LlmCore(LlmConfig(backend="parser"))
+    with pytest.raises(ServiceError) as e:
+        core.generate(GenerateRequest(text="stir beaker_A for 2 s", inventory=INV, backend="minilm+smollm2"))
+    assert e.value.error.code == "not_allowed" and "allowed: parser" in e.value.error.message
+    assert "minilm+smollm2" not in core._gens  # nothing was built for it
 
 
 def test_bad_config_exits_2(router: Router) -> None:
