@@ -14,7 +14,7 @@ import msgspec
 
 from schemas.base import Error, Header, Message
 from schemas.keys import Route
-from schemas.llm import Rearrangement, ReasonReply
+from schemas.llm import Clarification, Reading, Rearrangement, ReasonReply
 
 Phase = Literal[
     "generate", "validate", "reason", "tool_change", "rearrange", "ground", "plan", "execute", "park", "finish"
@@ -23,9 +23,16 @@ RunStatus = Literal["running", "succeeded", "failed", "cancelled"]
 
 
 class RunRequest(Message, frozen=True, kw_only=True):
-    """Request of ``executive/rpc/run``: the instruction, as the chemist typed it."""
+    """Request of ``executive/rpc/run``: the instruction, as the chemist typed it.
+
+    ``reading``: the reading the chemist chose from an earlier report's ``clarification`` (one reply
+    confirms it): its XDL is validated against the lab's inventory now and run, instead of generating
+    from ``text`` again; ``text`` stays the instruction the run answers. A reading that still lacks a
+    value (``missing``), or whose XDL does not parse back to its steps, is refused in the report.
+    """
 
     text: str
+    reading: Reading | None = None
 
 
 class RunAccepted(Message, frozen=True, kw_only=True):
@@ -77,13 +84,20 @@ class StepReport(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_field
 
 class RunReport(Message, frozen=True, kw_only=True):
     """The whole run: the XDL, every decision, tool change, rearrangement, planning time and pour,
-    and, where it failed, which step failed and why (``error.step``, ``failed_step``)."""
+    and, where it failed, which step failed and why (``error.step``, ``failed_step``).
+
+    ``summary``: the protocol that ran (or was to run) in plain words. ``clarification``: where the
+    instruction was ambiguous or partly understood, the question and the readings to offer; send the
+    chosen one back as ``RunRequest.reading``.
+    """
 
     header: Header = Header()
     run_id: str
     text: str
     status: RunStatus
     xdl: str = ""
+    summary: str = ""
+    clarification: Clarification | None = None
     steps: tuple[StepReport, ...] = ()
     failed_step: int | None = None
     error: Error | None = None

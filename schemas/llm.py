@@ -98,10 +98,12 @@ class Inventory(Message, frozen=True, kw_only=True):
 
 
 class XdlProtocol(Message, frozen=True, kw_only=True):
-    """A protocol: its canonical XDL text and the parsed steps, in order."""
+    """A protocol: its canonical XDL text and the parsed steps, in order. ``summary``: the steps in plain
+    words ("Transfer 4 mL from vial_A to vial_C, then Stir vial_C for 20 s"), for the user."""
 
     xdl: str
     steps: tuple[Step, ...]
+    summary: str = ""
 
 
 ValidationLayer = Literal["syntax", "existence", "feasibility"]
@@ -163,14 +165,59 @@ class GenerateRequest(Message, frozen=True, kw_only=True):
     max_rounds: int = 3
 
 
+ClarificationKind = Literal["ambiguous_object", "missing_value", "unknown_verb"]
+
+
+class Reading(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """One way the instruction may have been meant, as a whole protocol.
+
+    ``text``: the protocol in plain words ("Transfer 4 mL from vial_A to vial_C"). ``xdl`` and ``steps``:
+    the protocol itself, validated against the request's inventory; both are empty while ``missing`` names
+    a value that the instruction does not give (a reading never makes one up), e.g. ``("time_s",)``.
+    """
+
+    text: str
+    xdl: str = ""
+    steps: tuple[Step, ...] = ()
+    missing: tuple[str, ...] = ()
+
+
+class Clarification(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """A question instead of a bare refusal: what is missing or ambiguous, and the likeliest readings.
+
+    ``kind``: ``ambiguous_object`` (words that match several objects: "the vial" with vial_A and vial_C
+    present), ``missing_value`` (an operation without a value it needs: a Transfer with no volume) or
+    ``unknown_verb`` (a verb the module does not know; the readings use the nearest known operators).
+    ``words``: the words of the instruction the question is about. ``step``: the step it concerns,
+    from 1, when the module got that far. ``operator``/``field``: the operation and the missing field
+    (``volume_ml``, ``time_s``...) where known. ``question``: what to ask the user, in words.
+    ``candidates``: the readings the module considers likeliest, best first (none where only the user
+    can supply the value).
+    """
+
+    kind: ClarificationKind
+    words: str
+    question: str
+    step: int | None = None
+    operator: Operator | None = None
+    field: str | None = None
+    candidates: tuple[Reading, ...] = ()
+
+
 class GenerateReply(Message, frozen=True, kw_only=True):
-    """Reply of ``llm/rpc/generate``: a validated protocol, or the error and the validator's issues."""
+    """Reply of ``llm/rpc/generate``: a validated protocol, or the error and the validator's issues.
+
+    ``clarification``: with an error, where the instruction was ambiguous or only partly understood,
+    the question to ask and the readings to offer (``Reading``); a client sends the chosen one back
+    (the executive's ``RunRequest.reading``) instead of retyping the instruction.
+    """
 
     protocol: XdlProtocol | None = None
     error: Error | None = None
     issues: tuple[ValidationIssue, ...] = ()
     backend: str
     rounds: int
+    clarification: Clarification | None = None
 
 
 class PlacedObject(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):

@@ -4,6 +4,9 @@ progress and final report go out as events, ``cancel`` stops it, ``report`` retu
     python -m services.executive
     zenoh --mode client --connect tcp/127.0.0.1:7447 get -s lab/executive/rpc/run \
         -v '{"text": "stir beaker_A for 10 s"}' --decoder json
+
+A report whose ``clarification`` offers readings ("did you mean: Transfer 4 mL from vial_A to vial_C?") is
+answered with one more run request carrying the chosen one: ``{"text": ..., "reading": <a candidate>}``.
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ from schemas.executive import (
     RunReport,
     RunRequest,
 )
+from schemas.llm import Reading
 from schemas.perception import WorldState
 from schemas.planner import Goal
 from services.executive.adapters import BusLanguage, BusPerception, BusPlanner, BusSkills
@@ -79,15 +83,16 @@ class Executive:
             self.runs.running = run_id
             self.runs.cancels[run_id] = threading.Event()
             self.runs.texts[run_id] = req.text
-        threading.Thread(target=self._run, args=(run_id, req.text), name=f"run:{run_id}", daemon=True).start()
+        threading.Thread(target=self._run, args=(run_id, req.text, req.reading), name=f"run:{run_id}",
+                         daemon=True).start()
         return RunAccepted(run_id=run_id)
 
-    def _run(self, run_id: str, text: str) -> None:
+    def _run(self, run_id: str, text: str, reading: Reading | None = None) -> None:
         p = self.ports
         wf = Workflow(run_id, language=p.language, perception=p.perception, planner=p.planner, skills=p.skills,
                       lab=p.lab, progress=self._progress, cancel=self.runs.cancels[run_id])
         try:
-            report = wf.run(text)
+            report = wf.run(text, reading)
         except Exception as exc:  # a bug in the core must still end the run with a report
             report = RunReport(run_id=run_id, text=text, status="failed", moved=wf.moved,
                                error=Error(code="internal", message=f"{type(exc).__name__}: {exc}"))

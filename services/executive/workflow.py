@@ -29,10 +29,12 @@ from schemas.base import Error, Pose
 from schemas.executive import PourOutcome, RunProgress, RunReport, StepReport
 from schemas.llm import (
     Add,
+    Clarification,
     CleanVessel,
     HeatChill,
     Move,
     PlacedObject,
+    Reading,
     Rearrangement,
     ReasonReply,
     ReasonRequest,
@@ -148,6 +150,7 @@ class Workflow:
         # boundary (everything else may keep its last validated pose while the arm hides it)
         self._unseen_moved: set[str] = set()
         self._placed: dict[str, Pose] = {}  # where the last plan that moved each object put it
+        self._summary = ""  # the protocol of this run in plain words, once there is one
 
     def _phase(self, step: int, operator: str, phase: str, detail: str = "") -> None:
         if self.cancel.is_set():
@@ -155,20 +158,30 @@ class Workflow:
         self._progress(RunProgress(run_id=self.run_id, step=step, operator=operator, phase=phase,  # type: ignore[arg-type]
                                    elapsed_s=round(self._clock() - self._t0, 4), detail=detail))
 
-    def run(self, text: str) -> RunReport:
-        """Run the instruction to the end. Never raises for a service failure: the report says it."""
+    def run(self, text: str, reading: Reading | None = None) -> RunReport:
+        """Run the instruction to the end, or (``reading``) the reading of it the user chose from an
+        earlier report's clarification. Never raises for a service failure: the report says it."""
         xdl = ""
         logs: list[_StepLog] = []
         steps: tuple[Step, ...] = ()
+        self._summary = ""
         try:
-            self._phase(0, "", "generate", text)
             inventory = self.lab.inventory()
-            gen = self.language.generate(text, inventory)
-            if gen.protocol is None:
-                err = gen.error or Error(code="invalid_request", message="the generator produced no protocol")
-                return self._end("failed", text, xdl, logs, steps, err)
-            xdl, steps = gen.protocol.xdl, gen.protocol.steps
-            self._phase(0, "", "validate", f"{len(steps)} steps")
+            if reading is None:
+                self._phase(0, "", "generate", text)
+                gen = self.language.generate(text, inventory)
+                if gen.protocol is None:
+                    err = gen.error or Error(code="invalid_request", message="the generator produced no protocol")
+                    return self._end("failed", text, xdl, logs, steps, err, gen.clarification)
+                xdl, steps, self._summary = gen.protocol.xdl, gen.protocol.steps, gen.protocol.summary
+            else:
+                self._phase(0, "", "generate", f"the chosen reading: {reading.text}")
+                if reading.missing or not reading.xdl:
+                    err = Error(code="invalid_request", field="reading", message=f"the reading {reading.text!r} "
+                                f"still lacks {', '.join(reading.missing) or 'its XDL'}: give the value in the instruction")
+                    return self._end("failed", text, xdl, logs, steps, err)
+                xdl, steps, self._summary = reading.xdl, reading.steps, reading.text
+            self._phase(0, "", "validate", f"about to run, once valid: {self._summary or f'{len(steps)} steps'}")
             check = self.language.validate(xdl, inventory)
             if not check.ok:
                 first = check.issues[0]
@@ -177,6 +190,14 @@ class Workflow:
                             message=first.message, step=first.step, object_id=first.object_id,
                             field=first.attribute, service="llm")
                 return self._end("failed", text, xdl, logs, steps, err)
+            if reading is not None:
+                # what runs is what the XDL says, and the XDL must say what the reading showed the user
+                parsed = check.protocol.steps if check.protocol is not None else ()
+                if parsed != reading.steps:
+                    err = Error(code="invalid_request", field="reading", message="the reading's XDL does not "
+                                "say what its steps say; choose the reading again from the report")
+                    return self._end("failed", text, xdl, logs, steps, err)
+                self._summary = check.protocol.summary if check.protocol and check.protocol.summary else reading.text
             for i, step in enumerate(steps, start=1):
                 log = _StepLog(i, type(step).__name__)
                 logs.append(log)
@@ -428,7 +449,7 @@ class Workflow:
         return msgspec.structs.replace(o, inflate_m=0.0, is_target=True) if released else o
 
     def _end(self, status: str, text: str, xdl: str, logs: list[_StepLog], steps: tuple[Step, ...],
-             error: Error | None) -> RunReport:
+             error: Error | None, clarification: Clarification | None = None) -> RunReport:
         reports = []
         failed_step = error.step if error is not None and error.step else None
         for log in logs:
@@ -440,7 +461,10 @@ class Workflow:
             reports.append(StepReport(index=j, operator=type(steps[j - 1]).__name__, status="not_started"))
         report = RunReport(run_id=self.run_id, text=text, status=status, xdl=xdl, steps=tuple(reports),  # type: ignore[arg-type]
                            failed_step=failed_step, error=error, elapsed_s=round(self._clock() - self._t0, 4),
-                           moved=self.moved)
+                           moved=self.moved, summary=self._summary, clarification=clarification)
+        said = f"{status}: {self._summary}" if self._summary else status
+        if clarification is not None:
+            said = f"{status}: {clarification.question}"
         self._progress(RunProgress(run_id=self.run_id, step=failed_step or 0, phase="finish",
-                                   elapsed_s=report.elapsed_s, detail=status))
+                                   elapsed_s=report.elapsed_s, detail=said))
         return report

@@ -33,6 +33,8 @@ from dataclasses import dataclass
 from schemas.base import Error, ErrorCode
 from schemas.llm import GenerateReply, InventoryItem, Step, ValidationIssue, XdlProtocol
 from services.llm.backend import Backend, BackendUnavailable, GenerationError
+from services.llm.clarify import clarify
+from services.llm.describe import describe
 from services.llm.parser import StructuredParser
 from services.llm.validator import Validator
 from services.llm.xdl import parse, render
@@ -155,7 +157,8 @@ class Generator:
             except GenerationError as e:
                 err = Error(code=e.code, message=e.message, object_id=e.object_id, step=e.step, service="llm",
                             request_id=request_id)
-                return GenerateReply(error=err, issues=tuple(feedback), backend=self.backend.name, rounds=r)
+                return GenerateReply(error=err, issues=tuple(feedback), backend=self.backend.name, rounds=r,
+                                     clarification=clarify(e, text, inventory, self.backend, self.validator))
             xdl = render(steps, inventory)
             parsed, issues = parse(xdl)  # the rendered text must parse back to the same steps
             if not issues and parsed != steps:
@@ -163,8 +166,8 @@ class Generator:
             if not issues:
                 issues = self.validator.validate_steps(steps, inventory).issues
             if not issues:
-                return GenerateReply(protocol=XdlProtocol(xdl=xdl, steps=tuple(steps)), backend=self.backend.name,
-                                     rounds=r)
+                return GenerateReply(protocol=XdlProtocol(xdl=xdl, steps=tuple(steps), summary=describe(steps)),
+                                     backend=self.backend.name, rounds=r)
             feedback = list(issues)
             if steps == last:  # a backend that repeats itself will not repair; stop early
                 break

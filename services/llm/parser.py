@@ -47,7 +47,7 @@ from schemas.llm import (
     Transfer,
     ValidationIssue,
 )
-from services.llm.backend import GenerationError, NotUnderstood
+from services.llm.backend import AmbiguousObject, GenerationError, MissingValue, NotUnderstood, UnknownVerb
 from services.llm.chatter import converse
 from services.llm.coordination import inherit_same, retarget, share_destination
 from services.llm.lexicon import BASE_VERBS, FUNCTION_WORDS, GENERIC, KIND_WORDS, SOLVENTS
@@ -57,13 +57,18 @@ from services.llm.slots import MENTION, USES, Clause, Mention, PlaceError, fill_
 __all__ = ["BASE_VERBS", "OperatorChooser", "StructuredParser"]
 
 
-class _MissingSlot(NotUnderstood):
+class _MissingSlot(MissingValue):
     """A clause names an operator but lacks one of its slots (it may come from the next clause).
     ``objects``: the missing slot is an object (a Transfer's destination)."""
 
-    def __init__(self, message: str, objects: bool = False) -> None:
-        super().__init__(message)
+    def __init__(self, message: str, operator: str, field: str, known: dict[str, str | float | None], words: str,
+                 objects: bool = False) -> None:
+        super().__init__(message, operator, field, known, words)
         self.objects = objects
+
+
+_FIELD = {"volume": "volume_ml", "time": "time_s", "temp": "temp_c"}
+"""A quantity slot -> the Step field it fills."""
 
 
 class OperatorChooser(Protocol):
@@ -245,8 +250,8 @@ class StructuredParser:
         if not cands:
             raise GenerationError("unknown_object", f"there is no {kind} in the inventory (present: "
                                   f"{', '.join(ids) or 'nothing'})")
-        raise GenerationError("invalid_request", f"{m.group(0)!r} is ambiguous: the inventory holds "
-                              f"{', '.join(cands)}; name one")
+        raise AmbiguousObject(f"{m.group(0)!r} is ambiguous: the inventory holds {', '.join(cands)}; name one",
+                              words=m.group(0), kind_word=m.group("dkind"), candidates=cands)
 
     def _operator(self, c: Clause, focus: str | None, prev: Step | None) -> Operator | Step:
         """The clause's operator, or (for a gapped clause such as "and flask_B") the finished step."""
@@ -284,7 +289,8 @@ class StructuredParser:
             # with water") or the verb itself clearly means cleaning; "paint beaker_A", "then leave it" are refused
             if (c.solvent in SOLVENTS or self.chooser.confirms(_verb_phrase(c), "CleanVessel")):
                 return "CleanVessel"
-        raise NotUnderstood(f"cannot tell which operation {c.text!r} asks for")
+        raise UnknownVerb(f"cannot tell which operation {c.text!r} asks for", verb=_verb_phrase(c), words=c.text,
+                          objects=[(m.obj, m.role) for m in c.mentions])
 
     def _step(self, c: Clause, focus: str | None, prev: Step | None, ellipsis: bool = False) -> Step:
         """The step of clause ``c``. ``ellipsis``: a Transfer that names only its source goes to ``focus`` (the
@@ -301,9 +307,9 @@ class StructuredParser:
             return op
         where = f"{c.text!r}"
 
-        def need(kind: str, what: str) -> float:
+        def need(kind: str, what: str, **known: str | float | None) -> float:
             if kind not in q:
-                raise _MissingSlot(f"{where}: {op} needs a {what}, none is given")
+                raise _MissingSlot(f"{where}: {op} needs a {what}, none is given", op, _FIELD[kind], known, c.text)
             return q[kind]
 
         def one() -> str:
@@ -315,26 +321,35 @@ class StructuredParser:
 
         if op == "Add":
             if c.reagent is None:
-                raise _MissingSlot(f"{where}: Add names no reagent")
-            return Add(vessel=one(), reagent=c.reagent, volume_ml=need("volume", "volume"))
+                raise _MissingSlot(f"{where}: Add names no reagent", op, "reagent",
+                                   {"volume_ml": q.get("volume"), "vessel": next(iter(dst or objs), focus)}, c.text)
+            v = one()
+            return Add(vessel=v, reagent=c.reagent, volume_ml=need("volume", "volume", vessel=v, reagent=c.reagent))
         if op == "Transfer":
             a = src[0] if src else next((o for o in objs if o not in dst), focus)
             b = dst[0] if dst else next((o for o in objs if o != a), None)
             if b is None and src and len(objs) == 1 and focus not in (None, a) and ellipsis:
                 b = focus  # "... was heated to 79 °C, then topped up with 12 mL from beaker_B": the subject's
             if a is None or b is None:
-                raise _MissingSlot(f"{where}: Transfer needs a source and a destination", objects=True)
-            return Transfer(from_vessel=a, to_vessel=b, volume_ml=need("volume", "volume"))
+                raise _MissingSlot(f"{where}: Transfer needs a source and a destination", op,
+                                   "from_vessel" if a is None else "to_vessel",
+                                   {"from_vessel": a, "to_vessel": b, "volume_ml": q.get("volume")}, c.text, objects=True)
+            return Transfer(from_vessel=a, to_vessel=b, volume_ml=need("volume", "volume", from_vessel=a, to_vessel=b))
         if op == "Stir":
+            v = one()
             if "speed" in q:
-                return Stir(vessel=one(), time_s=need("time", "time"), stir_speed_rpm=q["speed"])
-            return Stir(vessel=one(), time_s=need("time", "time"))
+                return Stir(vessel=v, time_s=need("time", "time", vessel=v, stir_speed_rpm=q["speed"]),
+                            stir_speed_rpm=q["speed"])
+            return Stir(vessel=v, time_s=need("time", "time", vessel=v))
         if op == "HeatChill":
-            return HeatChill(vessel=one(), temp_c=need("temp", "temperature"), time_s=need("time", "time"))
+            v = one()
+            temp = need("temp", "temperature", vessel=v, time_s=q.get("time"))
+            return HeatChill(vessel=v, temp_c=temp, time_s=need("time", "time", vessel=v, temp_c=temp))
         if op == "CleanVessel":
             return CleanVessel(vessel=one(), solvent=c.solvent)
         if c.place is None:
-            raise _MissingSlot(f"{where}: Move needs a place (G1..G12, stirrer or scale)")
+            raise _MissingSlot(f"{where}: Move needs a place (G1..G12, stirrer or scale)", op, "place",
+                               {"object": objs[0] if objs else focus}, c.text)
         return Move(object=one(), place=c.place)
 
 

@@ -46,6 +46,7 @@ from schemas.llm import (
     XdlProtocol,
 )
 from services.llm.backend import BackendUnavailable
+from services.llm.describe import describe
 from services.llm.generator import BACKENDS, BackendSettings, Generator, GeneratorConfig
 from services.llm.reasoner import Reasoner, ReasonError
 from services.llm.validator import Validator
@@ -184,7 +185,8 @@ class LlmCore:
         res = self.validator.validate_text(req.xdl, req.inventory)
         parsed = res.layer != "syntax" and bool(res.steps)
         return ValidateReply(ok=res.ok, issues=tuple(res.issues),
-                             protocol=XdlProtocol(xdl=req.xdl, steps=tuple(res.steps)) if parsed else None)
+                             protocol=XdlProtocol(xdl=req.xdl, steps=tuple(res.steps), summary=describe(res.steps))
+                             if parsed else None)
 
     def reason(self, req: ReasonRequest) -> ReasonReply:
         try:

@@ -69,6 +69,20 @@ def test_generate_an_impossible_instruction_names_step_and_object(client: Bus) -
     assert (absent.error.code, absent.error.object_id) == ("unknown_object", "tube_C")
 
 
+def test_an_unclear_instruction_gets_a_typed_question_over_the_bus(client: Bus) -> None:
+    inv = INV + (InventoryItem(id="flask_C", kind="flask"),)
+    rep = client.call(GENERATE, GenerateRequest(text="pour 12 mL from beaker_A into the flask", inventory=inv),
+                      timeout_s=20)
+    assert rep.protocol is None and rep.clarification is not None and rep.clarification.kind == "ambiguous_object"
+    assert [r.steps for r in rep.clarification.candidates] == [
+        (Transfer(from_vessel="beaker_A", to_vessel=f, volume_ml=12.0),) for f in ("flask_B", "flask_C")]
+    assert rep.clarification.question.endswith(
+        "did you mean: Transfer 12 mL from beaker_A to flask_B or Transfer 12 mL from beaker_A to flask_C?")
+    missing = client.call(GENERATE, GenerateRequest(text="pour from beaker_A into flask_B", inventory=INV), timeout_s=20)
+    assert missing.clarification is not None and (missing.clarification.kind, missing.clarification.field) == (
+        "missing_value", "volume_ml")
+
+
 def raw_get(bus: Bus, key: str, payload: bytes) -> tuple[str, dict]:
     return query_raw(bus, key, payload, timeout_s=10)
 
