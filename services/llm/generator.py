@@ -20,6 +20,10 @@ Backends are chosen by name from ``BACKENDS``, one registry dict of factories th
 - ``minilm+smollm2``: ``minilm`` first, ``smollm2-lora`` where the parser does not understand the wording,
   its answer kept only when grounded in the text (services/llm/fallback.py).
 
+A refusal the user could answer (an ambiguous object, a missing value, an unknown verb) gets a
+``clarification`` in the reply (services/llm/clarify.py); every accepted protocol has its ``summary`` in
+plain words (services/llm/describe.py).
+
 A factory whose optional package or file is missing raises ``BackendUnavailable`` naming it; the
 service turns that into a typed ``unavailable`` Error and keeps serving. The ``Backend`` protocol and its
 errors (``BackendUnavailable``, ``GenerationError``) are in services/llm/backend.py.

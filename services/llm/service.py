@@ -20,7 +20,8 @@ Environment (besides the bus variables of services.runtime.config):
     AUTOCHEM_LLM_HF_ADAPTER     ``hf-lora``/``smollm2-lora``: LoRA adapter folder (optional)
 
 Replies: ``generate`` answers a GenerateReply whose ``error``/``issues`` say why an instruction was
-refused (impossible, ambiguous, absent objects); a request that cannot be taken at all (an instruction
+refused (impossible, ambiguous, absent objects), with a ``clarification`` (the question and the likeliest
+readings, services/llm/clarify.py) where the user could answer it; a request that cannot be taken at all (an instruction
 over the size limit, a backend outside the allow-list, max_rounds out of range) and a backend that cannot
 run here get a typed Error instead.
 ``reason`` answers a ReasonReply, or an Error naming the object or why no tool or cell fits.
