@@ -25,8 +25,8 @@ certs: setup
 	$(PY) -m services.certs
 
 lint: setup
-	$(PY) -m ruff check schemas services recorder models bench tests scripts
-	$(PY) -m mypy schemas services recorder models bench scripts
+	$(PY) -m ruff check schemas services recorder models bench training tests scripts
+	$(PY) -m mypy schemas services recorder models bench training scripts
 	$(PY) scripts/check_wording.py
 
 test: setup lint
