@@ -86,6 +86,19 @@ services:
       <<: *health
       test: ["CMD", "python", "-m", "services.probe", "sim"]
 
+  # the lab as Foxglove messages (images, transforms, scene, logs, plots) on lab/viz/*, so that
+  # recordings and the live view (python -m services.viewer) show it in Foxglove and Lichtblick
+  viz:
+    <<: *autochem
+    command: ["python", "-m", "services.viz"]
+    environment:
+      <<: *env
+      AUTOCHEM_VIZ_TF_HZ: "20"
+      AUTOCHEM_VIZ_IMAGE_FORMAT: jpeg
+    healthcheck:
+      <<: *health
+      test: ["CMD", "python", "-m", "services.probe", "viz"]
+
   perception:
     <<: *autochem
     command: ["python", "-m", "services.perception"]

@@ -1,7 +1,8 @@
 """JSON Schema export: one dereferenced schema per message type, with an object at the root.
 
 msgspec puts a ``$ref`` at the root; MCAP viewers expect ``"type": "object"`` there, so the root
-definition is inlined and the remaining definitions stay under ``$defs``.
+definition is inlined and the remaining definitions stay under ``$defs``. Foxglove's own types
+(``schemas.viz``) export Foxglove's published schemas instead, which viewers know by name.
 """
 
 from __future__ import annotations
@@ -12,10 +13,14 @@ from typing import Any
 import msgspec
 
 from schemas.base import Message
+from schemas.viz import FoxgloveMessage, foxglove_schema
 
 
 def root_object_schema(tp: type[Message]) -> dict[str, Any]:
-    """The JSON Schema of ``tp`` with its own definition inlined at the root."""
+    """The JSON Schema of ``tp`` with its own definition inlined at the root; for a Foxglove type,
+    Foxglove's published schema (``schemas.viz.foxglove_schema``), as it is."""
+    if issubclass(tp, FoxgloveMessage):
+        return foxglove_schema(tp)
     s = msgspec.json.schema(tp)
     defs: dict[str, Any] = dict(s.get("$defs", {}))
     ref = s.get("$ref")

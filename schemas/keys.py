@@ -27,6 +27,8 @@ SERVICES: tuple[str, ...] = (
     "llm",
     "skills",
     "executive",
+    "viz",
+    "viewer",
 )
 
 

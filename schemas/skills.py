@@ -43,6 +43,15 @@ class Execute(Message, frozen=True, kw_only=True):
     pour: PourSpec | None = None
 
 
+class Executing(Message, frozen=True, kw_only=True):
+    """An execute goal was accepted and runs ``plan`` (``skills/event/executing``), so that a viewer
+    can draw the motion while it runs; its ``SkillDone`` ends it."""
+
+    header: Header = Header()
+    goal_id: str
+    plan: PlanReply
+
+
 class Dispense(Message, frozen=True, kw_only=True):
     """Add: dispense ``volume_ml`` of ``reagent`` into ``vessel`` (on the scale) to its mass."""
 
@@ -132,5 +141,7 @@ STOP = Route("skills", "rpc", "stop", StopRequest, StopReply, doc="stop the arm 
 STATUS = Route("skills", "rpc", "status", SkillStatusRequest, SkillStatus, doc="mounted tool, joints, goal")
 PROGRESS = Route("skills", "event", "progress", SkillProgress, doc="progress of the running goal")
 DONE = Route("skills", "event", "done", SkillDone, doc="one per goal: its figures or its error")
+EXECUTING = Route("skills", "event", "executing", Executing, doc="the plan of each accepted execute goal")
 
-ROUTES: tuple[Route, ...] = (CHANGE_TOOL, EXECUTE, DISPENSE, STIR, HEAT, CLEAN, STOP, STATUS, PROGRESS, DONE)
+ROUTES: tuple[Route, ...] = (CHANGE_TOOL, EXECUTE, DISPENSE, STIR, HEAT, CLEAN, STOP, STATUS, PROGRESS, DONE,
+                           EXECUTING)

@@ -29,7 +29,8 @@ def test_every_message_is_frozen_keyword_only_and_strict(tp: type[Message]) -> N
 @pytest.mark.parametrize("tp", message_types(), ids=lambda t: t.schema_name())
 def test_every_schema_has_an_object_root_and_no_dangling_refs(tp: type[Message]) -> None:
     s = root_object_schema(tp)
-    assert s["type"] == "object" and s["$id"] == tp.schema_name()
+    # Foxglove's published schemas name themselves by title (foxglove.SceneUpdate), not by $id
+    assert s["type"] == "object" and s.get("$id", s.get("title")) == tp.schema_name()
     text = json.dumps(s)
     for ref in {p.split('"')[0] for p in text.split('"$ref": "#/$defs/')[1:]}:
         assert ref in s.get("$defs", {}), f"{tp.__name__}: $ref to missing {ref}"

@@ -55,8 +55,10 @@ class Skills:
         return self._start("change_tool", run)
 
     def execute(self, req: sk.Execute) -> sk.Accepted:
-        return self._start("execute", lambda: sk.SkillResult(pour=execute_plan(self.lab, self.lab, self.lab,
-                                                                               req.plan, req.pour)))
+        accepted = self._start("execute", lambda: sk.SkillResult(pour=execute_plan(self.lab, self.lab, self.lab,
+                                                                                   req.plan, req.pour)))
+        self.ctx.bus.publish(sk.EXECUTING, sk.Executing(goal_id=accepted.goal_id, plan=req.plan))
+        return accepted
 
     def dispense(self, req: sk.Dispense) -> sk.Accepted:
         return self._start("dispense", lambda: sk.SkillResult(reached=devices.dispense(

@@ -1,0 +1,1 @@
+"""The lab as Foxglove messages: pure adapters (``adapters.py``) and their bus shell (``service.py``)."""

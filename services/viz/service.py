@@ -1,0 +1,174 @@
+"""The viz service shell: the lab's own messages in, Foxglove messages out on ``viz/*`` (``schemas/viz.py``).
+
+    python -m services.viz
+
+Environment (parsed once by ``VizConfig.from_env``; a bad value exits 2 naming the variable):
+
+    AUTOCHEM_VIZ_TF_HZ         frame transforms per second of wall time, 10..50 (default 20); the
+                               arm's joints arrive at 50 Hz and each publish is a full tree
+    AUTOCHEM_VIZ_IMAGE_FORMAT  ``jpeg`` (default) or ``png`` for the camera images
+    AUTOCHEM_VIZ_JPEG_QUALITY  1..100 (default 85)
+
+The robot model and the scene are republished every second as well as on change, so a viewer that
+connects late, or a recording that starts late, still holds them.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from models import load_layout, load_tools
+from schemas import executive, perception, sim, skills, viz
+from schemas.keys import error_route
+from schemas.perception import WorldState
+from schemas.sim import FrameHeader, JointStates, ToolState
+from services.runtime import ServiceContext, run_service
+from services.runtime.config import ConfigError
+from services.viz import adapters
+from services.viz.frames import LabFrames
+from services.viz.robot import arm_model
+
+IMAGE_FORMATS = ("jpeg", "png")
+
+
+@dataclass(frozen=True)
+class VizConfig:
+    tf_hz: float = 20.0
+    image_format: str = "jpeg"
+    jpeg_quality: int = 85
+
+    def __post_init__(self) -> None:
+        if not 10.0 <= self.tf_hz <= 50.0:
+            raise ConfigError(f"AUTOCHEM_VIZ_TF_HZ must be in [10, 50], got {self.tf_hz:g}")
+        if self.image_format not in IMAGE_FORMATS:
+            raise ConfigError(f"AUTOCHEM_VIZ_IMAGE_FORMAT must be one of {', '.join(IMAGE_FORMATS)}, "
+                              f"got {self.image_format!r}")
+        if not 1 <= self.jpeg_quality <= 100:
+            raise ConfigError(f"AUTOCHEM_VIZ_JPEG_QUALITY must be in [1, 100], got {self.jpeg_quality}")
+
+    @classmethod
+    def from_env(cls, env: Mapping[str, str]) -> VizConfig:
+        """Parse the variables of the module docstring. Raises ConfigError naming the variable."""
+        def num(name: str, default: str, conv: Callable[[str], Any]) -> Any:
+            raw = env.get(name, "").strip() or default
+            try:
+                return conv(raw)
+            except ValueError:
+                raise ConfigError(f"{name}={raw!r} is not a number") from None
+        return cls(tf_hz=num("AUTOCHEM_VIZ_TF_HZ", "20", float),
+                   image_format=env.get("AUTOCHEM_VIZ_IMAGE_FORMAT", "").strip() or "jpeg",
+                   jpeg_quality=num("AUTOCHEM_VIZ_JPEG_QUALITY", "85", int))
+
+
+class Viz:
+    """The state the adapters need between messages: the frame tree, the World State, the running plan.
+    Handlers run on the bus's worker threads (one per subscription), so the state is behind a lock."""
+
+    def __init__(self, ctx: ServiceContext, cfg: VizConfig) -> None:
+        self.ctx, self.cfg = ctx, cfg
+        self.arm = arm_model()
+        self.layout = load_layout()
+        self.tools = load_tools()
+        self.frames = LabFrames()
+        self.world: WorldState | None = None
+        self.plan_goal: str | None = None
+        self._lock = threading.Lock()
+        self._next_tf = 0.0
+        self._mounted: str | None = None
+        bus = ctx.bus
+        self._pub = {r.rel: bus.publisher(r) for r in viz.ROUTES}
+
+    def put(self, route: Any, msg: Any) -> None:
+        self._pub[route.rel].put(msg)
+
+    def on_joints(self, js: JointStates) -> None:
+        now = time.monotonic()
+        with self._lock:
+            if now < self._next_tf:
+                return
+            self._next_tf = now + 1.0 / self.cfg.tf_hz
+            msg = adapters.frame_transforms(self.arm, js.position_rad, self.frames.tool, self.frames.objects(),
+                                            time.time_ns())
+        self.put(viz.TF, msg)
+
+    def on_tool(self, tool: ToolState) -> None:
+        with self._lock:
+            self.frames.on_tool(tool)
+            changed = tool.mounted != self._mounted
+            self._mounted = tool.mounted
+        if changed:
+            self.put(viz.ROBOT, adapters.robot_scene(self.arm, tool, self.tools, time.time_ns()))
+
+    def on_world(self, world: WorldState) -> None:
+        with self._lock:
+            self.frames.on_world(world)
+            self.world = world
+        self.put(viz.SCENE, adapters.world_scene(world, self.layout, time.time_ns()))
+
+    def on_frame(self, camera: str, item: tuple[FrameHeader, bytes]) -> None:
+        header, data = item
+        try:
+            img = adapters.compressed_image(header, data, time.time_ns(), fmt=self.cfg.image_format,
+                                            jpeg_quality=self.cfg.jpeg_quality)
+        except ValueError as exc:
+            self.ctx.log.warning("%s", exc)
+            return
+        self.put(viz.CAMERAS[camera], img)
+
+    def on_executing(self, ex: skills.Executing) -> None:
+        try:
+            msg = adapters.plan_scene(self.arm, ex.plan, ex.goal_id, time.time_ns())
+        except ValueError as exc:
+            self.ctx.log.warning("%s", exc)
+            return
+        with self._lock:
+            self.plan_goal = ex.goal_id
+        self.put(viz.PLAN, msg)
+
+    def on_done(self, done: skills.SkillDone) -> None:
+        self.put(viz.LOG, adapters.log_of_skill_done(done, time.time_ns()))
+        with self._lock:
+            ended = done.goal_id == self.plan_goal
+            if ended:
+                self.plan_goal = None
+        if ended:
+            self.put(viz.PLAN, adapters.clear_scene(time.time_ns()))
+
+    def tick(self, _: ServiceContext) -> None:
+        with self._lock:
+            tool, world = self.frames.tool, self.world
+        now = time.time_ns()
+        self.put(viz.ROBOT, adapters.robot_scene(self.arm, tool, self.tools, now))
+        self.put(viz.SCENE, adapters.world_scene(world, self.layout, now))
+
+
+def setup(ctx: ServiceContext) -> Callable[[ServiceContext], None]:
+    """Parse the config and subscribe to what the adapters turn into Foxglove messages."""
+    cfg = VizConfig.from_env(ctx.env)
+    v = Viz(ctx, cfg)
+    bus = ctx.bus
+    bus.subscribe(sim.JOINTS, v.on_joints)
+    bus.subscribe(sim.TOOL, v.on_tool)
+    bus.subscribe(perception.WORLD_STATE_EVENT, v.on_world)
+    for name, route in sim.CAMERAS.items():
+        bus.subscribe(route, lambda item, n=name: v.on_frame(n, item))
+    bus.subscribe(skills.EXECUTING, v.on_executing)
+    bus.subscribe(skills.DONE, v.on_done)
+    bus.subscribe(skills.PROGRESS, lambda p: v.put(viz.LOG, adapters.log_of_skill_progress(p, time.time_ns())))
+    bus.subscribe(executive.PROGRESS, lambda p: v.put(viz.LOG, adapters.log_of_run_progress(p, time.time_ns())))
+    bus.subscribe(error_route("viz"), lambda e: v.put(viz.LOG, adapters.log_of_error(e, time.time_ns())),
+                  key=f"{ctx.bus.cfg.root}/*/event/error")
+    bus.subscribe(sim.SCALE_RAW, lambda s: v.put(viz.SCALE, adapters.scale_plot(s, time.time_ns())))
+    bus.subscribe(sim.HOTPLATE_RAW, lambda h: v.put(viz.HOTPLATE, adapters.hotplate_plot(h, time.time_ns())))
+    ctx.log.info("viz ready: tf_hz=%g images=%s", cfg.tf_hz, cfg.image_format)
+    v.tick(ctx)
+    return v.tick
+
+
+def main() -> int:
+    return run_service("viz", setup)
+
