@@ -88,6 +88,12 @@ def make_setup(args: argparse.Namespace) -> Callable[[ServiceContext], None]:
             q.put(_STOP)
             worker.join(5.0)
             server.stop()
+            for ch in channels.values():
+                ch.close()
+            del keep_alive[:]
+
+        # the SDK closes every channel of a Context that is garbage-collected: hold it until the stop
+        keep_alive: list[object] = [context]
 
         ctx.on_stop.append(stop)
         ctx.log.info("viewer on ws://%s:%d (%d channels from %s/viz/**); open it in Foxglove or Lichtblick",
