@@ -32,8 +32,8 @@ from schemas.viz import (
     FPose,
     FrameTransform,
     FrameTransforms,
-    KeyValuePair,
     HotplatePlot,
+    KeyValuePair,
     LinePrimitive,
     Log,
     Point3,
@@ -169,7 +169,7 @@ def robot_scene(arm: ArmModel, tool: ToolState | None, tools: Tools, now_ns: int
             cyls.extend(c)
             sphs.extend(s)
         entities.append(SceneEntity(timestamp=t, frame_id=link, id=link, cylinders=tuple(cyls), spheres=tuple(sphs)))
-    deletions = ()
+    deletions: tuple[SceneEntityDeletion, ...] = ()
     if tool is not None and tool.mounted is not None:
         length = tools.tools[tool.mounted].flange_to_tcp_m
         d = 2 * TOOL_RADIUS_M

@@ -15,15 +15,17 @@ connects late, or a recording that starts late, still holds them.
 
 from __future__ import annotations
 
+import functools
 import threading
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypeVar
 
 from models import load_layout, load_tools
 from schemas import executive, perception, sim, skills, viz
-from schemas.keys import error_route
+from schemas.base import Message
+from schemas.keys import Route, error_route
 from schemas.perception import WorldState
 from schemas.sim import FrameHeader, JointStates, ToolState
 from services.runtime import ServiceContext, run_service
@@ -33,6 +35,7 @@ from services.viz.frames import LabFrames
 from services.viz.robot import arm_model
 
 IMAGE_FORMATS = ("jpeg", "png")
+M = TypeVar("M", bound=Message)
 
 
 @dataclass(frozen=True)
@@ -82,8 +85,14 @@ class Viz:
         bus = ctx.bus
         self._pub = {r.rel: bus.publisher(r) for r in viz.ROUTES}
 
-    def put(self, route: Any, msg: Any) -> None:
+    def put(self, route: Route, msg: Message) -> None:
         self._pub[route.rel].put(msg)
+
+    def relay(self, route: Route, adapt: Callable[[M, int], Message]) -> Callable[[M], None]:
+        """A handler that publishes ``adapt(msg, now_ns)`` on ``route``."""
+        def handle(msg: M) -> None:
+            self.put(route, adapt(msg, time.time_ns()))
+        return handle
 
     def on_joints(self, js: JointStates) -> None:
         now = time.monotonic()
@@ -154,16 +163,16 @@ def setup(ctx: ServiceContext) -> Callable[[ServiceContext], None]:
     bus.subscribe(sim.JOINTS, v.on_joints)
     bus.subscribe(sim.TOOL, v.on_tool)
     bus.subscribe(perception.WORLD_STATE_EVENT, v.on_world)
-    for name, route in sim.CAMERAS.items():
-        bus.subscribe(route, lambda item, n=name: v.on_frame(n, item))
+    bus.subscribe(sim.CAM1, functools.partial(v.on_frame, "cam1"))
+    bus.subscribe(sim.CAM2, functools.partial(v.on_frame, "cam2"))
     bus.subscribe(skills.EXECUTING, v.on_executing)
     bus.subscribe(skills.DONE, v.on_done)
-    bus.subscribe(skills.PROGRESS, lambda p: v.put(viz.LOG, adapters.log_of_skill_progress(p, time.time_ns())))
-    bus.subscribe(executive.PROGRESS, lambda p: v.put(viz.LOG, adapters.log_of_run_progress(p, time.time_ns())))
-    bus.subscribe(error_route("viz"), lambda e: v.put(viz.LOG, adapters.log_of_error(e, time.time_ns())),
-                  key=f"{ctx.bus.cfg.root}/*/event/error")
-    bus.subscribe(sim.SCALE_RAW, lambda s: v.put(viz.SCALE, adapters.scale_plot(s, time.time_ns())))
-    bus.subscribe(sim.HOTPLATE_RAW, lambda h: v.put(viz.HOTPLATE, adapters.hotplate_plot(h, time.time_ns())))
+    bus.subscribe(skills.PROGRESS, v.relay(viz.LOG, adapters.log_of_skill_progress))
+    bus.subscribe(executive.PROGRESS, v.relay(viz.LOG, adapters.log_of_run_progress))
+    # every service's errors: the route's type (Error) is the same for all of them
+    bus.subscribe(error_route("viz"), v.relay(viz.LOG, adapters.log_of_error), key=f"{bus.cfg.root}/*/event/error")
+    bus.subscribe(sim.SCALE_RAW, v.relay(viz.SCALE, adapters.scale_plot))
+    bus.subscribe(sim.HOTPLATE_RAW, v.relay(viz.HOTPLATE, adapters.hotplate_plot))
     ctx.log.info("viz ready: tf_hz=%g images=%s", cfg.tf_hz, cfg.image_format)
     v.tick(ctx)
     return v.tick

@@ -16,9 +16,19 @@ import pytest
 from mcap.reader import make_reader
 
 from models import CELLS, load_labware
-from schemas import perception, skills, viz
+from schemas import perception, skills
 from schemas.planner import PlanReply, PlanStats, Segment, TrajectoryPoint
-from schemas.sim import JOINTS, POSES, RESET, TRAJECTORY, TRAJECTORY_DONE, JointStates, JointTrajectory, PosesRequest, ResetRequest
+from schemas.sim import (
+    JOINTS,
+    POSES,
+    RESET,
+    TRAJECTORY,
+    TRAJECTORY_DONE,
+    JointStates,
+    JointTrajectory,
+    PosesRequest,
+    ResetRequest,
+)
 from services.runtime.action import ActionClient
 from services.runtime.bus import Bus
 from services.runtime.config import BusConfig
