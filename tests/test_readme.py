@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import json
 import os
 import pathlib
@@ -16,6 +17,7 @@ import time
 from collections.abc import Callable, Iterator
 
 import pytest
+import websockets
 
 from services.launcher import COMPOSE, Launcher
 from services.runtime.bus import Bus
@@ -28,7 +30,8 @@ ZENOH = shutil.which("zenoh") or shutil.which("zenoh", path=str(pathlib.Path(sys
 # the kinds of line the README may show, each run by one of the tests below
 # zenoh-cli is a Python program: unbuffered, a subscriber's lines arrive as they are received
 UNBUFFERED = dict(os.environ, PYTHONUNBUFFERED="1")
-KINDS = ("make ", "zenoh ", "python -m recorder ", "python -m services ", "python -m services.sim.snapshot ")
+KINDS = ("make ", "zenoh ", "python -m recorder ", "python -m services ", "python -m services.sim.snapshot ",
+         "python -m services.viewer")
 
 
 def readme_lines(prefix: str = "") -> list[str]:
@@ -127,6 +130,31 @@ def test_readme_snapshot_line_renders_both_cameras(tmp_path: pathlib.Path) -> No
         assert png.startswith(b"\x89PNG") and len(png) > 10_000
     calib = json.loads((tmp_path / "out" / "camera_calibration.json").read_text())
     assert calib == json.loads((README.parent / "models" / "camera_calibration.json").read_text())
+
+
+def test_readme_viewer_line_serves_the_foxglove_websocket_protocol(tmp_path: pathlib.Path) -> None:
+    (line,) = readme_lines("python -m services.viewer")
+    port, ws_port = free_port(), free_port()
+    env = dict(os.environ, AUTOCHEM_ZENOH_ENDPOINT=f"tcp/127.0.0.1:{port}", PYTHONUNBUFFERED="1")
+
+    async def hello() -> list[str]:
+        async with websockets.connect(f"ws://127.0.0.1:{ws_port}", subprotocols=["foxglove.sdk.v1"]) as ws:
+            first, second = json.loads(await ws.recv()), json.loads(await ws.recv())
+            return [first["op"], second["op"], *sorted(c["topic"] for c in second.get("channels", []))]
+
+    with Launcher(COMPOSE, port=port, only=["heartbeat"], echo=False, data_dir=tmp_path) as up:
+        up.wait_all_healthy()
+        p = subprocess.Popen(python_argv(line, ws_port), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                             env=env)
+        out = Output(p)
+        try:
+            assert out.wait(lambda text: f"viewer on ws://127.0.0.1:{ws_port}" in text, timeout_s=60), out.text
+            ops = asyncio.run(asyncio.wait_for(hello(), 30))
+        finally:
+            p.send_signal(signal.SIGINT)
+            rc = p.wait(timeout=30)
+    assert ops[:2] == ["serverInfo", "advertise"] and "lab/viz/state/tf" in ops and "lab/viz/state/scene" in ops
+    assert rc == 0, out.text
 
 
 class Output:
