@@ -23,6 +23,7 @@ from schemas.sim import FrameHeader, HotplateRaw, ScaleRaw, ToolState
 from schemas.skills import SkillDone, SkillProgress
 from schemas.viz import (
     DELETE_ALL,
+    DELETE_MATCHING_ID,
     LOG_ERROR,
     LOG_INFO,
     Color,
@@ -180,7 +181,7 @@ def robot_scene(arm: ArmModel, tool: ToolState | None, tools: Tools, now_ns: int
             texts=(TextPrimitive(pose=FPose(position=Vector3(x=0.0, y=0.0, z=length)), color=LABEL_COLOR,
                                  text=tool.mounted),)))
     else:
-        deletions = (SceneEntityDeletion(timestamp=t, type=0, id="tool"),)
+        deletions = (SceneEntityDeletion(timestamp=t, type=DELETE_MATCHING_ID, id="tool"),)
     return SceneUpdate(deletions=deletions, entities=tuple(entities))
 
 

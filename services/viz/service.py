@@ -4,8 +4,8 @@
 
 Environment (parsed once by ``VizConfig.from_env``; a bad value exits 2 naming the variable):
 
-    AUTOCHEM_VIZ_TF_HZ         frame transforms per second of wall time, 10..50 (default 20); the
-                               arm's joints arrive at 50 Hz and each publish is a full tree
+    AUTOCHEM_VIZ_TF_HZ         frame transforms per second of wall time, 10..50 (default 20), each
+                               the full tree from the latest joints (which arrive at 50 Hz of sim time)
     AUTOCHEM_VIZ_IMAGE_FORMAT  ``jpeg`` (default) or ``png`` for the camera images
     AUTOCHEM_VIZ_JPEG_QUALITY  1..100 (default 85)
 
@@ -29,6 +29,7 @@ from schemas.keys import Route, error_route
 from schemas.perception import WorldState
 from schemas.sim import FrameHeader, JointStates, ToolState
 from services.runtime import ServiceContext, run_service
+from services.runtime.bus import BusClosed
 from services.runtime.config import ConfigError
 from services.viz import adapters
 from services.viz.frames import LabFrames
@@ -80,13 +81,18 @@ class Viz:
         self.world: WorldState | None = None
         self.plan_goal: str | None = None
         self._lock = threading.Lock()
-        self._next_tf = 0.0
+        self._q_rad: tuple[float, ...] | None = None
+        self._stop_tf = threading.Event()
+        self._tf_thread = threading.Thread(target=self.tf_loop, name="viz-tf", daemon=True)
         self._mounted: str | None = None
         bus = ctx.bus
         self._pub = {r.rel: bus.publisher(r) for r in viz.ROUTES}
 
     def put(self, route: Route, msg: Message) -> None:
-        self._pub[route.rel].put(msg)
+        try:
+            self._pub[route.rel].put(msg)
+        except BusClosed:  # a handler still running as the service stops: the message has no one to go to
+            self.ctx.log.debug("dropped a message on %s: the bus is closing", route.rel)
 
     def relay(self, route: Route, adapt: Callable[[M, int], Message]) -> Callable[[M], None]:
         """A handler that publishes ``adapt(msg, now_ns)`` on ``route``."""
@@ -95,14 +101,35 @@ class Viz:
         return handle
 
     def on_joints(self, js: JointStates) -> None:
-        now = time.monotonic()
         with self._lock:
-            if now < self._next_tf:
+            self._q_rad = js.position_rad
+
+    def publish_tf(self) -> None:
+        """The whole frame tree from the latest joints, if any have arrived yet."""
+        with self._lock:
+            if self._q_rad is None:
                 return
-            self._next_tf = now + 1.0 / self.cfg.tf_hz
-            msg = adapters.frame_transforms(self.arm, js.position_rad, self.frames.tool, self.frames.objects(),
+            msg = adapters.frame_transforms(self.arm, self._q_rad, self.frames.tool, self.frames.objects(),
                                             time.time_ns())
         self.put(viz.TF, msg)
+
+    def tf_loop(self) -> None:
+        """Publish the frame tree at ``tf_hz`` of wall time. A timer, not the joints' arrival, sets the
+        rate: a busy sim delivers its 50 Hz of sim time in bursts, and a throttle on arrivals passes
+        one message per burst (measured: 6 Hz of transforms from 22 Hz of joints)."""
+        period = 1.0 / self.cfg.tf_hz
+        next_t = time.monotonic()
+        while not self._stop_tf.wait(max(next_t - time.monotonic(), 0.0)):
+            self.publish_tf()
+            next_t = max(next_t + period, time.monotonic() - period)
+
+    def start(self) -> None:
+        self._tf_thread.start()
+
+    def stop(self) -> None:
+        """Stop the transform timer before the bus closes its publishers."""
+        self._stop_tf.set()
+        self._tf_thread.join(5.0)
 
     def on_tool(self, tool: ToolState) -> None:
         with self._lock:
@@ -173,6 +200,8 @@ def setup(ctx: ServiceContext) -> Callable[[ServiceContext], None]:
     bus.subscribe(error_route("viz"), v.relay(viz.LOG, adapters.log_of_error), key=f"{bus.cfg.root}/*/event/error")
     bus.subscribe(sim.SCALE_RAW, v.relay(viz.SCALE, adapters.scale_plot))
     bus.subscribe(sim.HOTPLATE_RAW, v.relay(viz.HOTPLATE, adapters.hotplate_plot))
+    v.start()
+    ctx.on_stop.append(v.stop)
     ctx.log.info("viz ready: tf_hz=%g images=%s", cfg.tf_hz, cfg.image_format)
     v.tick(ctx)
     return v.tick

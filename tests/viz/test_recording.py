@@ -11,9 +11,11 @@ import sys
 import threading
 from collections.abc import Iterator
 
+import cv2
 import numpy as np
 import pytest
 from mcap.reader import make_reader
+from mcap.writer import Writer
 
 from models import CELLS, load_labware
 from schemas import perception, skills
@@ -36,6 +38,7 @@ from services.runtime.local import Router, spawn_service, start_router, stop_pro
 from tests.viz.foxglove_schemas import published_schema, validate
 from tests.waits import wait_until
 
+REPO = pathlib.Path(__file__).resolve().parents[2]
 FOXGLOVE_TOPICS = {"lab/viz/state/tf": "foxglove.FrameTransforms", "lab/viz/state/scene": "foxglove.SceneUpdate",
                    "lab/viz/state/robot": "foxglove.SceneUpdate", "lab/viz/state/plan": "foxglove.SceneUpdate",
                    "lab/viz/state/cam1": "foxglove.CompressedImage", "lab/viz/state/cam2": "foxglove.CompressedImage",
@@ -66,8 +69,10 @@ def world_from_truth(bus: Bus) -> perception.WorldState:
     return perception.WorldState(objects=tuple(objs), equipment=(), mounted_tool=None, grid={c: None for c in CELLS})
 
 
-def test_a_recorded_sim_run_carries_foxglove_channels_that_validate(router: Router, tmp_path: pathlib.Path) -> None:
-    out = tmp_path / "run.mcap"
+@pytest.fixture(scope="module")
+def recording(router: Router, tmp_path_factory: pytest.TempPathFactory) -> tuple[pathlib.Path, perception.WorldState]:
+    """A short sim run recorded through the viz service: a World State, a plan, a 0.4 rad turn of j1."""
+    out = tmp_path_factory.mktemp("viz") / "run.mcap"
     sim = spawn_service("services.sim", router, env={"AUTOCHEM_SIM_RTF": "1", "AUTOCHEM_SIM_CAMERA_HZ": "2",
                                                      "MUJOCO_GL": "egl", "LP_NUM_THREADS": "1"})
     vz = spawn_service("services.viz", router)
@@ -113,7 +118,12 @@ def test_a_recorded_sim_run_carries_foxglove_channels_that_validate(router: Rout
     finally:
         for p in procs:
             stop_process(p)
+    return out, world
 
+
+def test_a_recorded_sim_run_carries_foxglove_channels_that_validate(
+        recording: tuple[pathlib.Path, perception.WorldState]) -> None:
+    out, world = recording
     with out.open("rb") as f:  # the mcap library alone, no project code, reads the file
         reader = make_reader(f)
         summary = reader.get_summary()
@@ -142,3 +152,25 @@ def test_a_recorded_sim_run_carries_foxglove_channels_that_validate(router: Rout
     assert max(tf_link1_z) - min(tf_link1_z) > 0.15  # j1 turned by 0.4 rad: sin(0.2) ~ 0.2 in the quaternion
     assert {f"object/{o.id}" for o in world.objects} <= scene_ids and "cell/G1" in scene_ids
     assert {"lab/viz/state/scale", "lab/viz/state/hotplate"} <= set(n)
+
+
+def test_the_render_script_draws_the_recorded_scene(recording: tuple[pathlib.Path, perception.WorldState],
+                                                    tmp_path: pathlib.Path) -> None:
+    out, world = recording
+    png = tmp_path / "view.png"
+    r = subprocess.run([sys.executable, str(REPO / "scripts" / "render_view.py"), str(out), "--out", str(png)],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    # every entity is placed through its frame: the arm's 7 links, the table, 12 cells, 2 pieces of
+    # equipment, the World State's objects (the plan was deleted when its goal ended)
+    assert f"wrote {png}: {7 + 1 + 12 + 2 + len(world.objects)} entities (0 without a frame)" in r.stderr
+    img = cv2.imread(str(png))
+    assert img is not None and img.shape[1] > 1000 and img.std() > 20
+    empty = tmp_path / "empty.mcap"
+    with empty.open("wb") as f:
+        w = Writer(f)
+        w.start()
+        w.finish()
+    bad = subprocess.run([sys.executable, str(REPO / "scripts" / "render_view.py"), str(empty), "--out", str(png)],
+                         capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 1 and "was the viz service running?" in bad.stderr
