@@ -5,7 +5,7 @@
 
 It reads the file with the ``mcap`` library alone and draws the recorded Foxglove messages
 themselves: the transforms of ``lab/viz/state/tf`` (the latest of each frame at ``--at-s`` seconds
-from the start, default the end), the entities of ``lab/viz/state/robot``, ``scene`` and ``plan``
+after the first viz message, default the end), the entities of ``lab/viz/state/robot``, ``scene`` and ``plan``
 (each placed through its frame), and the camera's ``foxglove.CompressedImage`` beside them. So the
 picture is the recording's content drawn by matplotlib, not a screenshot of Foxglove itself.
 Exit codes: 0 written, 1 the file lacks the channels, 2 bad usage.
@@ -49,16 +49,20 @@ def matrix(position: Json, orientation: Json) -> np.ndarray:
     return T
 
 
-def read(path: str, at_s: float | None, camera_topic: str) -> tuple[dict[str, Json], dict[str, dict[str, Json]], Json | None, float]:
+Recorded = tuple[dict[str, Json], dict[str, dict[str, Json]], Json | None, float]
+
+
+def read(path: str, at_s: float | None, camera_topic: str) -> Recorded:
     """The latest transform per child frame, the live entities per scene topic and the latest image of
-    ``camera`` up to ``at_s`` s after the first message; and the time used (s from the start)."""
+    ``camera`` up to ``at_s`` s after the first of these messages; and the time used (s from it)."""
     tfs: dict[str, Json] = {}
     entities: dict[str, dict[str, Json]] = {t: {} for t in SCENES}
     image: Json | None = None
     with open(path, "rb") as f:
         t0: int | None = None
         t_used = 0.0
-        for schema, channel, message in make_reader(f).iter_messages(log_time_order=True):
+        for schema, channel, message in make_reader(f).iter_messages(topics=[TF, *SCENES, camera_topic],
+                                                                            log_time_order=True):
             t0 = message.log_time if t0 is None else t0
             t_s = (message.log_time - t0) / 1e9
             if at_s is not None and t_s > at_s:
@@ -144,6 +148,11 @@ def draw_entity(ax: Any, e: Json, T_frame: np.ndarray) -> None:
         ax.text(p[0], p[1], p[2], t["text"], fontsize=6, color="black")
 
 
+def order(e: Json) -> int:
+    """Painter's order: the table, then the cells, then everything else."""
+    return 0 if e["id"] == "table" else 1 if e["id"].startswith("cell/") else 2
+
+
 def render(path: str, out: str, at_s: float | None, camera: str = "cam1") -> int:
     camera_topic = f"lab/viz/state/{camera}"
     tfs, entities, image, t_used = read(path, at_s, camera_topic)
@@ -153,10 +162,12 @@ def render(path: str, out: str, at_s: float | None, camera: str = "cam1") -> int
               f"(was the viz service running?)", file=sys.stderr)
         return 1
     fig = plt.figure(figsize=(12, 5.2), dpi=110)
-    ax = fig.add_subplot(1, 2 if image else 1, 1, projection="3d")
+    # matplotlib sorts whole collections by depth, which puts the table over everything on it: draw
+    # in order instead, the fixed lab first (``ORDER``)
+    ax = fig.add_subplot(1, 2 if image else 1, 1, projection="3d", computed_zorder=False)
     skipped = 0
     for topic in SCENES:
-        for e in entities[topic].values():
+        for e in sorted(entities[topic].values(), key=order):
             T = frame_pose(e["frame_id"], tfs)
             if T is None:
                 skipped += 1
@@ -166,12 +177,13 @@ def render(path: str, out: str, at_s: float | None, camera: str = "cam1") -> int
     ax.set_ylim(-0.65, 0.65)
     ax.set_zlim(-0.05, 1.0)
     ax.set_box_aspect((1.3, 1.3, 1.05))
-    ax.view_init(elev=28, azim=-150)
+    ax.view_init(elev=32, azim=-35)
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_title(f"3D: {drawable - skipped} entities, {len(tfs)} frames at {t_used:.1f} s", fontsize=9)
-    if image:
-        img = cv2.imdecode(np.frombuffer(base64.b64decode(image["data"]), np.uint8), cv2.IMREAD_COLOR)
+    img = None if image is None else cv2.imdecode(np.frombuffer(base64.b64decode(image["data"]), np.uint8),
+                                                  cv2.IMREAD_COLOR)
+    if image is not None and img is not None:
         ax2 = fig.add_subplot(1, 2, 2)
         ax2.imshow(cv2.cvtColor(img, cv2.COLOR_BGR2RGB))
         ax2.set_axis_off()
@@ -187,7 +199,7 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("mcap", help="a recording holding the lab/viz/* channels")
     p.add_argument("--out", required=True, help="the PNG to write")
-    p.add_argument("--at-s", type=float, help="seconds after the first message (default: the end)")
+    p.add_argument("--at-s", type=float, help="seconds after the first viz message (default: the end)")
     p.add_argument("--camera", default="cam1", choices=("cam1", "cam2"), help="the camera drawn beside (cam1)")
     args = p.parse_args(argv)
     return render(args.mcap, args.out, args.at_s, args.camera)
