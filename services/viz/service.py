@@ -24,7 +24,7 @@ from typing import Any, TypeVar
 
 from models import load_layout, load_tools
 from schemas import executive, perception, sim, skills, viz
-from schemas.base import Message
+from schemas.base import Error, Message
 from schemas.keys import Route, error_route
 from schemas.perception import WorldState
 from schemas.sim import FrameHeader, JointStates, ToolState
@@ -94,6 +94,11 @@ class Viz:
         except BusClosed:  # a handler still running as the service stops: the message has no one to go to
             self.ctx.log.debug("dropped a message on %s: the bus is closing", route.rel)
 
+    def refuse(self, why: str, rel_key: str) -> None:
+        """A message the adapters cannot draw: logged and reported on ``viz/event/error``."""
+        self.ctx.log.warning("%s: %s", rel_key, why)
+        self.ctx.bus.report_error(Error(code="invalid_request", message=f"{rel_key}: {why}", service="viz"))
+
     def relay(self, route: Route, adapt: Callable[[M, int], Message]) -> Callable[[M], None]:
         """A handler that publishes ``adapt(msg, now_ns)`` on ``route``."""
         def handle(msg: M) -> None:
@@ -151,7 +156,7 @@ class Viz:
             img = adapters.compressed_image(header, data, time.time_ns(), fmt=self.cfg.image_format,
                                             jpeg_quality=self.cfg.jpeg_quality)
         except ValueError as exc:
-            self.ctx.log.warning("%s", exc)
+            self.refuse(str(exc), sim.CAMERAS[camera].rel)
             return
         self.put(viz.CAMERAS[camera], img)
 
@@ -159,7 +164,7 @@ class Viz:
         try:
             msg = adapters.plan_scene(self.arm, ex.plan, ex.goal_id, time.time_ns())
         except ValueError as exc:
-            self.ctx.log.warning("%s", exc)
+            self.refuse(str(exc), skills.EXECUTING.rel)
             return
         with self._lock:
             self.plan_goal = ex.goal_id

@@ -235,3 +235,17 @@ def test_a_message_that_breaks_the_published_schema_is_caught() -> None:
     with pytest.raises(jsonschema.ValidationError):
         validate("foxglove.SceneUpdate", bad)
     assert isinstance(adapters.clear_scene(NOW), SceneUpdate)
+
+
+def test_the_viz_config_names_the_variable_it_refuses() -> None:
+    from services.runtime.config import ConfigError
+    from services.viz.service import VizConfig
+
+    assert VizConfig.from_env({}) == VizConfig(tf_hz=20.0, image_format="jpeg", jpeg_quality=85)
+    assert VizConfig.from_env({"AUTOCHEM_VIZ_TF_HZ": "12", "AUTOCHEM_VIZ_IMAGE_FORMAT": "png"}).tf_hz == 12.0
+    for env, name in (({"AUTOCHEM_VIZ_TF_HZ": "5"}, "AUTOCHEM_VIZ_TF_HZ must be in"),
+                      ({"AUTOCHEM_VIZ_TF_HZ": "fast"}, "AUTOCHEM_VIZ_TF_HZ='fast' is not a number"),
+                      ({"AUTOCHEM_VIZ_IMAGE_FORMAT": "gif"}, "AUTOCHEM_VIZ_IMAGE_FORMAT must be one of jpeg, png"),
+                      ({"AUTOCHEM_VIZ_JPEG_QUALITY": "0"}, "AUTOCHEM_VIZ_JPEG_QUALITY must be in")):
+        with pytest.raises(ConfigError, match=name):
+            VizConfig.from_env(env)
