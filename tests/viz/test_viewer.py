@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import socket
 import struct
 import subprocess
 import sys
@@ -50,7 +51,7 @@ async def session(port: int, wanted: dict[str, str], timeout_s: float) -> tuple[
                     elif msg["op"] == "advertise":
                         for ch in msg["channels"]:
                             channels[ch["topic"]] = ch
-                            if ch["topic"] in wanted and ch["id"] not in {c for c in sub_topic.values()}:
+                            if ch["topic"] in wanted and ch["topic"] not in sub_topic.values():
                                 sid = len(sub_topic) + 1
                                 sub_topic[sid] = ch["topic"]
                                 await ws.send(json.dumps({"op": "subscribe",
@@ -90,9 +91,16 @@ def test_the_viewer_serves_the_viz_channels_over_the_foxglove_websocket_protocol
     assert "fr5_link6" in {t["child_frame_id"] for t in got["lab/viz/state/tf"]["transforms"]}
 
 
-def test_the_viewer_answers_help_and_refuses_a_bad_port() -> None:
+def test_the_viewer_answers_help_and_refuses_a_bad_port(router: Router) -> None:
     out = subprocess.run([sys.executable, "-m", "services.viewer", "--help"], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0 and "--port" in out.stdout and "127.0.0.1" in out.stdout
     bad = subprocess.run([sys.executable, "-m", "services.viewer", "--port", "70000"], capture_output=True, text=True,
                          timeout=60)
     assert bad.returncode == 2 and "--port must be in 0..65535" in bad.stderr
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        busy = subprocess.run([sys.executable, "-m", "services.viewer", "--port", str(port)], env=router.env(),
+                              capture_output=True, text=True, timeout=60)
+    assert busy.returncode == 2 and f"cannot listen on 127.0.0.1:{port}" in busy.stderr
