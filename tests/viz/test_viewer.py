@@ -67,6 +67,11 @@ async def session(port: int, wanted: dict[str, str], timeout_s: float) -> tuple[
         return channels, got
 
 
+async def old_subprotocol(port: int) -> None:
+    async with websockets.connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.websocket.v1"]):
+        pass
+
+
 def test_the_viewer_serves_the_viz_channels_over_the_foxglove_websocket_protocol(router: Router) -> None:
     port = free_port()
     sim = spawn_service("services.sim", router, env={"AUTOCHEM_SIM_RTF": "1", "AUTOCHEM_SIM_CAMERA_HZ": "0",
@@ -79,6 +84,8 @@ def test_the_viewer_serves_the_viz_channels_over_the_foxglove_websocket_protocol
                 wait_alive(bus, name, p, 120)
         wanted = {"lab/viz/state/scene": "foxglove.SceneUpdate", "lab/viz/state/tf": "foxglove.FrameTransforms"}
         channels, got = asyncio.run(session(port, wanted, 60))
+        with pytest.raises(websockets.InvalidStatus, match="HTTP 400"):  # the older name is refused (docs/viewing.md)
+            asyncio.run(asyncio.wait_for(old_subprotocol(port), 30))
     finally:
         for p in (viewer, vz, sim):
             assert stop_process(p) == 0
