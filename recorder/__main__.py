@@ -23,7 +23,7 @@ from collections.abc import Sequence
 from dataclasses import replace
 
 from recorder.cat import cat
-from recorder.errors import EXIT_FILE, EXIT_USAGE, RecorderError
+from recorder.errors import EXIT_BUS, EXIT_FILE, EXIT_USAGE, RecorderError
 from recorder.info import file_info, print_info
 from recorder.keys import KeyFilter
 from recorder.play import PlayOptions, play
@@ -31,6 +31,14 @@ from recorder.record import RecordOptions, record
 from recorder.recover import recover
 from services.runtime.config import BusConfig, ConfigError
 from services.runtime.log import setup_logging
+from services.runtime.usage import epilog
+
+EXIT_CODES = (
+    (0, "done"),
+    (EXIT_FILE, "a file problem: missing, not MCAP, truncated, or --out exists without --force"),
+    (EXIT_USAGE, "bad usage or bad configuration: a bad option, key expression, --remap or variable"),
+    (EXIT_BUS, "no router (record, play)"),
+)
 
 
 def _positive(text: str) -> float:
@@ -59,11 +67,15 @@ def _bus(p: argparse.ArgumentParser) -> None:
     p.add_argument("--root", help="key root (default: $AUTOCHEM_BUS_ROOT or lab)")
 
 
-def parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="python -m recorder", description="Record the bus to MCAP, inspect it, replay it.")
+def parser(prog: str = "python -m recorder") -> argparse.ArgumentParser:
+    """The recorder's command line; ``prog`` is the command that runs it (``autochem`` runs
+    ``record`` and ``play`` as ``autochem record``, ``autochem play``)."""
+    usage, raw = epilog(exit_codes=EXIT_CODES), argparse.RawDescriptionHelpFormatter
+    ap = argparse.ArgumentParser(prog=prog, description="Record the bus to MCAP, inspect it, replay it.", epilog=usage,
+                                 formatter_class=raw)
     sub = ap.add_subparsers(dest="cmd", required=True)
 
-    r = sub.add_parser("record", help="record the bus to an MCAP file")
+    r = sub.add_parser("record", help="record the bus to an MCAP file", epilog=usage, formatter_class=raw)
     r.add_argument("--out", "-o", required=True,
                    help="the MCAP file to write; strftime fields are expanded (run-%%Y%%m%%d-%%H%%M%%S.mcap)")
     r.add_argument("--force", action="store_true", help="overwrite --out if it exists")
@@ -78,16 +90,16 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--progress-s", type=float, default=1.0, metavar="S", help="progress period on stderr; 0: off")
     _bus(r)
 
-    i = sub.add_parser("info", help="summarise a recording")
+    i = sub.add_parser("info", help="summarise a recording", epilog=usage, formatter_class=raw)
     i.add_argument("file")
     i.add_argument("--json", action="store_true", help="machine-readable output")
 
-    c = sub.add_parser("cat", help="print a recording as NDJSON")
+    c = sub.add_parser("cat", help="print a recording as NDJSON", epilog=usage, formatter_class=raw)
     c.add_argument("file")
     _filters(c)
     c.add_argument("--max", type=_count, metavar="N", help="print at most N messages")
 
-    pl = sub.add_parser("play", help="republish a recording with its original timing")
+    pl = sub.add_parser("play", help="republish a recording with its original timing", epilog=usage, formatter_class=raw)
     pl.add_argument("file")
     pl.add_argument("--rate", type=_positive, default=1.0, help="speed factor (default 1)")
     pl.add_argument("--loop", action="store_true", help="start again at the end, until Ctrl-C")
@@ -102,7 +114,7 @@ def parser() -> argparse.ArgumentParser:
     pl.add_argument("--progress-s", type=float, default=1.0, metavar="S", help="progress period on stderr; 0: off")
     _bus(pl)
 
-    rc = sub.add_parser("recover", help="rebuild a valid MCAP from a truncated one")
+    rc = sub.add_parser("recover", help="rebuild a valid MCAP from a truncated one", epilog=usage, formatter_class=raw)
     rc.add_argument("src", metavar="IN")
     rc.add_argument("dst", metavar="OUT")
     rc.add_argument("--force", action="store_true", help="overwrite OUT if it exists")
@@ -162,8 +174,8 @@ def run(args: argparse.Namespace) -> int:
     raise AssertionError(args.cmd)  # argparse only lets the commands above through
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    args = parser().parse_args(argv)
+def main(argv: Sequence[str] | None = None, prog: str = "python -m recorder") -> int:
+    args = parser(prog).parse_args(argv)
     try:
         return run(args)
     except RecorderError as exc:

@@ -48,7 +48,8 @@ def setup(ctx: ServiceContext) -> None:
 
 
 def main() -> int:
-    return run_service("executive", setup)
+    return run_service("executive", setup, summary="one sentence in (lab/executive/rpc/run), progress events and "
+                       "a final report out")
 
 
 if __name__ == "__main__":

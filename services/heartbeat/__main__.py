@@ -52,7 +52,8 @@ def setup(ctx: ServiceContext) -> object:
 
 
 def main() -> int:
-    return run_service("heartbeat", setup)  # type: ignore[arg-type]
+    return run_service("heartbeat", setup, summary="publishes lab/heartbeat/state/beat, serves rpc/echo",  # type: ignore[arg-type]
+                       variables=(("AUTOCHEM_HEARTBEAT_HZ", "the beat rate, in (0, 1000] (default 1)"),))
 
 
 if __name__ == "__main__":

@@ -14,7 +14,6 @@ decode gets an ``{"error": ...}`` line naming the problem; the run goes on.
 
 from __future__ import annotations
 
-import argparse
 import sys
 from collections.abc import Sequence
 
@@ -23,8 +22,12 @@ import msgspec
 from schemas.llm import InventoryItem
 from services.llm.backend import BackendUnavailable
 from services.llm.generator import BACKENDS, Generator, GeneratorConfig
-from services.llm.service import LlmConfig, setup
+from services.llm.service import ENVIRONMENT, LlmConfig, setup
 from services.runtime import ConfigError, run_service
+from services.runtime.usage import service_parser
+
+SUMMARY = "instruction -> validated XDL, the validator and the Action Reasoner, on the bus (serve, the default) " \
+    "or in batch mode (generate --batch, no bus)"
 
 
 class BatchLine(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
@@ -60,7 +63,7 @@ def _batch(gen: Generator, lines: Sequence[str] | None = None) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     import os
 
-    ap = argparse.ArgumentParser(prog="python -m services.llm")
+    ap = service_parser("python -m services.llm", SUMMARY, ENVIRONMENT)
     sub = ap.add_subparsers(dest="cmd")
     sub.add_parser("serve", help="run the bus service (the default)")
     g = sub.add_parser("generate", help="instruction -> validated XDL")
@@ -70,7 +73,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     g.add_argument("--max-rounds", type=int, default=3)
     args = ap.parse_args(argv)
     if args.cmd in (None, "serve"):
-        return run_service("llm", setup)
+        return run_service("llm", setup, argv=[])
     try:
         cfg = LlmConfig.from_env(os.environ)
         gen = Generator(GeneratorConfig(backend=args.backend or cfg.backend, max_rounds=args.max_rounds,

@@ -47,6 +47,18 @@ from services.runtime import ConfigError, ServiceContext, ServiceError
 from services.runtime.log import current_request_id
 
 DEFAULT_BACKEND = "minilm"
+ENVIRONMENT: tuple[tuple[str, str], ...] = (
+    ("AUTOCHEM_LLM_BACKEND", "generator backend when a request names none (default minilm)"),
+    ("AUTOCHEM_LLM_MAX_ROUNDS", "the most validator-feedback rounds a request gets (default 3, at most 10)"),
+    ("AUTOCHEM_LLM_OPENAI_URL", "openai backend: base URL up to /v1"),
+    ("AUTOCHEM_LLM_OPENAI_MODEL", "openai backend: the model name the server knows"),
+    ("AUTOCHEM_LLM_OPENAI_API_KEY", "openai backend: Bearer token (optional)"),
+    ("AUTOCHEM_LLM_OPENAI_TIMEOUT_S", "openai backend: per HTTP request, s (default 60)"),
+    ("AUTOCHEM_LLM_HF_MODEL", "hf-lora backend: local model folder or GGUF file"),
+    ("AUTOCHEM_LLM_HF_ADAPTER", "hf-lora and smollm2-lora backends: LoRA adapter folder (optional)"),
+    ("HF_HUB_OFFLINE", "never reach for a model hub (set to 1 by the minilm backend)"),
+)
+"""The variables of the module docstring, for ``python -m services.llm --help``."""
 """The measured best on held-out phrasing (bench/llm.py). Without its packages the service runs degraded
 and answers ``unavailable`` for it; set AUTOCHEM_LLM_BACKEND=parser there."""
 MAX_ROUNDS_LIMIT = 10

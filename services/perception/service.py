@@ -60,6 +60,14 @@ from services.runtime.bus import Bus
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 DEFAULT_CALIBRATION = ROOT / "models" / "camera_calibration.json"
+ENVIRONMENT: tuple[tuple[str, str], ...] = (
+    ("AUTOCHEM_PERCEPTION_CALIBRATION", "calibration file (default models/camera_calibration.json)"),
+    ("AUTOCHEM_PERCEPTION_INFLATE_M", "margin added to non-target objects, m (default 0.01)"),
+    ("AUTOCHEM_PERCEPTION_FUSION", "reprojection (default), triangulate or eq2"),
+    ("AUTOCHEM_PERCEPTION_FRAME_WAIT_S", "how long a world_state request waits for new frames, s (default 3)"),
+    ("AUTOCHEM_PERCEPTION_CAPTURE", "1 (default): ask sim/rpc/capture first; 0: only wait for frames"),
+)
+"""The variables of the module docstring, for ``python -m services.perception --help``."""
 log = logging.getLogger("autochem.perception")
 
 

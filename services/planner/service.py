@@ -34,6 +34,15 @@ from services.planner.planner import plan
 from services.runtime import ConfigError, ServiceContext, ServiceError
 
 DEVICES = ("cpu", "cuda", "auto")
+ENVIRONMENT: tuple[tuple[str, str], ...] = (
+    ("AUTOCHEM_PLANNER_PARTICLES", "particles when a request asks for 0 (default 256)"),
+    ("AUTOCHEM_PLANNER_MAX_STEPS", "optimiser steps per attempt when a request asks for 0 (default 200)"),
+    ("AUTOCHEM_PLANNER_DEVICE", "cpu (default), cuda, or auto (cuda when one is visible)"),
+    ("AUTOCHEM_PLANNER_BUDGET_S", "the longest any plan may take, s; caps a request's own budget (default 60)"),
+    ("AUTOCHEM_PLANNER_CAPTURE", "a JSONL file that keeps every failed request, for replay (default: off)"),
+    ("OMP_NUM_THREADS", "torch threads (default 1: the services share the cores)"),
+)
+"""The variables of the module docstring, for ``python -m services.planner --help``."""
 MAX_PARTICLES = 8192  # a request for more would take the process's memory, not make a better plan
 
 

@@ -19,6 +19,16 @@ import zenoh
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 Mode = Literal["client", "peer", "router"]
+LOG_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR")
+
+BUS_ENVIRONMENT: tuple[tuple[str, str], ...] = (
+    ("AUTOCHEM_ZENOH_ENDPOINT", f"the router to connect to (default {DEFAULT_ENDPOINT})"),
+    ("AUTOCHEM_ZENOH_MODE", "client (default, behind a router) or peer"),
+    ("AUTOCHEM_BUS_ROOT", "the root of every key (default lab)"),
+    ("AUTOCHEM_CONNECT_TIMEOUT_S", "how long to retry the router before exit code 3 (default 30)"),
+    ("AUTOCHEM_LOG_LEVEL", "DEBUG, INFO (default), WARNING or ERROR"),
+)
+"""The variables every bus process reads (the module docstring), for its ``--help``."""
 
 
 class ConfigError(ValueError):
@@ -53,6 +63,9 @@ class BusConfig:
             raise ConfigError(f"AUTOCHEM_BUS_ROOT {self.root!r} is not a plain key prefix")
         if self.connect_timeout_s <= 0:
             raise ConfigError("AUTOCHEM_CONNECT_TIMEOUT_S must be > 0")
+        if self.log_level not in LOG_LEVELS:
+            raise ConfigError(f"AUTOCHEM_LOG_LEVEL must be {', '.join(LOG_LEVELS[:-1])} or {LOG_LEVELS[-1]}, "
+                              f"not {self.log_level!r}")
 
     @classmethod
     def from_env(cls, service: str, env: Mapping[str, str]) -> BusConfig:

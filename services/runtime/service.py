@@ -2,11 +2,14 @@
 
 A service's ``main()`` is then only its own wiring:
 
-    def main(argv=None) -> int:
-        return run_service("heartbeat", setup, argv)
+    def main() -> int:
+        return run_service("heartbeat", setup, summary="...", variables=(("AUTOCHEM_HEARTBEAT_HZ", "..."),))
 
 where ``setup(ctx)`` declares the service's publishers, subscriptions and rpcs on ``ctx.bus`` and
-returns an optional ``tick(ctx)`` callable that the loop calls every ``ctx.period_s``.
+returns an optional ``tick(ctx)`` callable that the loop calls every ``ctx.period_s``. The command
+line is parsed first (``services.runtime.usage``): ``--help`` prints the usage, with ``variables``,
+the bus's own variables and the exit codes, and exits 0 before any configuration is read or the
+bus is opened.
 """
 
 from __future__ import annotations
@@ -14,9 +17,10 @@ from __future__ import annotations
 import logging
 import os
 import signal
+import sys
 import threading
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 from schemas.base import Health, Ping, Pong
@@ -24,6 +28,7 @@ from schemas.keys import health_route, ping_route
 from services.runtime.bus import Bus, BusUnavailable
 from services.runtime.config import BusConfig, ConfigError
 from services.runtime.log import setup_logging
+from services.runtime.usage import Variables, service_parser
 
 
 @dataclass
@@ -61,11 +66,17 @@ def on_signals(fn: Callable[[], object], signals: tuple[int, ...] = (signal.SIGI
         signal.signal(sig, lambda *_: threading.Thread(target=fn, name="on-signal", daemon=True).start())
 
 
-def run_service(name: str, setup: Setup, env: Mapping[str, str] | None = None) -> int:
+def run_service(name: str, setup: Setup, env: Mapping[str, str] | None = None, *, argv: Sequence[str] | None = None,
+                summary: str = "", variables: Variables = ()) -> int:
     """Run service ``name`` until SIGINT/SIGTERM. Returns the process exit code.
 
-    Exit codes: 0 clean stop, 2 bad configuration, 3 router unreachable.
+    ``argv`` (default: the process's arguments) is parsed first: ``--help`` prints the usage
+    (``summary``, ``variables`` and the bus's variables, the exit codes) and exits 0; an unknown
+    argument exits 2 (argparse's SystemExit). Exit codes: 0 clean stop, 2 bad configuration,
+    3 router unreachable.
     """
+    service_parser(f"python -m services.{name}", summary or f"the {name} service",
+                   variables).parse_args(sys.argv[1:] if argv is None else argv)
     env = dict(os.environ if env is None else env)
     try:
         cfg = BusConfig.from_env(name, env)

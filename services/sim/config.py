@@ -20,6 +20,15 @@ from dataclasses import dataclass
 from models import HERE, load_layout
 from services.runtime.config import ConfigError
 
+ENVIRONMENT: tuple[tuple[str, str], ...] = (
+    ("AUTOCHEM_SIM_RTF", "real-time factor: a number > 0 (default 1, live) or max"),
+    ("AUTOCHEM_SIM_SEED", "an integer >= 0 draws a random scene at start (default: the default scene)"),
+    ("AUTOCHEM_SIM_CAMERA_HZ", "camera rate in sim time, 0..50 (default: the layout's 5 Hz); 0: on request only"),
+    ("AUTOCHEM_SIM_CALIBRATION", "where the camera calibration is written (default models/camera_calibration.json)"),
+    ("MUJOCO_GL", "offscreen rendering backend (default egl; osmesa is the slower fallback)"),
+)
+"""The variables of the module docstring, for ``python -m services.sim --help``."""
+
 MAX_RTF = 1000.0
 MAX_CAMERA_HZ = 50.0
 DEFAULT_CALIBRATION = HERE / "camera_calibration.json"

@@ -56,7 +56,7 @@ from services.runtime.bus import Bus, new_request_id
 from services.runtime.log import current_request_id
 from services.runtime.service import on_signals
 from services.sim.base import SimError
-from services.sim.config import SimConfig
+from services.sim.config import ENVIRONMENT, SimConfig
 from services.sim.lab import Lab
 from services.sim.loop import SimLoop
 
@@ -194,7 +194,8 @@ def setup(ctx: ServiceContext, started: list[SimLoop] | None = None) -> Callable
 
 def main() -> int:
     loops: list[SimLoop] = []
-    rc = run_service("sim", lambda ctx: setup(ctx, loops))
+    rc = run_service("sim", lambda ctx: setup(ctx, loops), summary="the MuJoCo lab: the arm, the scale, the hotplate "
+                     "and two cameras, on the bus", variables=ENVIRONMENT)
     for loop in loops:  # the sim thread closes its renderer itself; wait for it
         loop.join(10.0)
     return rc

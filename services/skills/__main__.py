@@ -9,7 +9,8 @@ from services.skills.service import setup
 
 
 def main() -> int:
-    return run_service("skills", setup)
+    return run_service("skills", setup, summary="the skill library: trajectories, pouring on the scale, tool "
+                       "changes, stirring and heating, each an action")
 
 
 if __name__ == "__main__":
