@@ -1,97 +1,102 @@
-"""``python -m services`` (alias ``autochem``): run the system locally from compose.yaml.
+"""``autochem`` (also ``python -m services``): the one command line of the system.
 
-    python -m services up                      # every service; Ctrl-C stops them all
-    python -m services up --only heartbeat     # one service and what it depends on
-    python -m services up --port 17447         # the router on another port
-    python -m services demo                    # start, exercise, stop, and show the recording
-    python -m services ps                      # which services are alive on the bus
+    autochem up                        # every service of compose.yaml as local processes; Ctrl-C stops them
+    autochem up --only heartbeat       # one service and what it depends on
+    autochem ps                        # which services are alive on the bus
+    autochem run "stir flask_B for 10 s"   # one sentence through the executive: progress, then the report
+    autochem record --out run.mcap     # the recorder's record and play, options and all
+    autochem demo                      # start, run the demo's sentences, stop, show the recording
+
+``COMMANDS`` is the one registry of sub-commands: a name, the module that implements it and one
+line of help. A module defines ``add_arguments(parser)``, ``run(args) -> int``, ``DESCRIPTION`` and
+``EXIT_CODES`` (and ``FORWARD = True`` when its own parser reads the rest of the line); it is
+imported only when its command runs. The common options (``--file``, ``--port``) are taken before
+or after the sub-command.
 """
 
 from __future__ import annotations
 
 import argparse
-import os
+import importlib
 import pathlib
-import signal
 import sys
-import threading
+from collections.abc import Sequence
+from dataclasses import dataclass
+from types import ModuleType
 
-from services.launcher import COMPOSE, ROUTER_PORT, ComposeError, Launcher
-from services.runtime.service import on_signals
+from services.cli import EXIT_FAILED, EXIT_NO_ROUTER, EXIT_OK, EXIT_USAGE
+from services.launcher import COMPOSE, ROUTER_PORT
+from services.runtime.usage import epilog
+
+PROG = "autochem"
 
 
-def _up(args: argparse.Namespace) -> int:
+@dataclass(frozen=True)
+class Command:
+    module: str
+    help: str
+
+
+COMMANDS: dict[str, Command] = {
+    "up": Command("services.cli.up", "start the services of compose.yaml as local processes; Ctrl-C stops them"),
+    "ps": Command("services.cli.ps", "list the services alive on the bus"),
+    "run": Command("services.cli.run", "send one sentence to the executive; show its progress and its report"),
+    "record": Command("services.cli.recording", "record the bus to an MCAP file (the recorder's record)"),
+    "play": Command("services.cli.recording", "republish a recording with its timing (the recorder's play)"),
+    "demo": Command("services.cli.demo", "start the system, run the demo's sentences, stop, show the recording"),
+}
+
+EXIT_CODES = ((EXIT_OK, "done: the services stopped cleanly, the run succeeded"),
+              (EXIT_FAILED, "a run failed or was refused, a service did not become healthy, a file problem"),
+              (EXIT_USAGE, "bad usage or bad configuration: the message names the option or the variable"),
+              (EXIT_NO_ROUTER, "no router answered"))
+
+
+def _common_options(ap: argparse.ArgumentParser, top: bool) -> None:
+    # after the sub-command they default to "not given", so that one given before it stands
+    ap.add_argument("--file", type=pathlib.Path, default=COMPOSE if top else argparse.SUPPRESS,
+                    help="the compose file (default: the project's compose.yaml)")
+    ap.add_argument("--port", type=int, default=None if top else argparse.SUPPRESS,
+                    help=f"the router on this machine at this port (default: AUTOCHEM_ZENOH_ENDPOINT, else {ROUTER_PORT})")
+
+
+def _parser(chosen: tuple[str, ModuleType] | None) -> argparse.ArgumentParser:
+    """The command line; only the ``chosen`` command's own arguments are declared (the others are
+    not imported): without one, it only finds which command was asked for."""
+    ap = argparse.ArgumentParser(prog=PROG, description="autochem: one sentence in, a finished experiment out.",
+                                 epilog=epilog(exit_codes=EXIT_CODES) + f"\n\n'{PROG} COMMAND --help' for each command.",
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    _common_options(ap, top=True)
+    sub = ap.add_subparsers(dest="cmd", required=True, metavar="COMMAND")
+    for name, cmd in COMMANDS.items():
+        if chosen is None or chosen[0] != name:
+            _common_options(sub.add_parser(name, help=cmd.help, add_help=False), top=False)
+            continue
+        mod = chosen[1]
+        forward = getattr(mod, "FORWARD", False)
+        p = sub.add_parser(name, help=cmd.help, description=mod.DESCRIPTION, add_help=not forward,
+                           allow_abbrev=not forward, epilog=epilog(exit_codes=mod.EXIT_CODES),
+                           formatter_class=argparse.RawDescriptionHelpFormatter)
+        _common_options(p, top=False)
+        mod.add_arguments(p)
+    return ap
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    name = _parser(None).parse_known_args(argv)[0].cmd
+    mod = importlib.import_module(COMMANDS[name].module)
+    ap = _parser((name, mod))
+    if getattr(mod, "FORWARD", False):
+        args, rest = ap.parse_known_args(argv)
+        args.rest = rest
+    else:
+        args = ap.parse_args(argv)
     try:
-        launcher = Launcher(args.file, port=args.port, only=args.only or ())
-    except ComposeError as exc:
-        print(f"autochem: {exc}", file=sys.stderr)
-        return 2
-    stop = threading.Event()
-    signal.signal(signal.SIGTERM, _interrupt)
-    try:
-        launcher.start()
-        launcher.wait_all_healthy()
-    except (RuntimeError, KeyboardInterrupt) as exc:
-        print(f"autochem: {exc or 'interrupted'}; stopping", file=sys.stderr)
-        launcher.stop()
-        return 1
-    on_signals(stop.set)
-    print(f"autochem: {len(launcher.order)} services healthy ({', '.join(launcher.order)}); Ctrl-C stops them",
-          flush=True)
-    launcher.watch(stop)
-    codes = launcher.stop()
-    print("autochem: stopped " + ", ".join(f"{n}={c}" for n, c in codes.items()), flush=True)
-    return 0
-
-
-def _interrupt(*_: object) -> None:
-    raise KeyboardInterrupt
-
-
-def _ps(args: argparse.Namespace) -> int:
-    from services.runtime.bus import Bus, BusUnavailable
-    from services.runtime.config import BusConfig
-
-    env = dict(os.environ)
-    env.setdefault("AUTOCHEM_ZENOH_ENDPOINT", f"tcp/127.0.0.1:{args.port}")
-    env.setdefault("AUTOCHEM_CONNECT_TIMEOUT_S", "3")
-    try:
-        bus = Bus.open(BusConfig.from_env("ps", env))
-    except BusUnavailable as exc:
-        print(f"autochem: {exc}", file=sys.stderr)
-        return 1
-    with bus:
-        alive = bus.alive_services()
-    print("\n".join(alive) if alive else "no service is alive")
-    return 0
-
-
-def _demo(args: argparse.Namespace) -> int:
-    from services.demo import run_demo
-
-    return run_demo(args.file, port=args.port, seconds=args.seconds, data_dir=args.data_dir)
-
-
-def _common_options(ap: argparse.ArgumentParser, file_default: object, port_default: object) -> None:
-    ap.add_argument("--file", type=pathlib.Path, default=file_default, help="compose file (default: the project's)")
-    ap.add_argument("--port", type=int, default=port_default, help=f"local router port (default {ROUTER_PORT})")
-
-
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m services", description="run autochem locally from compose.yaml")
-    _common_options(ap, COMPOSE, ROUTER_PORT)
-    # the same options after the sub-command (`up --port 17447`); there they default to "not given"
-    common = argparse.ArgumentParser(add_help=False)
-    _common_options(common, argparse.SUPPRESS, argparse.SUPPRESS)
-    sub = ap.add_subparsers(dest="cmd", required=True)
-    up = sub.add_parser("up", parents=[common], help="start the services; Ctrl-C stops them")
-    up.add_argument("--only", type=lambda s: [x for x in s.split(",") if x], help="comma-separated services")
-    sub.add_parser("ps", parents=[common], help="list the services alive on the bus")
-    demo = sub.add_parser("demo", parents=[common], help="start the system, exercise it, stop it and show the recording")
-    demo.add_argument("--seconds", type=float, default=5.0, help="how long to run (default 5)")
-    demo.add_argument("--data-dir", type=pathlib.Path, default=None, help="where recordings go (default ./recordings)")
-    args = ap.parse_args(argv)
-    return {"up": _up, "ps": _ps, "demo": _demo}[args.cmd](args)
+        rc: int = mod.run(args)
+    except KeyboardInterrupt:
+        return 130
+    return rc
 
 
 if __name__ == "__main__":
