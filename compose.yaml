@@ -1,12 +1,23 @@
-# autochem: the whole system. With Docker: `docker compose up --build`.
-# Without Docker: `python -m services up` starts the same services from this file as local
-# processes (endpoints rewritten to 127.0.0.1, volumes to local folders). This file is the only
-# list of services; tests parse it and run its commands.
+# autochem: the whole system. With Docker: `docker compose up --build`; with a GPU for the planner:
+# `docker compose --profile gpu up --build --scale planner=0` (planner-gpu replaces planner).
+# Without Docker: `autochem up` starts the same services from this file as local processes
+# (endpoints rewritten to 127.0.0.1, volumes to local folders). This file is the only list of
+# services; tests parse it and run its commands.
+#
+# A value written ${VAR:-default} takes VAR from the shell that runs compose (or the launcher) when
+# it is set there; a plain value (the endpoints: the container network's) always stands.
 name: autochem
+
+x-build: &build
+  context: .
+  args:
+    # the user the services run as: recordings in ./recordings belong to the host user that built it
+    UID: ${AUTOCHEM_UID:-1000}
+    GID: ${AUTOCHEM_GID:-1000}
 
 x-autochem: &autochem
   image: autochem:latest
-  build: .
+  build: *build
   restart: unless-stopped
   depends_on:
     router:
@@ -14,12 +25,12 @@ x-autochem: &autochem
 
 x-env: &env
   AUTOCHEM_ZENOH_ENDPOINT: tcp/router:7447
-  AUTOCHEM_BUS_ROOT: lab
-  AUTOCHEM_LOG_LEVEL: INFO
-  AUTOCHEM_CONNECT_TIMEOUT_S: "60"
-  # services share a few cores: one torch/OpenMP thread each (see DEPENDENCIES.md, torch)
-  OMP_NUM_THREADS: "1"
-  MUJOCO_GL: egl
+  AUTOCHEM_BUS_ROOT: ${AUTOCHEM_BUS_ROOT:-lab}
+  AUTOCHEM_LOG_LEVEL: ${AUTOCHEM_LOG_LEVEL:-INFO}
+  AUTOCHEM_CONNECT_TIMEOUT_S: ${AUTOCHEM_CONNECT_TIMEOUT_S:-60}
+  # services share a few cores: one torch/OpenMP thread each
+  OMP_NUM_THREADS: ${OMP_NUM_THREADS:-1}
+  MUJOCO_GL: ${MUJOCO_GL:-egl}
 
 x-health: &health
   interval: 5s
@@ -30,7 +41,7 @@ x-health: &health
 services:
   router:
     image: autochem:latest
-    build: .
+    build: *build
     command: ["python", "-m", "services.router"]
     environment:
       AUTOCHEM_ROUTER_LISTEN: tcp/0.0.0.0:7447
@@ -58,7 +69,7 @@ services:
     command: ["python", "-m", "services.heartbeat"]
     environment:
       <<: *env
-      AUTOCHEM_HEARTBEAT_HZ: "1"
+      AUTOCHEM_HEARTBEAT_HZ: ${AUTOCHEM_HEARTBEAT_HZ:-1}
     healthcheck:
       <<: *health
       test: ["CMD", "python", "-m", "services.probe", "heartbeat"]
@@ -68,7 +79,7 @@ services:
     command: ["python", "-m", "services.llm"]
     environment:
       <<: *env
-      AUTOCHEM_LLM_BACKEND: minilm
+      AUTOCHEM_LLM_BACKEND: ${AUTOCHEM_LLM_BACKEND:-minilm}
       HF_HUB_OFFLINE: "1"
     healthcheck:
       <<: *health
@@ -79,9 +90,9 @@ services:
     command: ["python", "-m", "services.sim"]
     environment:
       <<: *env
-      AUTOCHEM_SIM_RTF: "1"
-      AUTOCHEM_SIM_CAMERA_HZ: "5"
-      LP_NUM_THREADS: "1"  # llvmpipe on one thread (DEPENDENCIES, MuJoCo)
+      AUTOCHEM_SIM_RTF: ${AUTOCHEM_SIM_RTF:-1}
+      AUTOCHEM_SIM_CAMERA_HZ: ${AUTOCHEM_SIM_CAMERA_HZ:-5}
+      LP_NUM_THREADS: ${LP_NUM_THREADS:-1}  # Mesa's llvmpipe renders on one thread: the services share the cores
     healthcheck:
       <<: *health
       test: ["CMD", "python", "-m", "services.probe", "sim"]
@@ -92,10 +103,10 @@ services:
     environment:
       <<: *env
       AUTOCHEM_PERCEPTION_CALIBRATION: models/camera_calibration.json
-      AUTOCHEM_PERCEPTION_FUSION: reprojection
-      AUTOCHEM_PERCEPTION_INFLATE_M: "0.01"
-      AUTOCHEM_PERCEPTION_FRAME_WAIT_S: "3"
-      AUTOCHEM_PERCEPTION_CAPTURE: "1"
+      AUTOCHEM_PERCEPTION_FUSION: ${AUTOCHEM_PERCEPTION_FUSION:-reprojection}
+      AUTOCHEM_PERCEPTION_INFLATE_M: ${AUTOCHEM_PERCEPTION_INFLATE_M:-0.01}
+      AUTOCHEM_PERCEPTION_FRAME_WAIT_S: ${AUTOCHEM_PERCEPTION_FRAME_WAIT_S:-3}
+      AUTOCHEM_PERCEPTION_CAPTURE: ${AUTOCHEM_PERCEPTION_CAPTURE:-1}
     depends_on:
       router:
         condition: service_healthy
@@ -105,15 +116,39 @@ services:
       <<: *health
       test: ["CMD", "python", "-m", "services.probe", "perception"]
 
-  planner:
+  planner: &planner
     <<: *autochem
     command: ["python", "-m", "services.planner"]
     environment:
       <<: *env
-      AUTOCHEM_PLANNER_DEVICE: auto
+      AUTOCHEM_PLANNER_DEVICE: ${AUTOCHEM_PLANNER_DEVICE:-auto}
     healthcheck:
       <<: *health
       test: ["CMD", "python", "-m", "services.probe", "planner"]
+
+  # The planner on a GPU: `docker compose --profile gpu up --build --scale planner=0`. Its image has
+  # torch's CUDA build (PyPI's); the host needs the NVIDIA Container Toolkit. It serves the same keys
+  # as planner, so only one of the two may run.
+  planner-gpu:
+    <<: *planner
+    profiles: ["gpu"]
+    image: autochem:gpu
+    build:
+      <<: *build
+      args:
+        UID: ${AUTOCHEM_UID:-1000}
+        GID: ${AUTOCHEM_GID:-1000}
+        TORCH_INDEX: https://pypi.org/simple
+    environment:
+      <<: *env
+      AUTOCHEM_PLANNER_DEVICE: cuda
+    deploy:
+      resources:
+        reservations:
+          devices:
+            - driver: nvidia
+              count: 1
+              capabilities: [gpu]
 
   skills:
     <<: *autochem
@@ -129,6 +164,9 @@ services:
         condition: service_healthy
       planner:
         condition: service_healthy
+      planner-gpu:
+        condition: service_healthy
+        required: false
     healthcheck:
       <<: *health
       test: ["CMD", "python", "-m", "services.probe", "skills"]
@@ -147,6 +185,9 @@ services:
         condition: service_healthy
       planner:
         condition: service_healthy
+      planner-gpu:
+        condition: service_healthy
+        required: false
       skills:
         condition: service_healthy
     healthcheck:

@@ -7,6 +7,9 @@ For each compose service, in ``depends_on`` order, the launcher runs its ``comma
 - volumes: a bind mount ``./recordings:/data`` maps ``/data`` in arguments and environment values
   to the local folder (created if missing);
 - ``python`` becomes this interpreter.
+Values are interpolated from this process's environment as Docker Compose does (``${VAR:-default}``
+yields to a VAR set in the shell, a plain value does not), and services of a compose profile
+(``profiles:``) are left out unless asked for (``profiles=``).
 A dependent starts once its dependencies are healthy (their compose healthcheck, run locally)
 or started, as their ``condition`` says. Output lines are prefixed with the service name.
 Stopping sends SIGTERM in reverse start order, then SIGKILL after a grace period. On Linux each
@@ -120,8 +123,49 @@ def _healthcheck(v: Any, what: str) -> HealthCheck | None:
     )
 
 
-def load_compose(path: pathlib.Path = COMPOSE) -> dict[str, ServiceSpec]:
-    """Parse the services of a compose file (YAML anchors and merge keys resolved). Raises ComposeError."""
+_VAR = re.compile(r"\$\$|\$\{([A-Za-z_][A-Za-z0-9_]*)(?:(:?[-?])([^}]*))?\}|\$([A-Za-z_][A-Za-z0-9_]*)")
+
+
+def interpolate(value: str, env: Mapping[str, str], what: str = "compose") -> str:
+    """Compose's variable substitution: ``${VAR}``, ``$VAR``, ``${VAR:-default}`` (unset or empty),
+    ``${VAR-default}`` (unset), ``${VAR:?message}``/``${VAR?message}`` (an error), ``$$`` (a ``$``).
+    Raises ComposeError for a required variable that is not set."""
+
+    def sub(m: re.Match[str]) -> str:
+        if m.group(0) == "$$":
+            return "$"
+        name = m.group(1) or m.group(4)
+        op, arg = m.group(2), m.group(3) or ""
+        have = env.get(name)
+        missing = have is None or (have == "" and op is not None and op.startswith(":"))
+        if op is None or not missing:
+            return have or ""
+        if op.endswith("?"):
+            raise ComposeError(f"{what}: {name} is required: {arg or 'it is not set'}")
+        return arg
+
+    return _VAR.sub(sub, value)
+
+
+def _interpolated(v: Any, env: Mapping[str, str], what: str) -> Any:
+    if isinstance(v, str):
+        return interpolate(v, env, what)
+    if isinstance(v, list):
+        return [_interpolated(x, env, what) for x in v]
+    if isinstance(v, dict):
+        return {k: _interpolated(x, env, f"{what}.{k}") for k, x in v.items()}
+    return v
+
+
+def load_compose(path: pathlib.Path = COMPOSE, *, profiles: Sequence[str] = (),
+                 env: Mapping[str, str] | None = None) -> dict[str, ServiceSpec]:
+    """Parse the services of a compose file (YAML anchors and merge keys resolved). Raises ComposeError.
+
+    As Docker Compose does: values are interpolated from ``env`` (default: this process's
+    environment), so a ``${VAR:-default}`` in the file yields to a VAR set in the shell while a
+    plain value does not; a service with ``profiles`` is left out unless one of them is in
+    ``profiles``, and so is a dependency on it marked ``required: false``.
+    """
     try:
         doc = yaml.safe_load(path.read_text())
     except (OSError, yaml.YAMLError) as exc:
@@ -129,14 +173,24 @@ def load_compose(path: pathlib.Path = COMPOSE) -> dict[str, ServiceSpec]:
     services = (doc or {}).get("services")
     if not isinstance(services, dict) or not services:
         raise ComposeError(f"{path}: no services")
+    services = _interpolated(services, os.environ if env is None else env, path.name)
+    active = {n for n, s in services.items() if not s.get("profiles") or set(s["profiles"]) & set(profiles)}
     specs: dict[str, ServiceSpec] = {}
     for name, s in services.items():
+        if name not in active:
+            continue
         what = f"{path.name}: services.{name}"
         if "command" not in s:
             raise ComposeError(f"{what}: no command")
         deps = s.get("depends_on") or {}
         if isinstance(deps, list):
             deps = {d: {"condition": "service_started"} for d in deps}
+        for d, c in list(deps.items()):
+            if d in services and d not in active:
+                if (c or {}).get("required", True):
+                    raise ComposeError(f"{what} depends on {d}, which only runs with profile "
+                                       f"{', '.join(services[d]['profiles'])}")
+                del deps[d]
         vols = []
         for vol in s.get("volumes") or []:
             host, sep, cont = str(vol).partition(":")
@@ -222,13 +276,17 @@ class Launcher:
 
     port: the local router port (default 7447); only: start just these services (and what they
     depend on); env: extra environment for every service (overrides compose); echo: print service
-    output prefixed by name; log_dir: also write each service's output to ``<log_dir>/<svc>.log``.
+    output prefixed by name; log_dir: also write each service's output to ``<log_dir>/<svc>.log``;
+    profiles: the compose profiles whose services also run.
+
+    A service's environment is this process's, then compose's ``environment:`` (interpolated from
+    this process's, so a ``${VAR:-default}`` there yields to the shell), then ``env``.
     """
 
     def __init__(self, compose: pathlib.Path = COMPOSE, *, port: int = ROUTER_PORT, only: Sequence[str] = (),
                  env: Mapping[str, str] | None = None, echo: bool = True, data_dir: pathlib.Path | None = None,
-                 health_timeout_s: float = 60.0, out: IO[str] | None = None) -> None:
-        self.specs = load_compose(compose)
+                 health_timeout_s: float = 60.0, out: IO[str] | None = None, profiles: Sequence[str] = ()) -> None:
+        self.specs = load_compose(compose, profiles=profiles)
         unknown = [s for s in only if s not in self.specs]
         if unknown:
             raise ComposeError(f"unknown service(s) {', '.join(unknown)}; compose has: {', '.join(self.specs)}")
