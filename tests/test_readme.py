@@ -28,7 +28,7 @@ ZENOH = shutil.which("zenoh") or shutil.which("zenoh", path=str(pathlib.Path(sys
 # the kinds of line the README may show, each run by one of the tests below
 # zenoh-cli is a Python program: unbuffered, a subscriber's lines arrive as they are received
 UNBUFFERED = dict(os.environ, PYTHONUNBUFFERED="1")
-KINDS = ("make ", "zenoh ", "python -m recorder ", "python -m services ", "python -m services.sim.snapshot ")
+KINDS = ("make ", "zenoh ", "autochem ", "python -m recorder ", "python -m services.sim.snapshot ")
 
 
 def readme_lines(prefix: str = "") -> list[str]:
@@ -44,7 +44,11 @@ def zenoh_argv(line: str, port: int) -> list[str]:
 
 
 def python_argv(line: str, port: int | None = None) -> list[str]:
-    argv = [sys.executable if a == "python" else a for a in shlex.split(line)]
+    """A ``python ...`` or ``autochem ...`` line as this interpreter runs it (``autochem`` is the
+    console script of ``python -m services``), on ``port`` when given."""
+    argv = shlex.split(line)
+    argv = [sys.executable, "-m", "services", *argv[1:]] if argv[0] == "autochem" else \
+        [sys.executable if a == "python" else a for a in argv]
     return argv + ["--port", str(port)] if port is not None else argv
 
 
@@ -164,8 +168,8 @@ class Output:
 
 @pytest.fixture
 def system_up() -> Iterator[tuple[int, subprocess.Popen[str], Output]]:
-    """The README's ``python -m services up`` line, on a free port; stopped with Ctrl-C (SIGINT)."""
-    (line,) = [ln for ln in readme_lines("python -m services ") if ln.split()[3] == "up"]
+    """The README's ``autochem up`` line, on a free port; stopped with Ctrl-C (SIGINT)."""
+    (line,) = [ln for ln in readme_lines("autochem ") if ln.split()[1] == "up"]
     port = free_port()
     p = subprocess.Popen(python_argv(line, port), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     out = Output(p)
@@ -220,7 +224,15 @@ def test_readme_runs_a_sentence_from_the_command_line(system_up: tuple[int, subp
     finally:
         sub.terminate()
         sub.wait(timeout=10)
-    (ps_line,) = [ln for ln in readme_lines("python -m services ") if ln.split()[3] == "ps"]
+    # the README's autochem run line, cut short by --timeout: its progress, its report, its exit code
+    (run_line,) = readme_lines("autochem run ")
+    ran = subprocess.run(python_argv(run_line, port) + ["--timeout", "20"], capture_output=True, text=True, timeout=150)
+    assert "protocol: generate" in ran.stderr, ran.stderr
+    assert (ran.returncode, ran.stdout.split()[0]) in ((0, "succeeded"), (1, "failed"), (1, "cancelled")), \
+        (ran.returncode, ran.stdout, ran.stderr)
+    if ran.returncode:
+        assert ran.stderr.strip().splitlines()[-1].startswith("autochem run: "), ran.stderr
+    (ps_line,) = [ln for ln in readme_lines("autochem ") if ln.split()[1] == "ps"]
     ps = subprocess.run(python_argv(ps_line, port), capture_output=True, text=True, timeout=30)
     assert ps.returncode == 0, ps.stderr
     assert {"executive", "llm", "planner", "perception", "skills", "sim"} <= set(ps.stdout.split())
