@@ -1,7 +1,13 @@
-"""Small batched SE(3)/SO(3) helpers in torch. Matrices are homogeneous ``(..., 4, 4)``."""
+"""Small batched SE(3)/SO(3) helpers in torch. Matrices are homogeneous ``(..., 4, 4)``.
+
+Quaternions are (w, x, y, z), as in ``schemas.base.Pose``; the quaternion conversions are
+pytorch_kinematics' (``pytorch_kinematics.transforms``, the same convention), kept here under the
+names the planner uses.
+"""
 
 from __future__ import annotations
 
+import pytorch_kinematics.transforms as pk_tf
 import torch
 from torch import Tensor
 
@@ -28,7 +34,11 @@ def rot_y(theta: Tensor) -> Tensor:
 
 
 def axis_angle(axis: Tensor, theta: Tensor) -> Tensor:
-    """Rodrigues rotation. axis: (..., 3) unit, theta: (...,) rad -> (..., 3, 3)."""
+    """Rodrigues rotation. axis: (..., 3) unit, theta: (...,) rad -> (..., 3, 3).
+
+    Written out, not pytorch_kinematics' ``axis_and_angle_to_matrix_33``: that is the same matrix
+    with other roundings, which move the planner's pour end by about 1e-5 deg, enough to change
+    ``pivot_path``'s step count (tests/planner/test_planner.py, the pour test)."""
     k = axis
     K = torch.zeros(*k.shape[:-1], 3, 3, dtype=k.dtype, device=k.device)
     K[..., 0, 1], K[..., 0, 2] = -k[..., 2], k[..., 1]
@@ -60,68 +70,14 @@ def trans(p: Tensor) -> Tensor:
 
 
 def quat_to_R(q_wxyz: Tensor) -> Tensor:
-    """Unit quaternion (..., 4) (w, x, y, z) -> rotation (..., 3, 3)."""
-    q = q_wxyz / q_wxyz.norm(dim=-1, keepdim=True)
-    w, x, y, z = q.unbind(-1)
-    return torch.stack(
-        [
-            1 - 2 * (y * y + z * z),
-            2 * (x * y - w * z),
-            2 * (x * z + w * y),
-            2 * (x * y + w * z),
-            1 - 2 * (x * x + z * z),
-            2 * (y * z - w * x),
-            2 * (x * z - w * y),
-            2 * (y * z + w * x),
-            1 - 2 * (x * x + y * y),
-        ],
-        dim=-1,
-    ).reshape(*q.shape[:-1], 3, 3)
+    """Quaternion (..., 4) (w, x, y, z), any nonzero length -> rotation (..., 3, 3)."""
+    return pk_tf.quaternion_to_matrix(q_wxyz)
 
 
 def R_to_quat(R: Tensor) -> Tensor:
-    """Rotation (..., 3, 3) -> unit quaternion (..., 4) (w, x, y, z) with w >= 0 (no gradient needed)."""
-    m = R
-    tr = m[..., 0, 0] + m[..., 1, 1] + m[..., 2, 2]
-    cands = torch.stack(
-        [
-            torch.stack([1 + tr, m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0], m[..., 1, 0] - m[..., 0, 1]], -1),
-            torch.stack(
-                [
-                    m[..., 2, 1] - m[..., 1, 2],
-                    1 + 2 * m[..., 0, 0] - tr,
-                    m[..., 0, 1] + m[..., 1, 0],
-                    m[..., 0, 2] + m[..., 2, 0],
-                ],
-                -1,
-            ),
-            torch.stack(
-                [
-                    m[..., 0, 2] - m[..., 2, 0],
-                    m[..., 0, 1] + m[..., 1, 0],
-                    1 + 2 * m[..., 1, 1] - tr,
-                    m[..., 1, 2] + m[..., 2, 1],
-                ],
-                -1,
-            ),
-            torch.stack(
-                [
-                    m[..., 1, 0] - m[..., 0, 1],
-                    m[..., 0, 2] + m[..., 2, 0],
-                    m[..., 1, 2] + m[..., 2, 1],
-                    1 + 2 * m[..., 2, 2] - tr,
-                ],
-                -1,
-            ),
-        ],
-        dim=-2,
-    )
-    # pick the numerically largest of the four standard forms
-    diag = torch.stack([tr, m[..., 0, 0], m[..., 1, 1], m[..., 2, 2]], -1)
-    idx = diag.argmax(-1)
-    q = torch.gather(cands, -2, idx[..., None, None].expand(*idx.shape, 1, 4))[..., 0, :]
-    q = q / q.norm(dim=-1, keepdim=True)
-    return torch.where(q[..., :1] < 0, -q, q)
+    """Rotation (..., 3, 3) -> unit quaternion (..., 4) (w, x, y, z) with w >= 0."""
+    q = pk_tf.matrix_to_quaternion(R)
+    return pk_tf.standardize_quaternion(q / q.norm(dim=-1, keepdim=True))
 
 
 def rotation_angle(Ra: Tensor, Rb: Tensor) -> Tensor:
