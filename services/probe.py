@@ -9,7 +9,6 @@ The endpoint and root come from the same environment variables as the services. 
 
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 
@@ -17,6 +16,9 @@ from schemas.base import Ping
 from schemas.keys import SERVICES, ping_route
 from services.runtime.bus import Bus, BusUnavailable, RpcError
 from services.runtime.config import BusConfig, ConfigError
+from services.runtime.usage import service_parser
+
+EXIT_CODES = ((0, "healthy"), (1, "not answering (or no router)"), (2, "bad arguments or bad configuration"))
 
 
 def probe(service: str, cfg: BusConfig, timeout_s: float, liveliness: bool = False) -> tuple[bool, str]:
@@ -40,7 +42,8 @@ def probe(service: str, cfg: BusConfig, timeout_s: float, liveliness: bool = Fal
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m services.probe", description="health probe")
+    ap = service_parser("python -m services.probe", "health probe: does this service answer on the bus?",
+                        exit_codes=EXIT_CODES)
     ap.add_argument("service", choices=SERVICES)
     ap.add_argument("--timeout", type=float, default=2.0, help="seconds to wait (default 2)")
     ap.add_argument("--liveliness", action="store_true", help="healthy when its liveliness token is present")

@@ -107,8 +107,7 @@ def test_the_command_lines_answer_help(argv: list[str]) -> None:
     assert r.returncode == 0, r.stderr
     prog = {"services": "autochem", "recorder": "python -m recorder", "services.probe": "python -m services.probe"}
     assert r.stdout.startswith(f"usage: {prog[argv[0]]}{' ' + argv[1] if len(argv) > 1 else ''}"), r.stdout[:200]
-    if argv[0] != "services.probe":
-        assert "exit codes:" in r.stdout and "AUTOCHEM_ZENOH_ENDPOINT" in r.stdout
+    assert "exit codes:" in r.stdout and "AUTOCHEM_ZENOH_ENDPOINT" in r.stdout
 
 
 @pytest.mark.parametrize("service", ["heartbeat", "router", "executive", "skills"])

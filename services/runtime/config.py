@@ -25,7 +25,7 @@ BUS_ENVIRONMENT: tuple[tuple[str, str], ...] = (
     ("AUTOCHEM_ZENOH_ENDPOINT", f"the router to connect to (default {DEFAULT_ENDPOINT})"),
     ("AUTOCHEM_ZENOH_MODE", "client (default, behind a router) or peer"),
     ("AUTOCHEM_BUS_ROOT", "the root of every key (default lab)"),
-    ("AUTOCHEM_CONNECT_TIMEOUT_S", "how long to retry the router before exit code 3 (default 30)"),
+    ("AUTOCHEM_CONNECT_TIMEOUT_S", "how long to retry the router at start, s (default 30)"),
     ("AUTOCHEM_LOG_LEVEL", "DEBUG, INFO (default), WARNING or ERROR"),
 )
 """The variables every bus process reads (the module docstring), for its ``--help``."""
