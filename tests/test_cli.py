@@ -321,3 +321,18 @@ def test_lines_are_one_per_phase() -> None:
     for e in _events((0, "generate"), (1, "plan")):
         d.phase(e)
     assert "".join(out).splitlines() == ["protocol: generate [1.0 s]", "step 1 Stir: plan [1.0 s]"]
+
+
+# -- record and play are the recorder's -------------------------------------------------------------
+
+def test_record_and_play_hand_their_options_to_the_recorder(router: Router, tmp_path: pathlib.Path) -> None:
+    out = tmp_path / "run.mcap"
+    r = autochem("record", "--out", str(out), "--duration", "1", "--progress-s", "0", "--port", str(router.port))
+    assert r.returncode == 0, r.stderr
+    assert out.stat().st_size > 0
+    r = autochem("--port", str(router.port), "play", str(out), "--prefix", "replay", "--progress-s", "0")
+    assert r.returncode == 0, r.stderr
+    r = autochem("play", str(tmp_path / "missing.mcap"), "--prefix", "replay", "--port", str(router.port))
+    assert r.returncode == 1 and "missing.mcap" in r.stderr
+    r = autochem("record", "--port", str(router.port))  # no --out: the recorder's own usage error
+    assert r.returncode == 2 and "usage: autochem record" in r.stderr and "--out" in r.stderr
