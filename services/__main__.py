@@ -57,7 +57,8 @@ def _common_options(ap: argparse.ArgumentParser, top: bool) -> None:
     ap.add_argument("--file", type=pathlib.Path, default=COMPOSE if top else argparse.SUPPRESS,
                     help="the compose file (default: the project's compose.yaml)")
     ap.add_argument("--port", type=int, default=None if top else argparse.SUPPRESS,
-                    help=f"the router on this machine at this port (default: AUTOCHEM_ZENOH_ENDPOINT, else {ROUTER_PORT})")
+                    help=f"the local router's port: the one up starts, the one the other commands join (default "
+                    f"{ROUTER_PORT}; without --port they join AUTOCHEM_ZENOH_ENDPOINT when it is set)")
 
 
 def _parser(chosen: tuple[str, ModuleType] | None) -> argparse.ArgumentParser:
