@@ -37,7 +37,8 @@ from services.runtime.config import LOCAL_CERTS_DIR
 DEFAULT_DIR = LOCAL_CERTS_DIR
 # the services' own identities, the command-line operator (the CLI, the zenoh tool) and a read-only viewer
 CLIENT_IDENTITIES: tuple[str, ...] = ("operator", "viewer")
-IDENTITIES: tuple[str, ...] = SERVICES + CLIENT_IDENTITIES
+IDENTITIES: tuple[str, ...] = SERVICES + tuple(i for i in CLIENT_IDENTITIES if i not in SERVICES)
+"""Every identity once: the viewer is also a service (its liveliness token and health are its own)."""
 # names a client may use to reach the router: compose's service name and this machine
 ROUTER_HOSTS: tuple[str, ...] = ("router", "localhost", "127.0.0.1")
 VALID_DAYS = 825

@@ -21,7 +21,7 @@ import logging
 import os
 import sys
 import threading
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 
 import zenoh
 
@@ -29,6 +29,22 @@ from services.router.acl import acl_config
 from services.runtime.config import BusConfig, ConfigError, tls_from_env, zenoh_config
 from services.runtime.log import setup_logging
 from services.runtime.service import on_signals
+from services.runtime.usage import service_parser
+
+ENVIRONMENT = (
+    ("AUTOCHEM_ROUTER_LISTEN", "where it listens (default tls/127.0.0.1:7447 with certificates, tcp/... without)"),
+    ("AUTOCHEM_CERTS_DIR", "the certificates folder (python -m services.certs): mutual TLS and access control"),
+    ("AUTOCHEM_IDENTITY", "the router's certificate (default router)"),
+    ("AUTOCHEM_ROUTER_CONNECT", "other routers to link to, comma-separated tls/ endpoints (default none)"),
+    ("AUTOCHEM_BUS_INSECURE", "1: an open router with no TLS and no access control, for tests on loopback"),
+    ("AUTOCHEM_BUS_ROOT", "the key root the access control is written for (default lab)"),
+    ("AUTOCHEM_LOG_LEVEL", "DEBUG, INFO (default), WARNING or ERROR"),
+)
+EXIT_CODES = (
+    (0, "clean stop (SIGINT or SIGTERM)"),
+    (2, "bad usage or bad configuration: the message names the argument or the variable"),
+    (3, "cannot listen on AUTOCHEM_ROUTER_LISTEN (the port is taken)"),
+)
 
 
 def router_config(env: Mapping[str, str]) -> tuple[BusConfig, list[str]]:
@@ -44,7 +60,7 @@ def router_config(env: Mapping[str, str]) -> tuple[BusConfig, list[str]]:
         if bad:
             raise ConfigError(f"AUTOCHEM_ROUTER_CONNECT: {bad[0]!r} is not a tls/ endpoint (every link is mutual TLS)")
     cfg = BusConfig(service="router", endpoint=listen, mode="router", root=env.get("AUTOCHEM_BUS_ROOT", "lab").strip("/"),
-                    tls=tls)
+                    tls=tls, log_level=env.get("AUTOCHEM_LOG_LEVEL", "INFO").upper())
     return cfg, connect
 
 
@@ -58,13 +74,15 @@ def secure_router_config(cfg: BusConfig, connect: list[str]) -> zenoh.Config:
     return c
 
 
-def main() -> int:
-    log = setup_logging("router", os.environ.get("AUTOCHEM_LOG_LEVEL", "INFO").upper())
+def main(argv: Sequence[str] | None = None) -> int:
+    service_parser("python -m services.router", "a Zenoh router as a Python process", ENVIRONMENT,
+                   exit_codes=EXIT_CODES, bus=False).parse_args(argv)
     try:
         cfg, connect = router_config(os.environ)
     except ConfigError as exc:
-        log.error("bad configuration: %s", exc)
+        setup_logging("router").error("bad configuration: %s", exc)
         return 2
+    log = setup_logging("router", cfg.log_level)
     stop = threading.Event()
     on_signals(stop.set)
     try:

@@ -25,6 +25,18 @@ DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 # where ``python -m services up`` keeps the certificates of the system it runs on this machine
 LOCAL_CERTS_DIR = pathlib.Path(__file__).resolve().parents[2] / "certs"
 Mode = Literal["client", "peer", "router"]
+LOG_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR")
+
+BUS_ENVIRONMENT: tuple[tuple[str, str], ...] = (
+    ("AUTOCHEM_ZENOH_ENDPOINT", f"the router to connect to (default {DEFAULT_ENDPOINT})"),
+    ("AUTOCHEM_ZENOH_MODE", "client (default, behind a router) or peer"),
+    ("AUTOCHEM_BUS_ROOT", "the root of every key (default lab)"),
+    ("AUTOCHEM_CONNECT_TIMEOUT_S", "how long to retry the router at start, s (default 30)"),
+    ("AUTOCHEM_CERTS_DIR", "the certificates folder: every link is mutual TLS (the launcher sets it)"),
+    ("AUTOCHEM_IDENTITY", "whose certificate to present (default: the service's own name)"),
+    ("AUTOCHEM_LOG_LEVEL", "DEBUG, INFO (default), WARNING or ERROR"),
+)
+"""The variables every bus process reads (the module docstring), for its ``--help``."""
 
 
 class ConfigError(ValueError):
@@ -129,6 +141,9 @@ class BusConfig:
         if self.tls is not None and not self.endpoint.startswith("tls/"):
             raise ConfigError(f"AUTOCHEM_CERTS_DIR is set, so AUTOCHEM_ZENOH_ENDPOINT must be tls/host:port, "
                               f"not {self.endpoint!r}")
+        if self.log_level not in LOG_LEVELS:
+            raise ConfigError(f"AUTOCHEM_LOG_LEVEL must be {', '.join(LOG_LEVELS[:-1])} or {LOG_LEVELS[-1]}, "
+                              f"not {self.log_level!r}")
 
     @classmethod
     def from_env(cls, service: str, env: Mapping[str, str], identity: str | None = None) -> BusConfig:

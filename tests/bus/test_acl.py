@@ -236,7 +236,8 @@ def test_no_other_identity_declares_a_services_liveliness(router: SecureRouter, 
         for rogue in ("viewer", "operator", "skills"):
             with open_as(certs, rogue, router.endpoint) as s:
                 _t = s.liveliness().declare_token("lab/sim/alive")
-                _t2 = s.liveliness().declare_token(f"lab/{rogue}/alive") if rogue != "skills" else None
+                # the operator is no service: no token of its own either (the viewer, a service, has one)
+                _t2 = s.liveliness().declare_token(f"lab/{rogue}/alive") if rogue == "operator" else None
                 _heard_marker(watch, s, f"{rogue} declared")
                 assert _alive(ps) == [], f"{rogue}'s token is listed"
         with open_as(certs, "sim", router.endpoint) as s:
@@ -261,7 +262,12 @@ def test_the_rules_follow_the_key_table() -> None:
     assert {s["id"] for s in acl["subjects"]} == set(IDENTITIES)
     rules = {r["id"]: r for r in acl["rules"]}
     viewer = next(p for p in acl["policies"] if p["id"] == "viewer")
-    # the viewer reads, pings and says (the demo service), and nothing else
-    assert sorted(rules[r]["messages"][0] for r in viewer["rules"]) == ["put", "query"]
+    # the viewer reads, pings and says (the demo service); as a service it declares its own token,
+    # publishes its own state and answers its own ping, and nothing else
+    assert sorted(rules[r]["messages"][0] for r in viewer["rules"]) == [
+        "declare_queryable", "liveliness_token", "put", "put", "query"]
+    for r in viewer["rules"]:
+        if r in ("viewer-alive", "viewer-publish", "viewer-serve"):
+            assert all(k.startswith("lab/viewer/") for k in rules[r]["key_exprs"]), rules[r]
     assert set(rules["viewer-query"]["key_exprs"]) == {"lab/*/rpc/ping", "lab/heartbeat/rpc/echo"} | {
         r.key() for r in ROUTES if r.name == "ping"}

@@ -15,10 +15,10 @@ from services.planner.evaluator import Evaluator
 from services.planner.feasibility import BLAME_AFTER, _block_verdict, check
 from services.planner.optimizer_cfg import OptimizerCfg
 from services.planner.robot import RobotModel
+from services.planner.scenes import START_CONFIGS, random_scene
 from services.planner.seeding import block_clear
 from services.planner.skeletons import build_problem
 from services.planner.world import build_world, scene_from_request
-from services.planner.scenes import START_CONFIGS, random_scene
 
 
 def request(task: str, seed: int) -> PlanRequest:
