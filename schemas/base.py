@@ -58,6 +58,8 @@ ErrorCode = Literal[
     "timeout",
     "unavailable",  # a service that should answer did not
     "cancelled",
+    "too_large",  # a request or reply over its route's size limit; the message names both sizes
+    "rate_limited",  # a caller sent more than its route's rate allows; the message says when to retry
     "internal",  # a bug: the message says where
 ]
 
@@ -116,6 +118,35 @@ class Pong(Message, frozen=True, kw_only=True):
     service: str
     payload: str
     uptime_s: float
+
+
+AUDIT_TEXT_MAX = 65536
+"""The most characters of a request or reply an audit record copies (the digest covers the rest)."""
+
+
+class RpcAudit(Message, frozen=True, kw_only=True):
+    """An audit copy of one rpc, published by the serving bus on ``lab/<svc>/event/audit``.
+
+    route: the rpc's key relative to the root (``sim/rpc/trajectory``); caller: the Zenoh session
+    id the caller declared as its source (self-declared, not authenticated), "" when it declared
+    none; request and reply (or error) as the UTF-8 text of their bytes, cut at ``AUDIT_TEXT_MAX``
+    characters (``*_bytes`` and ``*_sha256`` are of the whole payload); outcome: ``ok``, or the
+    Error's code; duration_s: handler time, s.
+    """
+
+    header: Header = Header()
+    route: str
+    caller: str = ""
+    request_id: str = ""
+    request: str
+    request_bytes: int
+    request_sha256: str
+    reply: str = ""
+    reply_bytes: int = 0
+    reply_sha256: str = ""
+    outcome: str
+    duration_s: float = 0.0
+    truncated: bool = False
 
 
 class EchoRequest(Message, frozen=True, kw_only=True):

@@ -13,7 +13,7 @@ from typing import Literal
 import msgspec
 
 from schemas.base import Error, Header, Message
-from schemas.keys import Route
+from schemas.keys import RUN_RATE, Route
 from schemas.llm import Rearrangement, ReasonReply
 
 Phase = Literal[
@@ -103,7 +103,8 @@ class CancelReply(Message, frozen=True, kw_only=True):
     detail: str = ""
 
 
-RUN = Route("executive", "rpc", "run", RunRequest, RunAccepted, doc="start a workflow from one sentence")
+RUN = Route("executive", "rpc", "run", RunRequest, RunAccepted, doc="start a workflow from one sentence",
+            rate=RUN_RATE)
 CANCEL = Route("executive", "rpc", "cancel", RunRef, CancelReply, doc="cancel a run; the arm stops")
 REPORT = Route("executive", "rpc", "report", RunRef, RunReport, doc="the report of a run (so far)")
 PROGRESS = Route("executive", "event", "progress", RunProgress, doc="phase started, per step")

@@ -13,7 +13,7 @@ import builtins
 from dataclasses import dataclass
 from typing import Literal
 
-from schemas.base import EchoReply, EchoRequest, Error, Health, Heartbeat, Message, Ping, Pong
+from schemas.base import EchoReply, EchoRequest, Error, Health, Heartbeat, Message, Ping, Pong, RpcAudit
 
 RouteKind = Literal["state", "event", "rpc", "cmd"]
 
@@ -28,6 +28,33 @@ SERVICES: tuple[str, ...] = (
     "skills",
     "executive",
 )
+
+
+DEFAULT_MAX_REQUEST_BYTES = 1 << 20
+"""The largest request (rpc) or command/event payload a route takes, by default: 1 MiB."""
+DEFAULT_MAX_REPLY_BYTES = 8 << 20
+"""The largest rpc reply a route sends, by default: 8 MiB (a long trajectory or run report fits)."""
+
+
+@dataclass(frozen=True)
+class RateLimit:
+    """A token bucket per caller: ``per_s`` tokens a second, at most ``burst`` saved up."""
+
+    per_s: float
+    burst: int
+
+    def __post_init__(self) -> None:
+        if not (self.per_s > 0 and self.burst >= 1):
+            raise ValueError(f"a rate limit needs per_s > 0 and burst >= 1, got {self.per_s}/{self.burst}")
+
+
+# Rates for the routes that move hardware. Streams (the pour's velocity commands) run at the
+# control rate, which at a high real-time factor is hundreds a second of wall time; single moves
+# are a few a second at most even when the sim runs as fast as it can.
+STREAM_RATE = RateLimit(per_s=1000.0, burst=2000)
+MOVE_RATE = RateLimit(per_s=20.0, burst=40)
+SKILL_RATE = RateLimit(per_s=5.0, burst=10)
+RUN_RATE = RateLimit(per_s=1.0, burst=5)
 
 
 @dataclass(frozen=True)
@@ -45,6 +72,12 @@ class Route:
     lossy: bool = False
     # binary routes carry raw bytes as the payload and the typed message as the attachment.
     binary: bool = False
+    # size limits in bytes (None: DEFAULT_MAX_REQUEST_BYTES / DEFAULT_MAX_REPLY_BYTES); the bus
+    # config can override both (services.runtime.limits)
+    max_request_bytes: int | None = None
+    max_reply_bytes: int | None = None
+    # routes that move hardware have a per-caller rate; None: not rate limited
+    rate: RateLimit | None = None
 
     def __post_init__(self) -> None:
         if self.service not in SERVICES:
@@ -77,6 +110,10 @@ def error_route(service: str) -> Route:
     return Route(service, "event", "error", Error, doc="payloads this service could not take, and other failures")
 
 
+def audit_route(service: str) -> Route:
+    return Route(service, "event", "audit", RpcAudit, doc="a copy of every rpc request and its reply (audit trail)")
+
+
 def ping_route(service: str) -> Route:
     return Route(service, "rpc", "ping", Ping, Pong, doc="built-in liveness round trip")
 
@@ -91,6 +128,7 @@ _COMMON: tuple[Route, ...] = (
     tuple(health_route(s) for s in _SERVING)
     + tuple(error_route(s) for s in _SERVING)
     + tuple(ping_route(s) for s in _SERVING)
+    + tuple(audit_route(s) for s in _SERVING)
 )
 
 BASE_ROUTES: tuple[Route, ...] = _COMMON + (HEARTBEAT, HEARTBEAT_ECHO, HEARTBEAT_CMD, HEARTBEAT_SAID)

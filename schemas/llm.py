@@ -240,7 +240,11 @@ class ReasonReply(Message, frozen=True, kw_only=True):
 GENERATE = Route(
     "llm", "rpc", "generate", GenerateRequest, GenerateReply, doc="instruction -> validated XDL protocol"
 )
-VALIDATE = Route("llm", "rpc", "validate", ValidateRequest, ValidateReply, doc="3-layer XDL validator")
+# an XDL document is a few kB; its validation report grows with it (about 8x), so the request is capped
+# below the default to keep the reply well under the reply limit
+XDL_MAX_REQUEST_BYTES = 256 * 1024
+VALIDATE = Route("llm", "rpc", "validate", ValidateRequest, ValidateReply, doc="3-layer XDL validator",
+                 max_request_bytes=XDL_MAX_REQUEST_BYTES)
 REASON = Route(
     "llm", "rpc", "reason", ReasonRequest, ReasonReply, doc="tool, rearrange?, auxiliary tool, target grid"
 )

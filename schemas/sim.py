@@ -19,7 +19,7 @@ from __future__ import annotations
 from typing import Literal
 
 from schemas.base import Accepted, Header, Message, Pose
-from schemas.keys import Route
+from schemas.keys import MOVE_RATE, STREAM_RATE, Route
 from schemas.llm import InventoryItem
 
 ToolSlot = Literal["two_finger", "three_finger", "suction"]
@@ -339,21 +339,29 @@ CONTENTS = Route("sim", "state", "contents", VesselContents, doc="ground-truth c
 CAMERAS: dict[str, Route] = {"cam1": CAM1, "cam2": CAM2}
 
 RESET = Route("sim", "rpc", "reset", ResetRequest, ResetReply, doc="reset to a scene from a seed")
-TRAJECTORY = Route("sim", "rpc", "trajectory", JointTrajectory, Accepted, doc="action: execute a joint trajectory")
+TRAJECTORY = Route("sim", "rpc", "trajectory", JointTrajectory, Accepted, doc="action: execute a joint trajectory",
+                   rate=MOVE_RATE)
 TRAJECTORY_DONE = Route("sim", "event", "trajectory_done", TrajectoryResult, doc="one per trajectory goal")
 STOP = Route("sim", "rpc", "stop", StopArm, ArmStopped, doc="halt the arm where it is")
-WRIST_VELOCITY = Route("sim", "cmd", "wrist_velocity", WristVelocity, doc="wrist joint velocity for pouring")
-PATH_VELOCITY = Route("sim", "cmd", "path_velocity", PathVelocity, doc="move along a joint path (pouring)")
-GRIPPER = Route("sim", "rpc", "gripper", GripperCommand, ToolState, doc="open or close the mounted gripper")
-SUCTION = Route("sim", "rpc", "suction", SuctionCommand, ToolState, doc="vacuum on or off")
-TOOL_CHANGE = Route("sim", "rpc", "tool", ToolCommand, ToolState, doc="couple or release a tool at the rack")
-HOTPLATE = Route("sim", "rpc", "hotplate", HotplateSetpoint, HotplateRaw, doc="heater and stirrer setpoints")
+WRIST_VELOCITY = Route("sim", "cmd", "wrist_velocity", WristVelocity, doc="wrist joint velocity for pouring",
+                       rate=STREAM_RATE)
+PATH_VELOCITY = Route("sim", "cmd", "path_velocity", PathVelocity, doc="move along a joint path (pouring)",
+                      rate=STREAM_RATE)
+GRIPPER = Route("sim", "rpc", "gripper", GripperCommand, ToolState, doc="open or close the mounted gripper",
+                rate=MOVE_RATE)
+SUCTION = Route("sim", "rpc", "suction", SuctionCommand, ToolState, doc="vacuum on or off", rate=MOVE_RATE)
+TOOL_CHANGE = Route("sim", "rpc", "tool", ToolCommand, ToolState, doc="couple or release a tool at the rack",
+                    rate=MOVE_RATE)
+HOTPLATE = Route("sim", "rpc", "hotplate", HotplateSetpoint, HotplateRaw, doc="heater and stirrer setpoints",
+                  rate=MOVE_RATE)
 POSES = Route("sim", "rpc", "poses", PosesRequest, GroundTruthPoses, doc="ground-truth poses (evaluation only)")
 CAPTURE = Route("sim", "rpc", "capture", CaptureRequest, CaptureReply, doc="render and publish the cameras now")
-DISPENSE = Route("sim", "rpc", "dispense", DispenseRequest, Accepted, doc="action: dosing pump over the scale")
+DISPENSE = Route("sim", "rpc", "dispense", DispenseRequest, Accepted, doc="action: dosing pump over the scale",
+                 rate=MOVE_RATE)
 DISPENSE_DONE = Route("sim", "event", "dispense_done", DispenseResult, doc="one per dispense goal")
 DISPENSE_STOP = Route("sim", "rpc", "dispense_stop", DispenseStop, DispenseStopped, doc="stop the dosing pump now")
-DRAIN = Route("sim", "rpc", "drain", DrainRequest, DrainReply, doc="empty and rinse a vessel in place")
+DRAIN = Route("sim", "rpc", "drain", DrainRequest, DrainReply, doc="empty and rinse a vessel in place",
+               rate=MOVE_RATE)
 MANIFEST = Route("sim", "rpc", "manifest", ManifestRequest, Manifest, doc="inventory declared at reset")
 
 ROUTES: tuple[Route, ...] = (

@@ -14,7 +14,7 @@ import msgspec
 
 from schemas.base import Accepted, Error, Header, Message
 from schemas.executive import PourOutcome
-from schemas.keys import Route
+from schemas.keys import SKILL_RATE, Route
 from schemas.planner import PlanReply
 
 
@@ -122,12 +122,12 @@ class SkillDone(Message, frozen=True, kw_only=True):
     error: Error | None = None
 
 
-CHANGE_TOOL = Route("skills", "rpc", "change_tool", ChangeTool, Accepted, doc="tool change at the rack")
-EXECUTE = Route("skills", "rpc", "execute", Execute, Accepted, doc="run a trajectory (and its pour)")
-DISPENSE = Route("skills", "rpc", "dispense", Dispense, Accepted, doc="Add: dispense to mass")
-STIR = Route("skills", "rpc", "stir", StirGoal, Accepted, doc="stir at rpm for a time")
-HEAT = Route("skills", "rpc", "heat", HeatGoal, Accepted, doc="heat/chill to a setpoint and hold")
-CLEAN = Route("skills", "rpc", "clean", CleanGoal, Accepted, doc="empty and rinse a vessel")
+CHANGE_TOOL = Route("skills", "rpc", "change_tool", ChangeTool, Accepted, doc="tool change at the rack", rate=SKILL_RATE)
+EXECUTE = Route("skills", "rpc", "execute", Execute, Accepted, doc="run a trajectory (and its pour)", rate=SKILL_RATE)
+DISPENSE = Route("skills", "rpc", "dispense", Dispense, Accepted, doc="Add: dispense to mass", rate=SKILL_RATE)
+STIR = Route("skills", "rpc", "stir", StirGoal, Accepted, doc="stir at rpm for a time", rate=SKILL_RATE)
+HEAT = Route("skills", "rpc", "heat", HeatGoal, Accepted, doc="heat/chill to a setpoint and hold", rate=SKILL_RATE)
+CLEAN = Route("skills", "rpc", "clean", CleanGoal, Accepted, doc="empty and rinse a vessel", rate=SKILL_RATE)
 STOP = Route("skills", "rpc", "stop", StopRequest, StopReply, doc="stop the arm and devices now")
 STATUS = Route("skills", "rpc", "status", SkillStatusRequest, SkillStatus, doc="mounted tool, joints, goal")
 PROGRESS = Route("skills", "event", "progress", SkillProgress, doc="progress of the running goal")

@@ -14,13 +14,19 @@ from schemas.keys import HEARTBEAT, HEARTBEAT_CMD, HEARTBEAT_ECHO, HEARTBEAT_SAI
 from services.runtime import ConfigError, ServiceContext, ServiceError, run_service
 
 MAX_REPEAT = 1000
+MAX_ECHO_CHARS = 65536  # the longest reply text: repeat multiplies the request, so cap the product
 
 
 def echo(req: EchoRequest, seq: int) -> EchoReply:
-    """The echo core: ``text`` repeated ``repeat`` times. Raises ServiceError for a bad ``repeat``."""
+    """The echo core: ``text`` repeated ``repeat`` times. Raises ServiceError: ``invalid_request``
+    for a ``repeat`` outside 1..MAX_REPEAT, ``too_large`` when the reply would pass MAX_ECHO_CHARS."""
     if not 1 <= req.repeat <= MAX_REPEAT:
         raise ServiceError(Error(code="invalid_request", field="repeat",
                                  message=f"repeat must be 1..{MAX_REPEAT}, got {req.repeat}"))
+    if len(req.text) * req.repeat > MAX_ECHO_CHARS:
+        raise ServiceError(Error(code="too_large", field="repeat",
+                                 message=f"heartbeat/rpc/echo: {len(req.text)} characters x repeat {req.repeat} = "
+                                 f"{len(req.text) * req.repeat} characters; the reply may have at most {MAX_ECHO_CHARS}"))
     return EchoReply(text=req.text * req.repeat, seq=seq)
 
 

@@ -13,6 +13,7 @@ threads, so no callback blocks and none calls back into Zenoh.
 
 from __future__ import annotations
 
+import hashlib
 import logging
 import queue
 import threading
@@ -23,10 +24,11 @@ from typing import Any, Generic, TypeVar
 
 import zenoh
 
-from schemas.base import Error, Message
-from schemas.keys import Route, alive_key, error_route
+from schemas.base import AUDIT_TEXT_MAX, Error, Header, Message, RpcAudit
+from schemas.keys import Route, alive_key, audit_route, error_route
 from services.runtime.codec import Codec, DecodeFailure, decode_error, encode, encoding_for
 from services.runtime.config import BusConfig, zenoh_config
+from services.runtime.limits import BusLimits, DropLog, RateLimiter
 from services.runtime.log import request_context
 
 M = TypeVar("M", bound=Message)
@@ -63,6 +65,11 @@ def new_request_id() -> str:
     return uuid.uuid4().hex[:12]
 
 
+def _caller(info: zenoh.SourceInfo | None) -> str:
+    """The Zenoh session id a query or sample declares as its source, "" when it declares none."""
+    return str(info.source_id.zid) if info is not None else ""
+
+
 def _rid(attachment: zenoh.ZBytes | None) -> str:
     if attachment is None:
         return ""
@@ -87,12 +94,15 @@ class Publisher(Generic[M]):
         # in flight (the binding aborts the process): every use goes through this lock.
         self._lock = threading.Lock()
         self._closed = False
+        self._source = self._pub.id
+        self._sn = 0
 
     def _send(self, payload: bytes, **kw: Any) -> None:
         with self._lock:
             if self._closed:
                 raise BusClosed(f"{self.key}: the publisher is closed")
-            self._pub.put(payload, **kw)
+            self._sn = (self._sn + 1) & 0xFFFFFFFF
+            self._pub.put(payload, source_info=zenoh.SourceInfo(self._source, self._sn), **kw)
 
     def put(self, msg: M, *, request_id: str = "") -> None:
         if self.route.binary:
@@ -145,7 +155,8 @@ class _Worker:
 class Bus:
     """A service's typed view of a Zenoh session. Use as a context manager; ``close`` always runs."""
 
-    def __init__(self, session: zenoh.Session, cfg: BusConfig, *, owns_session: bool, rpc_workers: int = 4) -> None:
+    def __init__(self, session: zenoh.Session, cfg: BusConfig, *, owns_session: bool, rpc_workers: int = 4,
+                 limits: BusLimits | None = None) -> None:
         self.session = session
         self.cfg = cfg
         self.service = cfg.service
@@ -159,9 +170,15 @@ class Bus:
         self._rpc_queue: queue.SimpleQueue[Any] | None = None
         self._n_rpc_workers = rpc_workers
         self._token: Any = None
+        self.limits = limits if limits is not None else BusLimits()
+        self.rate_limiter = RateLimiter()
+        self.drops = DropLog(log)
+        self._dedicated: list[zenoh.KeyExpr] = []
+        self._dedicated_q: queue.SimpleQueue[Any] | None = None
+        self._call_sn = 0
 
     @classmethod
-    def open(cls, cfg: BusConfig) -> Bus:
+    def open(cls, cfg: BusConfig, *, limits: BusLimits | None = None) -> Bus:
         """Open a session, retrying until the router answers or ``cfg.connect_timeout_s`` passes.
 
         Raises BusUnavailable naming the endpoint.
@@ -174,7 +191,7 @@ class Bus:
                 session = zenoh.open(zenoh_config(cfg))
                 if attempts > 1:
                     log.info("connected to %s after %d attempts", cfg.endpoint, attempts)
-                return cls(session, cfg, owns_session=True)
+                return cls(session, cfg, owns_session=True, limits=limits)
             except zenoh.ZError as exc:
                 now = time.monotonic()
                 if now >= deadline:
@@ -189,9 +206,9 @@ class Bus:
                 delay = min(delay * 2, 0.5)
 
     @classmethod
-    def on_session(cls, session: zenoh.Session, cfg: BusConfig) -> Bus:
+    def on_session(cls, session: zenoh.Session, cfg: BusConfig, *, limits: BusLimits | None = None) -> Bus:
         """A bus that shares an existing session (in-process tests); closing it leaves the session open."""
-        return cls(session, cfg, owns_session=False)
+        return cls(session, cfg, owns_session=False, limits=limits)
 
     def key(self, route: Route) -> str:
         return route.key(self.cfg.root)
@@ -243,8 +260,20 @@ class Bus:
         key = key or self.key(route)
         codec: Codec[Any] = Codec(route.type, key)
 
-        def deliver(item: tuple[str, bytes, str | None, bytes | None]) -> None:
-            k, payload, enc, att = item
+        max_bytes = self.limits.request_limit(route)
+        rate = self.limits.rate(route)
+
+        def deliver(item: tuple[str, bytes, str | None, bytes | None, str]) -> None:
+            k, payload, enc, att, caller = item
+            if len(payload) + len(att or b"") > max_bytes:
+                self.drops.drop(route.rel, "too_large")
+                self.report_error(Error(code="too_large", message=f"{k}: a payload of "
+                                        f"{len(payload) + len(att or b'')} bytes is over the route's limit of "
+                                        f"{max_bytes} bytes; dropped"))
+                return
+            if rate is not None and self.rate_limiter.take(route.rel, caller, rate) > 0:
+                self.drops.drop(route.rel, "rate_limited")
+                return
             try:
                 if route.binary:
                     header = codec.decode(att or b"", None)
@@ -260,17 +289,19 @@ class Bus:
 
         def on_sample(s: zenoh.Sample) -> None:
             att = s.attachment.to_bytes() if s.attachment is not None else None
-            worker.q.put((str(s.key_expr), s.payload.to_bytes(), str(s.encoding), att))
+            worker.q.put((str(s.key_expr), s.payload.to_bytes(), str(s.encoding), att, _caller(s.source_info)))
 
         self._decls.append(self.session.declare_subscriber(key, on_sample))
 
     # -- rpc: serve ----------------------------------------------------------------------------
 
-    def serve(self, route: Route, handler: Callable[[Any], Message]) -> None:
+    def serve(self, route: Route, handler: Callable[[Any], Message], *, dedicated: bool = False) -> None:
         """Answer ``route`` with ``handler(request) -> reply``; raise ServiceError to reply an Error.
 
         All of a service's rpcs share one queryable on ``<root>/<svc>/rpc/**``, so a method nobody
-        serves still gets a typed ``unknown_method`` Error instead of silence.
+        serves still gets a typed ``unknown_method`` Error instead of silence. ``dedicated``: answer
+        this route on a thread of its own that never waits behind the handler pool (the built-in
+        ping, so that a busy service still answers its healthcheck); its calls are not audited.
         """
         if route.kind != "rpc" or route.reply is None:
             raise ValueError(f"{route.rel} is not an rpc route")
@@ -278,6 +309,8 @@ class Bus:
             raise ValueError(f"{self.service} may not serve {route.rel}: it belongs to {route.service}")
         with self._lock:
             self._handlers[self.key(route)] = (route, Codec(route.type, self.key(route)), handler)
+            if dedicated:
+                self._dedicated.append(zenoh.KeyExpr(self.key(route)))
             if self._rpc_queue is None:
                 self._start_rpc()
 
@@ -286,14 +319,25 @@ class Bus:
         self._rpc_queue = q
         for i in range(self._n_rpc_workers):  # all rpc workers drain one queue
             self._workers.append(_Worker(f"{self.service}:rpc{i}", self._answer, q))
+        dq: queue.SimpleQueue[Any] = queue.SimpleQueue()
+        self._dedicated_q = dq
+        self._workers.append(_Worker(f"{self.service}:rpc-dedicated", lambda query: self._answer(query, audit=False), dq))
         self._decls.append(
-            self.session.declare_queryable(f"{self.cfg.root}/{self.service}/rpc/**", q.put)
+            self.session.declare_queryable(f"{self.cfg.root}/{self.service}/rpc/**", self._on_query)
         )
 
-    def _answer(self, query: zenoh.Query) -> None:
+    def _on_query(self, query: zenoh.Query) -> None:
+        """The Zenoh callback: only picks the queue (a dedicated route's, or the pool's)."""
+        ke = query.key_expr
+        dedicated = any(ke.includes(d) for d in self._dedicated)
+        (self._dedicated_q if dedicated else self._rpc_queue).put(query)  # type: ignore[union-attr]
+
+    def _answer(self, query: zenoh.Query, audit: bool = True) -> None:
         with query:
             key = str(query.key_expr)
             rid = _rid(query.attachment)
+            caller = _caller(query.source_info)
+            payload = query.payload.to_bytes() if query.payload is not None else b""
             with request_context(rid):
                 entry = self._handlers.get(key) or self._match_wildcard(query.key_expr)
                 if entry is None:
@@ -302,39 +346,81 @@ class Bus:
                                                  message=f"{key}: {self.service} serves no such rpc; "
                                                  f"it serves: {served}"))
                     return
-                route, codec, handler = entry
-                payload = query.payload.to_bytes() if query.payload is not None else b""
-                enc = str(query.encoding) if query.encoding is not None else None
-                try:
-                    request = codec.decode(payload, enc)
-                    reply = handler(request)
-                except DecodeFailure as f:
-                    log.warning("rejected a bad request: %s", f.error.message)
-                    self._reply_err(query, _with(f.error, service=self.service, request_id=rid))
-                    return
-                except ServiceError as e:
-                    self._reply_err(query, _with(e.error, service=self.service, request_id=rid))
-                    return
-                except Exception as exc:  # a bug in a handler: reply, log, keep serving
-                    log.exception("rpc %s failed", route.rel)
-                    self._reply_err(query, Error(code="internal", service=self.service, request_id=rid,
-                                                 message=f"{route.rel}: {type(exc).__name__}: {exc}"))
-                    return
-                if type(reply) is not route.reply:
-                    self._reply_err(query, Error(code="internal", service=self.service, request_id=rid,
-                                                 message=f"{route.rel}: handler returned {type(reply).__name__}, "
-                                                 f"expected {route.reply.__name__ if route.reply else '?'}"))
-                    return
-                query.reply(self.key(route), encode(reply), encoding=encoding_for(route.reply),
-                            attachment=rid.encode() if rid else None)
+                route = entry[0]
+                t0 = time.monotonic()
+                outcome, reply_bytes = self._outcome(query, entry, payload, rid, caller)
+                if audit:
+                    self._audit(route, caller, rid, payload, outcome, reply_bytes, time.monotonic() - t0)
+
+    def _outcome(self, query: zenoh.Query, entry: tuple[Route, Codec[Any], Callable[[Any], Message]],
+                 payload: bytes, rid: str, caller: str) -> tuple[str, bytes]:
+        """Check the limits, run the handler, send the reply. Returns (``ok`` or the error code, reply bytes)."""
+        route, codec, handler = entry
+        limit = self.limits.request_limit(route)
+        if len(payload) > limit:
+            return self._reply_err(query, Error(
+                code="too_large", service=self.service, request_id=rid, field="payload",
+                message=f"{route.rel}: the request is {len(payload)} bytes; this route takes at most {limit}"))
+        rate = self.limits.rate(route)
+        wait_s = self.rate_limiter.take(route.rel, caller, rate) if rate is not None else 0.0
+        if wait_s > 0:
+            return self._reply_err(query, Error(
+                code="rate_limited", service=self.service, request_id=rid,
+                message=f"{route.rel}: caller {caller or 'anonymous'} is over {rate.per_s:g} calls/s "  # type: ignore[union-attr]
+                f"(burst {rate.burst}); retry in {wait_s:.2f} s"))  # type: ignore[union-attr]
+        enc = str(query.encoding) if query.encoding is not None else None
+        try:
+            request = codec.decode(payload, enc)
+            reply = handler(request)
+        except DecodeFailure as f:
+            log.warning("rejected a bad request: %s", f.error.message)
+            return self._reply_err(query, _with(f.error, service=self.service, request_id=rid))
+        except ServiceError as e:
+            return self._reply_err(query, _with(e.error, service=self.service, request_id=rid))
+        except Exception as exc:  # a bug in a handler: reply, log, keep serving
+            log.exception("rpc %s failed", route.rel)
+            return self._reply_err(query, Error(code="internal", service=self.service, request_id=rid,
+                                                message=f"{route.rel}: {type(exc).__name__}: {exc}"))
+        if type(reply) is not route.reply:
+            return self._reply_err(query, Error(code="internal", service=self.service, request_id=rid,
+                                                message=f"{route.rel}: handler returned {type(reply).__name__}, "
+                                                f"expected {route.reply.__name__ if route.reply else '?'}"))
+        data = encode(reply)
+        limit = self.limits.reply_limit(route)
+        if len(data) > limit:
+            log.warning("refused to send a %d-byte reply on %s (limit %d)", len(data), route.rel, limit)
+            return self._reply_err(query, Error(
+                code="too_large", service=self.service, request_id=rid,
+                message=f"{route.rel}: the reply is {len(data)} bytes; this route sends at most {limit}"))
+        query.reply(self.key(route), data, encoding=encoding_for(route.reply),
+                    attachment=rid.encode() if rid else None)
+        return "ok", data
+
+    def _audit(self, route: Route, caller: str, rid: str, request: bytes, outcome: str, reply: bytes,
+               duration_s: float) -> None:
+        """Publish an RpcAudit copy of one call on this service's ``event/audit`` key."""
+        req_text, req_cut = _text(request)
+        rep_text, rep_cut = _text(reply)
+        msg = RpcAudit(header=Header(request_id=rid), route=route.rel, caller=caller, request_id=rid,
+                       request=req_text, request_bytes=len(request),
+                       request_sha256=hashlib.sha256(request).hexdigest(), reply=rep_text, reply_bytes=len(reply),
+                       reply_sha256=hashlib.sha256(reply).hexdigest(), outcome=outcome,
+                       duration_s=round(duration_s, 6), truncated=req_cut or rep_cut)
+        try:
+            self.publish(audit_route(self.service), msg, request_id=rid)
+        except (zenoh.ZError, BusClosed):
+            log.exception("could not publish the audit record of %s", route.rel)
 
     def _match_wildcard(self, ke: zenoh.KeyExpr) -> tuple[Route, Codec[Any], Callable[[Any], Message]] | None:
         """A wildcard query (``lab/*/rpc/ping``) is answered by the one served route it includes."""
         matches = [v for k, v in self._handlers.items() if ke.includes(zenoh.KeyExpr(k))]
         return matches[0] if len(matches) == 1 else None
 
-    def _reply_err(self, query: zenoh.Query, error: Error) -> None:
-        query.reply_err(encode(error), encoding=encoding_for(Error))
+    def _reply_err(self, query: zenoh.Query, error: Error) -> tuple[str, bytes]:
+        """Reply ``error``; returns (its code, its bytes) for the audit record."""
+        data = encode(error)
+        query.reply_err(data, encoding=encoding_for(Error))
+        return error.code, data
 
     # -- rpc: call -----------------------------------------------------------------------------
 
@@ -351,8 +437,12 @@ class Bus:
             raise TypeError(f"{route.rel} takes {route.type.__name__}, not {type(request).__name__}")
         key = self.key(route)
         rid = request_id or new_request_id()
+        with self._lock:
+            self._call_sn = (self._call_sn + 1) & 0xFFFFFFFF
+            sn = self._call_sn
         replies = self.session.get(key, payload=encode(request), encoding=encoding_for(route.type),
-                                   attachment=rid.encode(), timeout=timeout_s)
+                                   attachment=rid.encode(), timeout=timeout_s,
+                                   source_info=zenoh.SourceInfo(self.session.id, sn))
         codec: Codec[Any] = Codec(route.reply, key)
         for r in replies:
             if r.ok is not None:
@@ -410,6 +500,12 @@ class Bus:
             w.join(max(deadline - time.monotonic(), 0.0))
         if self._owns:
             self.session.close()
+
+
+def _text(data: bytes) -> tuple[str, bool]:
+    """The UTF-8 text of ``data`` for an audit record, cut at AUDIT_TEXT_MAX characters; (text, cut)."""
+    text = data[: AUDIT_TEXT_MAX * 4].decode("utf-8", "replace")
+    return (text[:AUDIT_TEXT_MAX], True) if len(text) > AUDIT_TEXT_MAX or len(data) > AUDIT_TEXT_MAX * 4 else (text, False)
 
 
 def _fields(msg: Message) -> dict[str, Any]:

@@ -23,6 +23,7 @@ from schemas.base import Health, Ping, Pong
 from schemas.keys import health_route, ping_route
 from services.runtime.bus import Bus, BusUnavailable
 from services.runtime.config import BusConfig, ConfigError
+from services.runtime.limits import BusLimits
 from services.runtime.log import setup_logging
 
 
@@ -69,6 +70,7 @@ def run_service(name: str, setup: Setup, env: Mapping[str, str] | None = None) -
     env = dict(os.environ if env is None else env)
     try:
         cfg = BusConfig.from_env(name, env)
+        limits = BusLimits.from_env(env)
     except ConfigError as exc:
         setup_logging(name).error("bad configuration: %s", exc)
         return 2
@@ -76,7 +78,7 @@ def run_service(name: str, setup: Setup, env: Mapping[str, str] | None = None) -
     stop = threading.Event()
     on_signals(stop.set)
     try:
-        bus = Bus.open(cfg)
+        bus = Bus.open(cfg, limits=limits)
     except BusUnavailable as exc:
         log.error("%s", exc)
         return 3
@@ -88,7 +90,7 @@ def run_service(name: str, setup: Setup, env: Mapping[str, str] | None = None) -
             log.error("bad configuration: %s", exc)
             return 2
         # ping answers only once setup is done, so a healthcheck never passes a half-started service
-        bus.serve(ping_route(name), lambda req: _pong(ctx, req))
+        bus.serve(ping_route(name), lambda req: _pong(ctx, req), dedicated=True)
         health = bus.publisher(health_route(name))
         bus.declare_alive()
         log.info("up: endpoint=%s root=%s pid=%d", cfg.endpoint, cfg.root, os.getpid())
