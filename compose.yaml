@@ -70,6 +70,7 @@ services:
       <<: *env
       AUTOCHEM_LLM_BACKEND: minilm
       HF_HUB_OFFLINE: "1"
+      AUTOCHEM_LLM_OPENAI_API_KEY:  # no value: the launcher's (or the shell's) passes through, to llm only
     healthcheck:
       <<: *health
       test: ["CMD", "python", "-m", "services.probe", "llm"]

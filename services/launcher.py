@@ -31,6 +31,8 @@ from typing import IO, Any
 
 import yaml
 
+from services.launcher_env import inherited
+
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 COMPOSE = ROOT / "compose.yaml"
 ROUTER_PORT = 7447
@@ -69,6 +71,7 @@ class ServiceSpec:
     volumes: tuple[tuple[str, str], ...]  # (host path, container path)
     healthcheck: HealthCheck | None
     restart: str = "no"
+    passthrough: tuple[str, ...] = ()  # names listed without a value: the launcher's value passes through
 
 
 def _duration(v: Any, what: str) -> float:
@@ -90,19 +93,28 @@ def _command(v: Any, what: str) -> tuple[str, ...]:
 
 
 def _environment(v: Any, what: str) -> dict[str, str]:
+    """The variables compose sets with a value (names without one are ``_passthrough``)."""
     if v is None:
         return {}
     if isinstance(v, dict):
-        return {str(k): "" if x is None else str(x) for k, x in v.items()}
+        return {str(k): str(x) for k, x in v.items() if x is not None}
     if isinstance(v, list):
         out = {}
         for item in v:
             k, sep, x = str(item).partition("=")
-            if not sep:
-                raise ComposeError(f"{what}: environment entry {item!r} is not KEY=VALUE")
-            out[k] = x
+            if sep:
+                out[k] = x
         return out
     raise ComposeError(f"{what}: environment must be a mapping or a list")
+
+
+def _passthrough(v: Any) -> tuple[str, ...]:
+    """The names compose lists without a value: each takes the launcher's value, as in Docker Compose."""
+    if isinstance(v, dict):
+        return tuple(str(k) for k, x in v.items() if x is None)
+    if isinstance(v, list):
+        return tuple(str(item) for item in v if "=" not in str(item))
+    return ()
 
 
 def _healthcheck(v: Any, what: str) -> HealthCheck | None:
@@ -151,6 +163,7 @@ def load_compose(path: pathlib.Path = COMPOSE) -> dict[str, ServiceSpec]:
             volumes=tuple(vols),
             healthcheck=_healthcheck(s.get("healthcheck"), what),
             restart=str(s.get("restart", "no")),
+            passthrough=_passthrough(s.get("environment")),
         )
     for spec in specs.values():
         for d in spec.depends_on:
@@ -266,7 +279,7 @@ class Launcher:
 
     def environment(self, spec: ServiceSpec) -> dict[str, str]:
         rw = self.rewrite_for(spec)
-        env = dict(os.environ)
+        env = inherited(os.environ, spec.passthrough)
         env.update({k: rw.value(v) for k, v in spec.environment.items()})
         env.update(self.extra_env)
         env["PYTHONUNBUFFERED"] = "1"

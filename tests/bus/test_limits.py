@@ -5,6 +5,7 @@ from __future__ import annotations
 import logging
 import threading
 from collections.abc import Iterator
+from contextlib import contextmanager
 
 import pytest
 import zenoh
@@ -21,6 +22,7 @@ from tests.waits import wait_until
 ECHO = HEARTBEAT_ECHO.rel
 
 
+@contextmanager
 def _pair(limits: BusLimits) -> Iterator[tuple[Bus, Bus]]:
     session = zenoh.open(zenoh_config(BusConfig(service="test", mode="peer")))
     try:
@@ -36,7 +38,8 @@ def _pair(limits: BusLimits) -> Iterator[tuple[Bus, Bus]]:
 @pytest.fixture
 def small() -> Iterator[tuple[Bus, Bus]]:
     """A server whose echo takes at most 100 request bytes and sends at most 60 reply bytes."""
-    yield from _pair(BusLimits(routes={ECHO: RouteLimits(max_request_bytes=100, max_reply_bytes=60)}))
+    with _pair(BusLimits(routes={ECHO: RouteLimits(max_request_bytes=100, max_reply_bytes=60)})) as pair:
+        yield pair
 
 
 def test_a_request_over_the_route_limit_gets_too_large_naming_route_and_sizes(small: tuple[Bus, Bus]) -> None:
@@ -87,7 +90,7 @@ def test_the_token_bucket_refills_at_its_rate() -> None:
 
 def test_rpcs_over_the_rate_get_rate_limited_and_the_handler_does_not_run() -> None:
     limits = BusLimits(routes={ECHO: RouteLimits(rate=RateLimit(per_s=0.01, burst=3))})
-    for server, client in _pair(limits):
+    with _pair(limits) as (server, client):
         ran: list[int] = []
         server.serve(HEARTBEAT_ECHO, lambda r: (ran.append(1), EchoReply(text=r.text, seq=len(ran)))[1])
         assert [client.call(HEARTBEAT_ECHO, EchoRequest(text="m")).seq for _ in range(3)] == [1, 2, 3]
@@ -105,7 +108,7 @@ def test_rpcs_over_the_rate_get_rate_limited_and_the_handler_does_not_run() -> N
 def test_commands_over_the_rate_are_dropped_counted_and_logged_once(caplog: pytest.LogCaptureFixture) -> None:
     limits = BusLimits(routes={HEARTBEAT_CMD.rel: RouteLimits(rate=RateLimit(per_s=0.01, burst=5))})
     caplog.set_level(logging.WARNING, logger="autochem.bus")
-    for server, client in _pair(limits):
+    with _pair(limits) as (server, client):
         got: list[str] = []
         server.subscribe(HEARTBEAT_CMD, lambda m: got.append(m.text))
         pub = client.publisher(HEARTBEAT_CMD)
@@ -133,7 +136,7 @@ def test_drop_log_reports_what_it_held_back_at_the_next_interval(caplog: pytest.
 
 
 def test_ping_answers_while_every_rpc_worker_is_busy() -> None:
-    for server, client in _pair(BusLimits()):
+    with _pair(BusLimits()) as (server, client):
         release = threading.Event()
         started: list[int] = []
 
