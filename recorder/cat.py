@@ -1,7 +1,8 @@
 """``cat FILE``: every recorded sample as one NDJSON line, in file (receipt) order.
 
 Line fields: ``key``, ``log_time_ns`` (receipt, Unix ns), ``publish_time_ns`` (header sim stamp,
-else receipt), ``sequence``, ``kind`` (put/delete), ``encoding`` (Zenoh), ``schema``, ``value`` and
+else receipt), ``sequence``, ``kind`` (put, delete, or invalid with an ``error`` field: a payload
+that did not decode into ``schema``), ``encoding`` (Zenoh), ``schema``, ``value`` and
 ``value_format``: ``json`` (the decoded message), ``text`` (UTF-8 that is not JSON) or ``base64``
 (binary payloads such as camera frames). A sample with a Zenoh attachment adds ``attachment`` and
 ``attachment_format`` with the same rules.
@@ -44,6 +45,8 @@ def line_of(r: Recorded) -> dict[str, Any]:
     d["value"], d["value_format"] = render(r.payload, r.content, r.encoding)
     if r.attachment is not None:
         d["attachment"], d["attachment_format"] = render(r.attachment, "json", "")
+    if r.kind == "invalid":
+        d["error"] = r.error
     return d
 
 

@@ -21,12 +21,19 @@ header of a binary route, the request id of an event), goes on topic ``<key>#att
 message with the same ``sequence`` and ``log_time``, written just before the payload. A DELETE
 sample goes on ``<key>#delete`` with empty data. ``#`` can never occur in a Zenoh key, so these
 topics cannot collide with a real key.
+
+Invalid payloads: a JSON payload that does not decode into its type (the type its encoding names,
+which must be the route's type when the key is in the table) is never written under that type's
+schema. Its bytes go verbatim on the schemaless topic ``invalid/<key>`` (part ``invalid``, metadata
+``expected_schema``), and the decode error, just before it with the same sequence, on
+``invalid/<key>#error`` (part ``error``: JSON ``{"error", "expected_schema", "attachment"}``, the
+sample's attachment as text). ``play`` never replays them.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import msgspec
 
@@ -36,10 +43,13 @@ from schemas.jsonschema import schema_bytes
 from schemas.keys import Route
 from schemas.table import TABLE, message_types
 
-Part = Literal["payload", "attachment", "delete"]
+Part = Literal["payload", "attachment", "delete", "invalid", "error"]
 Content = Literal["json", "raw"]
-PARTS: tuple[Part, ...] = ("payload", "attachment", "delete")
-TOPIC_SUFFIX: dict[Part, str] = {"payload": "", "attachment": "#attachment", "delete": "#delete"}
+PARTS: tuple[Part, ...] = ("payload", "attachment", "delete", "invalid", "error")
+TOPIC_SUFFIX: dict[Part, str] = {"payload": "", "attachment": "#attachment", "delete": "#delete", "invalid": "",
+                                 "error": "#error"}
+INVALID_PREFIX = "invalid/"
+COMPANION_PARTS = ("attachment", "error")  # parts written just before their sample, not samples themselves
 
 JSON_ENCODINGS = ("application/json", "text/json")
 # Encodings that say "not JSON" outright; anything else (zenoh/bytes from zenoh-cli, text/plain)
@@ -61,7 +71,8 @@ class ChannelSpec:
 
 
 def topic_of(key: str, part: Part) -> str:
-    return key + TOPIC_SUFFIX[part]
+    prefix = INVALID_PREFIX if part in ("invalid", "error") else ""
+    return prefix + key + TOPIC_SUFFIX[part]
 
 
 def is_json(data: bytes) -> bool:
@@ -113,6 +124,7 @@ class Catalog:
         self.root = root.strip("/")
         self.table = TABLE if table is None else table
         self.types: dict[str, type[Message]] = {t.schema_name(): t for t in message_types()}
+        self._decoders: dict[type[Message], msgspec.json.Decoder[Any]] = {}
         for r in self.table.values():
             for t in (r.type, r.reply):
                 if t is not None:
@@ -135,6 +147,34 @@ class Catalog:
         if part == "attachment" and route is not None and route.binary:
             return route.type
         return None
+
+    def check(self, key: str, encoding: str, data: bytes) -> tuple[str, str]:
+        """Whether a JSON payload decodes into its type: ("", "") when it does or has no type, else
+        (the expected schema name, the decode error)."""
+        tp = self.message_type(key, encoding, "payload")
+        if tp is None:
+            return "", ""
+        route = self.route(key)
+        if route is not None and not route.binary and tp is not route.type:
+            return route.type.schema_name(), f"the encoding names {tp.schema_name()}; {route.rel} carries " \
+                f"{route.type.schema_name()}"
+        dec = self._decoders.get(tp)
+        if dec is None:
+            dec = self._decoders[tp] = msgspec.json.Decoder(tp)
+        try:
+            dec.decode(data)
+        except msgspec.DecodeError as exc:  # ValidationError is a DecodeError
+            return tp.schema_name(), str(exc)
+        return "", ""
+
+    def invalid_spec(self, key: str, encoding: str, part: Part, expected: str) -> ChannelSpec:
+        """The flagged channel of a payload that did not decode (``invalid``) or of its error (``error``)."""
+        route = self.route(key)
+        meta = {"zenoh_key": key, "zenoh_encoding": encoding, "zenoh_part": part,
+                "content": "raw" if part == "invalid" else "json", "route": route.rel if route is not None else "",
+                "expected_schema": expected}
+        enc = (encoding or UNTYPED_ENCODING) if part == "invalid" else "json"
+        return ChannelSpec(topic_of(key, part), enc, "", b"", meta)
 
     def spec(self, key: str, encoding: str, content: Content, part: Part) -> ChannelSpec:
         """The channel for (key, encoding, content, part); see the module docstring for the rules."""

@@ -15,6 +15,7 @@ from typing import TextIO
 from mcap.reader import make_reader
 from mcap.records import Channel, Header, Message, Metadata, Schema
 
+from recorder.channels import COMPANION_PARTS
 from recorder.mcapio import READ_ERRORS, Scan, channel_part, check_file, describe_truncation
 
 
@@ -59,7 +60,7 @@ def _fill(info: FileInfo, schemas: dict[int, Schema], channels: dict[int, Channe
     for cid, ch in sorted(channels.items()):
         key, enc, part, _ = channel_part(ch)
         n = counts.get(cid, 0)
-        if part == "attachment":
+        if part in COMPANION_PARTS:
             info.attachments += n
         else:
             info.messages += n

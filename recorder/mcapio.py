@@ -8,6 +8,7 @@ File order is receipt order (one writer thread), which is also what ``play`` nee
 
 from __future__ import annotations
 
+import json
 import os
 import struct
 from collections.abc import Iterator
@@ -72,7 +73,8 @@ class Recorded:
     key: the Zenoh key; encoding: its Zenoh encoding; kind: ``put`` or ``delete``; log_time_ns:
     receipt time (Unix epoch ns); publish_time_ns: the header's sim stamp, else the receipt time;
     content: ``json`` or ``raw``; payload and attachment: the verbatim bytes (attachment None when
-    the sample had none); schema: the schema name ("" when schemaless).
+    the sample had none); schema: the schema name ("" when schemaless). kind ``invalid``: a payload
+    that did not decode into its type (``error`` says why, ``schema`` names the type it failed).
     """
 
     key: str
@@ -85,6 +87,7 @@ class Recorded:
     payload: bytes
     attachment: bytes | None
     schema: str
+    error: str = ""
 
 
 def channel_part(ch: Channel) -> tuple[str, str, str, str]:
@@ -133,6 +136,7 @@ class Scan:
 
     def samples(self) -> Iterator[Recorded]:
         pending: tuple[int, bytes] | None = None  # the attachment just before its payload
+        pending_error: tuple[int, bytes] | None = None  # the decode error just before an invalid payload
         for rec in self.records():
             if not isinstance(rec, Message):
                 continue
@@ -144,12 +148,31 @@ class Scan:
             if part == "attachment":
                 pending = (rec.sequence, rec.data)
                 continue
+            if part == "error":
+                pending_error = (rec.sequence, rec.data)
+                continue
             att = pending[1] if pending is not None and pending[0] == rec.sequence else None
             pending = None
+            if part == "invalid":
+                err = _error_of(pending_error[1]) if pending_error and pending_error[0] == rec.sequence else {}
+                pending_error = None
+                yield Recorded(key=key, encoding=enc, kind="invalid", log_time_ns=rec.log_time,
+                               publish_time_ns=rec.publish_time, sequence=rec.sequence, content="raw",
+                               payload=rec.data, attachment=err.get("attachment", "").encode() or None,
+                               schema=ch.metadata.get("expected_schema", ""), error=err.get("error", ""))
+                continue
             schema = self.schemas[ch.schema_id].name if ch.schema_id in self.schemas else ""
             yield Recorded(key=key, encoding=enc, kind="delete" if part == "delete" else "put",
                            log_time_ns=rec.log_time, publish_time_ns=rec.publish_time, sequence=rec.sequence,
                            content=content, payload=rec.data, attachment=att, schema=schema)
+
+
+def _error_of(data: bytes) -> dict[str, str]:
+    try:
+        d = json.loads(data)
+    except ValueError:
+        return {}
+    return {k: str(v) for k, v in d.items()} if isinstance(d, dict) else {}
 
 
 class McapSink:
@@ -175,6 +198,7 @@ class McapSink:
         self._channels: dict[tuple[str, str, Content, Part], int] = {}
         self._schemas: dict[str, int] = {}
         self.samples = 0
+        self.invalid = 0
         self.per_key: dict[str, int] = {}
         self._closed = False
 
@@ -202,6 +226,13 @@ class McapSink:
                                 publish_time=log_time_ns, sequence=seq, data=b"")
         else:
             content = content_of(encoding, payload, "payload")
+            expected, error = self.catalog.check(key, encoding, payload) if content == "json" else ("", "")
+            if error:
+                self._write_invalid(key, encoding, payload, attachment, log_time_ns, seq, expected, error)
+                self.samples += 1
+                self.invalid += 1
+                self.per_key[key] = self.per_key.get(key, 0) + 1
+                return
             stamp = header_stamp_ns(payload) if content == "json" else 0
             if attachment is not None:
                 att_content = content_of("", attachment, "attachment")
@@ -214,6 +245,21 @@ class McapSink:
                                 publish_time=stamp or log_time_ns, sequence=seq, data=payload)
         self.samples += 1
         self.per_key[key] = self.per_key.get(key, 0) + 1
+
+    def _write_invalid(self, key: str, encoding: str, payload: bytes, attachment: bytes | None, log_time_ns: int,
+                       seq: int, expected: str, error: str) -> None:
+        """The flagged pair of an invalid payload: its error, then its bytes (channels.py docstring)."""
+        note = json.dumps({"error": error, "expected_schema": expected,
+                           "attachment": (attachment or b"").decode("utf-8", "replace")}).encode()
+        parts: tuple[tuple[Part, bytes], ...] = (("error", note), ("invalid", payload))
+        for part, data in parts:
+            ident: tuple[str, str, Content, Part] = (key, encoding, "raw", part)
+            cid = self._channels.get(ident)
+            if cid is None:
+                spec = self.catalog.invalid_spec(key, encoding, part, expected)
+                cid = self._channels[ident] = self._w.register_channel(
+                    topic=spec.topic, message_encoding=spec.message_encoding, schema_id=0, metadata=spec.metadata)
+            self._w.add_message(channel_id=cid, log_time=log_time_ns, publish_time=log_time_ns, sequence=seq, data=data)
 
     @property
     def channel_count(self) -> int:

@@ -60,6 +60,7 @@ class PlayStats:
     truncated: bool = False
     max_late_ms: float = 0.0  # the worst delay of a put after its due time (sender side)
     late_over_1ms: int = 0
+    skipped_invalid: int = 0
 
 
 def _recorded_keys(path: str) -> list[str] | None:
@@ -160,6 +161,9 @@ def _play_once(scan: Scan, opts: PlayOptions, keep: KeyFilter, remap: Remapper, 
     for r in scan.samples():
         if first_log is None:
             first_log = r.log_time_ns
+        if r.kind == "invalid":  # a payload that did not decode is evidence, never replayed
+            stats.skipped_invalid += 1
+            continue
         if r.log_time_ns - first_log < opts.start_offset_s * 1e9 or not keep(r.key):
             continue
         dst = remap(r.key)

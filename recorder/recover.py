@@ -14,6 +14,7 @@ from typing import TextIO
 from mcap.records import Attachment, Channel, Header, Message, Metadata, Schema
 from mcap.writer import CompressionType, Writer
 
+from recorder.channels import COMPANION_PARTS
 from recorder.errors import EXIT_USAGE, RecorderError
 from recorder.mcapio import LIBRARY, Scan, check_file, open_new
 
@@ -59,7 +60,7 @@ def recover(src: str, dst: str, *, force: bool = False, err: TextIO | None = Non
                 channel_ids[rec.id] = w.register_channel(
                     topic=rec.topic, message_encoding=rec.message_encoding,
                     schema_id=schema_ids.get(rec.schema_id, 0), metadata=dict(rec.metadata))
-                if rec.metadata.get("zenoh_part") == "attachment":
+                if rec.metadata.get("zenoh_part") in COMPANION_PARTS:
                     attachment_channels.add(rec.id)
             elif isinstance(rec, Message):
                 cid = channel_ids.get(rec.channel_id)
