@@ -27,6 +27,7 @@ SERVICES: tuple[str, ...] = (
     "llm",
     "skills",
     "executive",
+    "launcher",
 )
 
 

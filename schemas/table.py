@@ -6,7 +6,7 @@ them into ``TABLE`` so that there is exactly one place to look a key up.
 
 from __future__ import annotations
 
-from schemas import executive, llm, perception, planner, sim, skills
+from schemas import executive, launcher, llm, perception, planner, sim, skills
 from schemas.base import Message
 from schemas.keys import BASE_ROUTES, Route
 
@@ -18,6 +18,7 @@ ROUTES: tuple[Route, ...] = (
     + llm.ROUTES
     + skills.ROUTES
     + executive.ROUTES
+    + launcher.ROUTES
 )
 
 

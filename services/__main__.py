@@ -4,7 +4,7 @@
     python -m services up --only heartbeat     # one service and what it depends on
     python -m services up --port 17447         # the router on another port
     python -m services demo                    # start, exercise, stop, and show the recording
-    python -m services ps                      # which services are alive on the bus
+    python -m services ps                      # which services are alive; the launcher's health watch
 """
 
 from __future__ import annotations
@@ -16,14 +16,15 @@ import signal
 import sys
 import threading
 
+from services.health_watch import WatchConfig, WatchConfigError, ps_lines
 from services.launcher import COMPOSE, ROUTER_PORT, ComposeError, Launcher
 from services.runtime.service import on_signals
 
 
 def _up(args: argparse.Namespace) -> int:
     try:
-        launcher = Launcher(args.file, port=args.port, only=args.only or ())
-    except ComposeError as exc:
+        launcher = Launcher(args.file, port=args.port, only=args.only or (), watch=WatchConfig.from_env(os.environ))
+    except (ComposeError, WatchConfigError) as exc:
         print(f"autochem: {exc}", file=sys.stderr)
         return 2
     stop = threading.Event()
@@ -60,9 +61,12 @@ def _ps(args: argparse.Namespace) -> int:
     except BusUnavailable as exc:
         print(f"autochem: {exc}", file=sys.stderr)
         return 1
+    from services.launcher_status import query_status
+
     with bus:
         alive = bus.alive_services()
-    print("\n".join(alive) if alive else "no service is alive")
+        watched = query_status(bus)
+    print("\n".join(ps_lines(alive, watched)))
     return 0
 
 

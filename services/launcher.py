@@ -25,17 +25,21 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import IO, Any
 
 import yaml
 
+from services.health_watch import HealthWatch, Policy, WatchConfig
 from services.launcher_env import inherited
+from services.launcher_status import StatusBus
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 COMPOSE = ROOT / "compose.yaml"
 ROUTER_PORT = 7447
+WATCH_TICK_S = 0.5
 
 
 PR_SET_PDEATHSIG = 1  # prctl(2)
@@ -226,7 +230,6 @@ class _Proc:
     spec: ServiceSpec
     popen: subprocess.Popen[bytes]
     started: float
-    restarts: int = 0
     lines: list[str] = field(default_factory=list)
 
 
@@ -235,12 +238,13 @@ class Launcher:
 
     port: the local router port (default 7447); only: start just these services (and what they
     depend on); env: extra environment for every service (overrides compose); echo: print service
-    output prefixed by name; log_dir: also write each service's output to ``<log_dir>/<svc>.log``.
+    output prefixed by name; log_dir: also write each service's output to ``<log_dir>/<svc>.log``;
+    watch: the health watch's settings (``services.health_watch``; defaults from compose).
     """
 
     def __init__(self, compose: pathlib.Path = COMPOSE, *, port: int = ROUTER_PORT, only: Sequence[str] = (),
                  env: Mapping[str, str] | None = None, echo: bool = True, data_dir: pathlib.Path | None = None,
-                 health_timeout_s: float = 60.0, out: IO[str] | None = None) -> None:
+                 health_timeout_s: float = 60.0, out: IO[str] | None = None, watch: WatchConfig | None = None) -> None:
         self.specs = load_compose(compose)
         unknown = [s for s in only if s not in self.specs]
         if unknown:
@@ -259,6 +263,10 @@ class Launcher:
         self.procs: dict[str, _Proc] = {}
         self._lock = threading.Lock()
         self._stopping = False
+        self.watch_cfg = watch or WatchConfig()
+        self.health: HealthWatch | None = None
+        self._checks: dict[str, Future[tuple[bool, str]]] = {}
+        self._pool: ThreadPoolExecutor | None = None
 
     def _deps(self, n: str) -> set[str]:
         out: set[str] = set()
@@ -313,19 +321,26 @@ class Launcher:
 
     def healthy(self, name: str) -> bool:
         """Run the service's healthcheck once, locally. A service without one is healthy while it runs."""
+        return self.check_health(name)[0]
+
+    def check_health(self, name: str) -> tuple[bool, str]:
+        """(healthy, why not): the healthcheck's last output line when it fails."""
         spec = self.specs[name]
         proc = self.procs.get(name)
         if proc is None or proc.popen.poll() is not None:
-            return False
+            return False, "not running"
         if spec.healthcheck is None:
-            return True
+            return True, ""
         rw = self.rewrite_for(spec)
         try:
             r = subprocess.run(rw.command(spec.healthcheck.test), env=self.environment(spec), cwd=self.base_dir,
                                capture_output=True, timeout=spec.healthcheck.timeout_s + 5)
         except subprocess.TimeoutExpired:
-            return False
-        return r.returncode == 0
+            return False, f"the healthcheck ran past {spec.healthcheck.timeout_s + 5:g} s"
+        if r.returncode == 0:
+            return True, ""
+        text = (r.stderr or r.stdout).decode("utf-8", "replace").strip().splitlines()
+        return False, text[-1][:200] if text else f"the healthcheck exited with code {r.returncode}"
 
     def wait_healthy(self, name: str, timeout_s: float | None = None) -> None:
         """Block until ``name`` passes its healthcheck. Raises RuntimeError with its last output lines."""
@@ -357,6 +372,12 @@ class Launcher:
     def stop(self, grace_s: float = 10.0) -> dict[str, int]:
         """SIGTERM in reverse order, SIGKILL what is left after ``grace_s``. Returns exit codes."""
         self._stopping = True
+        for proc in self.procs.values():  # a stopped (SIGSTOP) process takes SIGTERM only once continued
+            if proc.popen.poll() is None:
+                try:
+                    os.killpg(proc.popen.pid, signal.SIGCONT)
+                except ProcessLookupError:
+                    pass
         for name in reversed(list(self.procs)):
             p = self.procs[name].popen
             if p.poll() is None:
@@ -372,24 +393,87 @@ class Launcher:
                 p.wait()
         return {n: pr.popen.returncode for n, pr in self.procs.items()}
 
-    def watch(self, stop: threading.Event) -> None:
-        """Until ``stop`` is set: restart services that died, per their compose ``restart`` policy."""
-        while not stop.wait(0.5):
-            for name, proc in list(self.procs.items()):
-                rc = proc.popen.poll()
-                if rc is None or proc.spec.restart in ("no", "") or self._stopping:
-                    continue
-                if proc.spec.restart == "on-failure" and rc == 0:
-                    continue
-                if proc.restarts >= 5:
-                    continue
-                delay = min(2 ** proc.restarts, 10)
-                if time.monotonic() - proc.started < delay:
-                    continue
-                self._say("launcher", f"restarting {name} (exit {rc}, restart {proc.restarts + 1} of 5)")
-                new = self._spawn(proc.spec)
-                new.restarts = proc.restarts + 1
-                self.procs[name] = new
+    def watch(self, stop: threading.Event, clock: Callable[[], float] = time.monotonic) -> None:
+        """Until ``stop`` is set: run the health watch (``watch_once``) every WATCH_TICK_S, and serve
+        and publish its state on the bus (``services.launcher_status``) when a router is among the
+        services."""
+        status = StatusBus.open(f"tcp/127.0.0.1:{self.port}", self.watch_state) if "router" in self.procs else None
+        try:
+            while not stop.wait(WATCH_TICK_S):
+                self.watch_once(clock())
+                if status is not None and self.health is not None and self.health.changed:
+                    self.health.changed = False
+                    status.publish()
+        finally:
+            if status is not None:
+                status.close()
+            if self._pool is not None:
+                self._pool.shutdown(wait=False, cancel_futures=True)
+
+    def watch_state(self) -> tuple[Any, ...]:
+        """The health watch's view of every started service (WatchedService, in start order)."""
+        return self.health.snapshot() if self.health is not None else ()
+
+    def _start_watch(self, now: float) -> HealthWatch:
+        policies = {}
+        for name in self.procs:
+            spec = self.specs[name]
+            hc = spec.healthcheck
+            policies[name] = Policy(spec.restart, hc is not None, hc.start_period_s if hc else 0.0)
+        self._pool = ThreadPoolExecutor(max_workers=max(len(policies), 1), thread_name_prefix="healthcheck")
+        return HealthWatch(self.watch_cfg, policies, now, lambda line: self._say("launcher", line))
+
+    def watch_once(self, now: float, *, block: bool = False) -> None:
+        """One pass of the health watch at time ``now`` (s, any monotonic origin): restart services that
+        exited (per their compose ``restart``, with back-off), start the healthchecks that are due,
+        and act on the ones that ended (kill and restart a service that failed too many in a row).
+        Healthchecks run on threads; ``block`` waits for the ones it starts (tests)."""
+        if self._stopping:
+            return
+        if self.health is None:
+            self.health = self._start_watch(now)
+        hw = self.health
+        for name, proc in list(self.procs.items()):
+            rc = proc.popen.poll()
+            if rc is not None:
+                self._checks.pop(name, None)
+                if hw.on_exit(name, rc, now) == "restart":
+                    self._restart(name, now, kill=False)
+                continue
+            hw.running(name, now, proc.popen.pid)
+            fut = self._checks.get(name)
+            if fut is not None and fut.done():
+                del self._checks[name]
+                ok, why = fut.result()
+                if hw.on_check(name, ok, now, why) == "restart":
+                    self._restart(name, now, kill=True)
+                elif hw.state_of(name) == "exhausted":
+                    self._kill(name)
+                continue
+            if fut is None and hw.check_due(name, now) and self._pool is not None:
+                hw.on_check_started(name, now)
+                self._checks[name] = self._pool.submit(self.check_health, name)
+        if block:
+            for fut in list(self._checks.values()):
+                fut.result()
+
+    def _kill(self, name: str) -> None:
+        """SIGKILL a service's process group (a hung or stopped process ignores SIGTERM) and reap it."""
+        p = self.procs[name].popen
+        if p.poll() is None:
+            try:
+                os.killpg(p.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            p.wait()
+
+    def _restart(self, name: str, now: float, *, kill: bool) -> None:
+        if kill:
+            self._kill(name)
+        new = self._spawn(self.specs[name])
+        self.procs[name] = new
+        assert self.health is not None
+        self.health.restarted(name, now, new.popen.pid)
 
     def __enter__(self) -> Launcher:
         try:
