@@ -331,9 +331,11 @@ JOINTS = Route("sim", "state", "joints", JointStates, doc="arm joint states, 50 
 TOOL = Route("sim", "state", "tool", ToolState, doc="mounted tool, grip and held object: on change and 5 Hz")
 SCALE_RAW = Route("sim", "state", "scale", ScaleRaw, doc="raw scale reading, 50 Hz")
 HOTPLATE_RAW = Route("sim", "state", "hotplate", HotplateRaw, doc="raw hotplate-stirrer reading, 10 Hz")
-CAM1 = Route("sim", "state", "cam1", FrameHeader, lossy=True, binary=True,
+# a frame is width x height x 3 bytes (1280 x 960: 3.7 MB), far past the default payload limit
+FRAME_MAX_BYTES = 64 << 20
+CAM1 = Route("sim", "state", "cam1", FrameHeader, lossy=True, binary=True, max_request_bytes=FRAME_MAX_BYTES,
              doc="camera 1: rgb8 pixels in the payload, FrameHeader in the attachment")
-CAM2 = Route("sim", "state", "cam2", FrameHeader, lossy=True, binary=True,
+CAM2 = Route("sim", "state", "cam2", FrameHeader, lossy=True, binary=True, max_request_bytes=FRAME_MAX_BYTES,
              doc="camera 2: rgb8 pixels in the payload, FrameHeader in the attachment")
 CONTENTS = Route("sim", "state", "contents", VesselContents, doc="ground-truth contents, 2 Hz (evaluation only)")
 CAMERAS: dict[str, Route] = {"cam1": CAM1, "cam2": CAM2}

@@ -227,3 +227,6 @@ def test_the_key_table_rate_limits_what_moves_hardware_and_never_a_stop() -> Non
               "skills/rpc/execute", "executive/rpc/run"):
         assert k in limited, k
     assert not {k for k in limited if k.endswith(("/stop", "/cancel", "/ping", "/status"))}
+    frame_bytes = 1280 * 960 * 3  # the layout's cameras (models/lab_layout.json)
+    assert BusLimits().request_limit(TABLE["sim/state/cam1"]) > frame_bytes
+    assert BusLimits().request_limit(TABLE["sim/state/cam2"]) > frame_bytes
