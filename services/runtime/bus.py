@@ -13,7 +13,6 @@ threads, so no callback blocks and none calls back into Zenoh.
 
 from __future__ import annotations
 
-import hashlib
 import logging
 import queue
 import threading
@@ -24,11 +23,12 @@ from typing import Any, Generic, TypeVar
 
 import zenoh
 
-from schemas.base import AUDIT_TEXT_MAX, Error, Header, Message, RpcAudit
+from schemas.base import Error, Message
 from schemas.keys import Route, alive_key, audit_route, error_route
+from services.runtime.audit import audit_record
 from services.runtime.codec import Codec, DecodeFailure, decode_error, encode, encoding_for
 from services.runtime.config import BusConfig, zenoh_config
-from services.runtime.limits import BusLimits, DropLog, RateLimiter
+from services.runtime.limits import BusLimits, DropLog, Guard
 from services.runtime.log import request_context
 
 M = TypeVar("M", bound=Message)
@@ -171,8 +171,7 @@ class Bus:
         self._n_rpc_workers = rpc_workers
         self._token: Any = None
         self.limits = limits if limits is not None else BusLimits()
-        self.rate_limiter = RateLimiter()
-        self.drops = DropLog(log)
+        self.guard = Guard(self.limits, log)
         self._dedicated: list[zenoh.KeyExpr] = []
         self._dedicated_q: queue.SimpleQueue[Any] | None = None
         self._call_sn = 0
@@ -212,6 +211,11 @@ class Bus:
 
     def key(self, route: Route) -> str:
         return route.key(self.cfg.root)
+
+    @property
+    def drops(self) -> DropLog:
+        """The payloads this bus dropped, per (route, reason), over its limits."""
+        return self.guard.drops
 
     def __enter__(self) -> Bus:
         return self
@@ -260,19 +264,12 @@ class Bus:
         key = key or self.key(route)
         codec: Codec[Any] = Codec(route.type, key)
 
-        max_bytes = self.limits.request_limit(route)
-        rate = self.limits.rate(route)
-
         def deliver(item: tuple[str, bytes, str | None, bytes | None, str]) -> None:
             k, payload, enc, att, caller = item
-            if len(payload) + len(att or b"") > max_bytes:
-                self.drops.drop(route.rel, "too_large")
-                self.report_error(Error(code="too_large", message=f"{k}: a payload of "
-                                        f"{len(payload) + len(att or b'')} bytes is over the route's limit of "
-                                        f"{max_bytes} bytes; dropped"))
-                return
-            if rate is not None and self.rate_limiter.take(route.rel, caller, rate) > 0:
-                self.drops.drop(route.rel, "rate_limited")
+            ok, error = self.guard.payload(route, k, len(payload) + len(att or b""), caller)
+            if error is not None:
+                self.report_error(error)
+            if not ok:
                 return
             try:
                 if route.binary:
@@ -356,18 +353,9 @@ class Bus:
                  payload: bytes, rid: str, caller: str) -> tuple[str, bytes]:
         """Check the limits, run the handler, send the reply. Returns (``ok`` or the error code, reply bytes)."""
         route, codec, handler = entry
-        limit = self.limits.request_limit(route)
-        if len(payload) > limit:
-            return self._reply_err(query, Error(
-                code="too_large", service=self.service, request_id=rid, field="payload",
-                message=f"{route.rel}: the request is {len(payload)} bytes; this route takes at most {limit}"))
-        rate = self.limits.rate(route)
-        wait_s = self.rate_limiter.take(route.rel, caller, rate) if rate is not None else 0.0
-        if wait_s > 0:
-            return self._reply_err(query, Error(
-                code="rate_limited", service=self.service, request_id=rid,
-                message=f"{route.rel}: caller {caller or 'anonymous'} is over {rate.per_s:g} calls/s "  # type: ignore[union-attr]
-                f"(burst {rate.burst}); retry in {wait_s:.2f} s"))  # type: ignore[union-attr]
+        refused = self.guard.request(route, len(payload), caller)
+        if refused is not None:
+            return self._reply_err(query, _with(refused, service=self.service, request_id=rid))
         enc = str(query.encoding) if query.encoding is not None else None
         try:
             request = codec.decode(payload, enc)
@@ -386,28 +374,20 @@ class Bus:
                                                 message=f"{route.rel}: handler returned {type(reply).__name__}, "
                                                 f"expected {route.reply.__name__ if route.reply else '?'}"))
         data = encode(reply)
-        limit = self.limits.reply_limit(route)
-        if len(data) > limit:
-            log.warning("refused to send a %d-byte reply on %s (limit %d)", len(data), route.rel, limit)
-            return self._reply_err(query, Error(
-                code="too_large", service=self.service, request_id=rid,
-                message=f"{route.rel}: the reply is {len(data)} bytes; this route sends at most {limit}"))
+        refused = self.guard.reply(route, len(data))
+        if refused is not None:
+            log.warning("%s", refused.message)
+            return self._reply_err(query, _with(refused, service=self.service, request_id=rid))
         query.reply(self.key(route), data, encoding=encoding_for(route.reply),
                     attachment=rid.encode() if rid else None)
         return "ok", data
 
     def _audit(self, route: Route, caller: str, rid: str, request: bytes, outcome: str, reply: bytes,
                duration_s: float) -> None:
-        """Publish an RpcAudit copy of one call on this service's ``event/audit`` key."""
-        req_text, req_cut = _text(request)
-        rep_text, rep_cut = _text(reply)
-        msg = RpcAudit(header=Header(request_id=rid), route=route.rel, caller=caller, request_id=rid,
-                       request=req_text, request_bytes=len(request),
-                       request_sha256=hashlib.sha256(request).hexdigest(), reply=rep_text, reply_bytes=len(reply),
-                       reply_sha256=hashlib.sha256(reply).hexdigest(), outcome=outcome,
-                       duration_s=round(duration_s, 6), truncated=req_cut or rep_cut)
+        """Publish the RpcAudit copy of one call on this service's ``event/audit`` key."""
         try:
-            self.publish(audit_route(self.service), msg, request_id=rid)
+            self.publish(audit_route(self.service), audit_record(route, caller, rid, request, outcome, reply,
+                                                                 duration_s), request_id=rid)
         except (zenoh.ZError, BusClosed):
             log.exception("could not publish the audit record of %s", route.rel)
 
@@ -500,12 +480,6 @@ class Bus:
             w.join(max(deadline - time.monotonic(), 0.0))
         if self._owns:
             self.session.close()
-
-
-def _text(data: bytes) -> tuple[str, bool]:
-    """The UTF-8 text of ``data`` for an audit record, cut at AUDIT_TEXT_MAX characters; (text, cut)."""
-    text = data[: AUDIT_TEXT_MAX * 4].decode("utf-8", "replace")
-    return (text[:AUDIT_TEXT_MAX], True) if len(text) > AUDIT_TEXT_MAX or len(data) > AUDIT_TEXT_MAX * 4 else (text, False)
 
 
 def _fields(msg: Message) -> dict[str, Any]:

@@ -23,6 +23,7 @@ import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
+from schemas.base import Error
 from schemas.keys import DEFAULT_MAX_REPLY_BYTES, DEFAULT_MAX_REQUEST_BYTES, RateLimit, Route
 from services.runtime.config import ConfigError
 
@@ -181,8 +182,9 @@ class DropLog:
         self._last: dict[tuple[str, str], float] = {}
         self.total: dict[tuple[str, str], int] = {}
 
-    def drop(self, rel: str, why: str) -> None:
-        """Count one drop of a payload on ``rel`` for reason ``why`` (``rate_limited``, ``too_large``)."""
+    def drop(self, rel: str, why: str) -> bool:
+        """Count one drop of a payload on ``rel`` for reason ``why`` (``rate_limited``, ``too_large``).
+        Returns whether this drop was logged (the first in its interval)."""
         k = (rel, why)
         now = self._clock()
         with self._lock:
@@ -190,6 +192,52 @@ class DropLog:
             self._pending[k] = self._pending.get(k, 0) + 1
             last = self._last.get(k)
             if last is not None and now - last < self._interval_s:
-                return
+                return False
             n, self._pending[k], self._last[k] = self._pending[k], 0, now
         self._log.warning("dropped %d payload(s) on %s (%s; %d in all)", n, rel, why, self.total[k])
+        return True
+
+
+class Guard:
+    """The checks a bus makes before and after a handler, as typed Errors (None: go on)."""
+
+    def __init__(self, limits: BusLimits, log: logging.Logger, clock: Callable[[], float] = time.monotonic) -> None:
+        self.limits = limits
+        self.rates = RateLimiter(clock)
+        self.drops = DropLog(log, clock)
+
+    def request(self, route: Route, size: int, caller: str) -> Error | None:
+        """``too_large`` when an rpc request of ``size`` bytes is over its route's limit, ``rate_limited``
+        when ``caller`` is over its route's rate (a token is taken only when the size is fine)."""
+        limit = self.limits.request_limit(route)
+        if size > limit:
+            return Error(code="too_large", field="payload",
+                         message=f"{route.rel}: the request is {size} bytes; this route takes at most {limit}")
+        rate = self.limits.rate(route)
+        wait_s = self.rates.take(route.rel, caller, rate) if rate is not None else 0.0
+        if rate is not None and wait_s > 0:
+            return Error(code="rate_limited", message=f"{route.rel}: caller {caller or ANONYMOUS} is over "
+                         f"{rate.per_s:g} calls/s (burst {rate.burst}); retry in {wait_s:.2f} s")
+        return None
+
+    def reply(self, route: Route, size: int) -> Error | None:
+        """``too_large`` when a reply of ``size`` bytes is over its route's limit."""
+        limit = self.limits.reply_limit(route)
+        if size > limit:
+            return Error(code="too_large",
+                         message=f"{route.rel}: the reply is {size} bytes; this route sends at most {limit}")
+        return None
+
+    def payload(self, route: Route, key: str, size: int, caller: str) -> tuple[bool, Error | None]:
+        """Whether a command/event payload of ``size`` bytes from ``caller`` may be delivered; a dropped
+        one is counted, and the Error to report is returned at most once per log interval."""
+        limit = self.limits.request_limit(route)
+        if size > limit:
+            said = self.drops.drop(route.rel, "too_large")
+            return False, Error(code="too_large", message=f"{key}: a payload of {size} bytes is over the route's "
+                                f"limit of {limit} bytes; dropped") if said else None
+        rate = self.limits.rate(route)
+        if rate is not None and self.rates.take(route.rel, caller, rate) > 0:
+            self.drops.drop(route.rel, "rate_limited")
+            return False, None
+        return True, None

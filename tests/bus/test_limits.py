@@ -10,8 +10,8 @@ from contextlib import contextmanager
 import pytest
 import zenoh
 
-from schemas.base import EchoReply, EchoRequest, Ping, Pong, RpcAudit
-from schemas.keys import HEARTBEAT_CMD, HEARTBEAT_ECHO, RateLimit, audit_route, ping_route
+from schemas.base import EchoReply, EchoRequest, Error, Ping, Pong, RpcAudit
+from schemas.keys import HEARTBEAT_CMD, HEARTBEAT_ECHO, RateLimit, audit_route, error_route, ping_route
 from services.heartbeat.__main__ import MAX_ECHO_CHARS, echo
 from services.runtime.bus import Bus, RpcError, ServiceError
 from services.runtime.config import BusConfig, ConfigError, zenoh_config
@@ -119,6 +119,23 @@ def test_commands_over_the_rate_are_dropped_counted_and_logged_once(caplog: pyte
         assert got == ["0", "1", "2", "3", "4"]
         lines = [r.getMessage() for r in caplog.records if "dropped" in r.getMessage()]
         assert lines == ["dropped 1 payload(s) on heartbeat/cmd/say (rate_limited; 1 in all)"]
+
+
+def test_a_command_over_the_size_limit_is_dropped_and_reported_once_per_interval() -> None:
+    limits = BusLimits(routes={HEARTBEAT_CMD.rel: RouteLimits(max_request_bytes=50)})
+    with _pair(limits) as (server, client):
+        got: list[str] = []
+        errors: list[Error] = []
+        server.subscribe(HEARTBEAT_CMD, lambda m: got.append(m.text))
+        client.subscribe(error_route("heartbeat"), errors.append)
+        pub = client.publisher(HEARTBEAT_CMD)
+        for text in ("x" * 100, "y" * 100, "small", "z" * 100):
+            pub.put(EchoRequest(text=text))
+        wait_until(lambda: got == ["small"] and server.drops.total.get((HEARTBEAT_CMD.rel, "too_large")) == 3,
+                   timeout_s=10, what="one delivery and three counted drops")
+        wait_until(lambda: errors, timeout_s=10, what="the too_large error event")
+        assert len(errors) == 1 and errors[0].code == "too_large" and errors[0].service == "heartbeat"
+        assert "lab/heartbeat/cmd/say: a payload of 122 bytes is over the route's limit of 50 bytes; dropped" in errors[0].message
 
 
 def test_drop_log_reports_what_it_held_back_at_the_next_interval(caplog: pytest.LogCaptureFixture) -> None:
