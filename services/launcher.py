@@ -32,6 +32,7 @@ from typing import IO, Any
 
 import yaml
 
+from schemas.launcher import WatchedService
 from services.health_watch import HealthWatch, Policy, WatchConfig
 from services.launcher_env import inherited
 from services.launcher_status import StatusBus
@@ -267,6 +268,7 @@ class Launcher:
         self.health: HealthWatch | None = None
         self._checks: dict[str, Future[tuple[bool, str]]] = {}
         self._pool: ThreadPoolExecutor | None = None
+        self._watched: tuple[WatchedService, ...] = ()
 
     def _deps(self, n: str) -> set[str]:
         out: set[str] = set()
@@ -397,7 +399,9 @@ class Launcher:
         """Until ``stop`` is set: run the health watch (``watch_once``) every WATCH_TICK_S, and serve
         and publish its state on the bus (``services.launcher_status``) when a router is among the
         services."""
-        status = StatusBus.open(f"tcp/127.0.0.1:{self.port}", self.watch_state) if "router" in self.procs else None
+        root = self.extra_env.get("AUTOCHEM_BUS_ROOT", os.environ.get("AUTOCHEM_BUS_ROOT", "lab"))
+        status = (StatusBus.open(f"tcp/127.0.0.1:{self.port}", self.watch_state, root=root)
+                  if "router" in self.procs else None)
         try:
             while not stop.wait(WATCH_TICK_S):
                 self.watch_once(clock())
@@ -410,9 +414,10 @@ class Launcher:
             if self._pool is not None:
                 self._pool.shutdown(wait=False, cancel_futures=True)
 
-    def watch_state(self) -> tuple[Any, ...]:
-        """The health watch's view of every started service (WatchedService, in start order)."""
-        return self.health.snapshot() if self.health is not None else ()
+    def watch_state(self) -> tuple[WatchedService, ...]:
+        """The health watch's view of every started service, in start order, as of its last pass (an
+        immutable copy: the status rpc reads it from a bus thread)."""
+        return self._watched
 
     def _start_watch(self, now: float) -> HealthWatch:
         policies = {}
@@ -456,6 +461,7 @@ class Launcher:
         if block:
             for fut in list(self._checks.values()):
                 fut.result()
+        self._watched = hw.snapshot()
 
     def _kill(self, name: str) -> None:
         """SIGKILL a service's process group (a hung or stopped process ignores SIGTERM) and reap it."""

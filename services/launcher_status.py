@@ -26,11 +26,11 @@ class StatusBus:
         bus.serve(STATUS, lambda _req: self.status(), dedicated=True)
 
     @classmethod
-    def open(cls, endpoint: str, snapshot: Callable[[], tuple[WatchedService, ...]],
+    def open(cls, endpoint: str, snapshot: Callable[[], tuple[WatchedService, ...]], *, root: str = "lab",
              timeout_s: float = 5.0) -> StatusBus | None:
-        """Join the router at ``endpoint``; None (and a log line) when it does not answer."""
+        """Join the router at ``endpoint`` under ``root``; None (and a log line) when it does not answer."""
         try:
-            bus = Bus.open(BusConfig(service="launcher", endpoint=endpoint, connect_timeout_s=timeout_s))
+            bus = Bus.open(BusConfig(service="launcher", endpoint=endpoint, root=root, connect_timeout_s=timeout_s))
         except BusUnavailable as exc:
             log.warning("the launcher will not publish its state: %s", exc)
             return None
