@@ -36,6 +36,7 @@ from schemas.launcher import WatchedService
 from services.health_watch import HealthWatch, Policy, WatchConfig
 from services.launcher_env import inherited
 from services.launcher_status import StatusBus
+from services.runtime.log import escape
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 COMPOSE = ROOT / "compose.yaml"
@@ -342,7 +343,8 @@ class Launcher:
         if r.returncode == 0:
             return True, ""
         text = (r.stderr or r.stdout).decode("utf-8", "replace").strip().splitlines()
-        return False, text[-1][:200] if text else f"the healthcheck exited with code {r.returncode}"
+        # the probe's last line can quote a service's own Error text: escaped, it stays one log line
+        return False, escape(text[-1][:200]) if text else f"the healthcheck exited with code {r.returncode}"
 
     def wait_healthy(self, name: str, timeout_s: float | None = None) -> None:
         """Block until ``name`` passes its healthcheck. Raises RuntimeError with its last output lines."""

@@ -8,6 +8,8 @@ import logging
 import time
 from collections.abc import Callable
 
+from schemas.base import Pong
+from schemas.keys import ping_route
 from schemas.launcher import SERVICES_STATE, STATUS, LauncherStatus, LauncherStatusRequest, WatchedService
 from services.runtime.bus import Bus, BusUnavailable, RpcError
 from services.runtime.config import BusConfig
@@ -24,6 +26,9 @@ class StatusBus:
         self._t0 = time.monotonic()
         self._pub = bus.publisher(SERVICES_STATE)
         bus.serve(STATUS, lambda _req: self.status(), dedicated=True)
+        bus.serve(ping_route("launcher"), lambda req: Pong(service="launcher", payload=req.payload,
+                                                           uptime_s=round(time.monotonic() - self._t0, 3)),
+                  dedicated=True)
 
     @classmethod
     def open(cls, endpoint: str, snapshot: Callable[[], tuple[WatchedService, ...]], *, root: str = "lab",

@@ -170,10 +170,13 @@ def test_a_crashing_service_is_given_up_and_ps_shows_it(tmp_path: pathlib.Path) 
                        what="the crashing service to be given up")
             ps = subprocess.run([sys.executable, "-m", "services", "ps", "--port", str(port)], capture_output=True,
                                 text=True, timeout=60)
+            probe = subprocess.run([sys.executable, "-m", "services.probe", "launcher"], capture_output=True, text=True,
+                                   timeout=60, env=dict(os.environ, AUTOCHEM_ZENOH_ENDPOINT=f"tcp/127.0.0.1:{port}"))
         finally:
             stop.set()
             watcher.join(10)
     assert ps.returncode == 0, ps.stderr
+    assert probe.returncode == 0 and "launcher answers" in probe.stdout, probe.stderr
     rows = {line.split()[0]: line for line in ps.stdout.splitlines()}
     assert rows["crash"].split()[1] == "exhausted" and rows["crash"].endswith("<-- GIVEN UP"), ps.stdout
     assert "exited with code 3" in rows["crash"] and rows["router"].split()[1] == "running"
