@@ -9,16 +9,16 @@ from __future__ import annotations
 import hashlib
 
 from schemas.base import AUDIT_TEXT_MAX, Header, RpcAudit
-from schemas.keys import Route
 
 
-def audit_record(route: Route, caller: str, request_id: str, request: bytes, outcome: str, reply: bytes,
+def audit_record(rel: str, caller: str, request_id: str, request: bytes, outcome: str, reply: bytes,
                  duration_s: float) -> RpcAudit:
-    """The RpcAudit of one call: ``request``/``reply`` are the payload bytes as sent (the reply may be
-    an Error); ``outcome`` is ``ok`` or the Error's code; duration_s: handler time, s."""
+    """The RpcAudit of one call to ``rel`` (the key relative to the root; for an unknown method, the
+    key that was asked): ``request``/``reply`` are the payload bytes as sent (the reply may be an
+    Error); ``outcome`` is ``ok`` or the Error's code; duration_s: handler time, s."""
     req_text, req_cut = _text(request)
     rep_text, rep_cut = _text(reply)
-    return RpcAudit(header=Header(request_id=request_id), route=route.rel, caller=caller, request_id=request_id,
+    return RpcAudit(header=Header(request_id=request_id), route=rel, caller=caller, request_id=request_id,
                     request=req_text, request_bytes=len(request), request_sha256=hashlib.sha256(request).hexdigest(),
                     reply=rep_text, reply_bytes=len(reply), reply_sha256=hashlib.sha256(reply).hexdigest(),
                     outcome=outcome, duration_s=round(duration_s, 6), truncated=req_cut or rep_cut)

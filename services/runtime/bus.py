@@ -337,17 +337,18 @@ class Bus:
             payload = query.payload.to_bytes() if query.payload is not None else b""
             with request_context(rid):
                 entry = self._handlers.get(key) or self._match_wildcard(query.key_expr)
+                t0 = time.monotonic()
                 if entry is None:
                     served = ", ".join(sorted(k.rsplit("/", 1)[-1] for k in self._handlers))
-                    self._reply_err(query, Error(code="unknown_method", service=self.service, request_id=rid,
-                                                 message=f"{key}: {self.service} serves no such rpc; "
-                                                 f"it serves: {served}"))
-                    return
-                route = entry[0]
-                t0 = time.monotonic()
-                outcome, reply_bytes = self._outcome(query, entry, payload, rid, caller)
+                    outcome, reply_bytes = self._reply_err(query, Error(
+                        code="unknown_method", service=self.service, request_id=rid,
+                        message=f"{key}: {self.service} serves no such rpc; it serves: {served}"))
+                    rel = key.removeprefix(self.cfg.root + "/")
+                else:
+                    outcome, reply_bytes = self._outcome(query, entry, payload, rid, caller)
+                    rel = entry[0].rel
                 if audit:
-                    self._audit(route, caller, rid, payload, outcome, reply_bytes, time.monotonic() - t0)
+                    self._audit(rel, caller, rid, payload, outcome, reply_bytes, time.monotonic() - t0)
 
     def _outcome(self, query: zenoh.Query, entry: tuple[Route, Codec[Any], Callable[[Any], Message]],
                  payload: bytes, rid: str, caller: str) -> tuple[str, bytes]:
@@ -382,14 +383,14 @@ class Bus:
                     attachment=rid.encode() if rid else None)
         return "ok", data
 
-    def _audit(self, route: Route, caller: str, rid: str, request: bytes, outcome: str, reply: bytes,
+    def _audit(self, rel: str, caller: str, rid: str, request: bytes, outcome: str, reply: bytes,
                duration_s: float) -> None:
         """Publish the RpcAudit copy of one call on this service's ``event/audit`` key."""
         try:
-            self.publish(audit_route(self.service), audit_record(route, caller, rid, request, outcome, reply,
+            self.publish(audit_route(self.service), audit_record(rel, caller, rid, request, outcome, reply,
                                                                  duration_s), request_id=rid)
         except (zenoh.ZError, BusClosed):
-            log.exception("could not publish the audit record of %s", route.rel)
+            log.exception("could not publish the audit record of %s", rel)
 
     def _match_wildcard(self, ke: zenoh.KeyExpr) -> tuple[Route, Codec[Any], Callable[[Any], Message]] | None:
         """A wildcard query (``lab/*/rpc/ping``) is answered by the one served route it includes."""

@@ -198,8 +198,11 @@ def test_each_caller_session_has_its_own_bucket_and_the_audit_names_it(router: R
         with pytest.raises(RpcError, match="rate_limited"):
             a.call(HEARTBEAT_ECHO, EchoRequest(text="a3"))
         assert b.call(HEARTBEAT_ECHO, EchoRequest(text="b1")).text == "b1"
-        wait_until(lambda: len(audits) >= 4, timeout_s=10, what="four audit records")
-        by_text = {x.request.split('"text":"')[1].split('"')[0]: x for x in audits}
+        assert len(list(b.session.get("lab/heartbeat/rpc/nope", payload=b'{"x": 1}', timeout=5))) == 1
+        wait_until(lambda: len(audits) >= 5, timeout_s=10, what="five audit records")
+        (nope,) = [x for x in audits if x.route == "heartbeat/rpc/nope"]
+        assert nope.outcome == "unknown_method" and nope.caller == "" and nope.request == '{"x": 1}'
+        by_text = {x.request.split('"text":"')[1].split('"')[0]: x for x in audits if x is not nope}
         assert by_text["a3"].outcome == "rate_limited" and by_text["a2"].outcome == "ok"
         assert by_text["a2"].caller == str(a.session.zid()) and by_text["b1"].caller == str(b.session.zid())
         assert by_text["a2"].reply.startswith('{"text":"a2"') and by_text["a2"].route == ECHO
