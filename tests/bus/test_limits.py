@@ -135,7 +135,8 @@ def test_a_command_over_the_size_limit_is_dropped_and_reported_once_per_interval
                    timeout_s=10, what="one delivery and three counted drops")
         wait_until(lambda: errors, timeout_s=10, what="the too_large error event")
         assert len(errors) == 1 and errors[0].code == "too_large" and errors[0].service == "heartbeat"
-        assert "lab/heartbeat/cmd/say: a payload of 122 bytes is over the route's limit of 50 bytes; dropped" in errors[0].message
+        assert errors[0].message == ("lab/heartbeat/cmd/say: a payload of 122 bytes is over the route's limit of "
+                                     "50 bytes; dropped")
 
 
 def test_drop_log_reports_what_it_held_back_at_the_next_interval(caplog: pytest.LogCaptureFixture) -> None:
