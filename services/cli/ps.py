@@ -6,10 +6,13 @@ import argparse
 import sys
 
 from services.cli import EXIT_NO_ROUTER, EXIT_OK, EXIT_USAGE, bus_config
+from services.health_watch import ps_lines
+from services.launcher_status import query_status
 from services.runtime.bus import Bus, BusUnavailable
 from services.runtime.config import ConfigError
 
-DESCRIPTION = "List the services alive on the bus (their liveliness tokens), one a line."
+DESCRIPTION = "List the services alive on the bus (their liveliness tokens), one a line, and, while autochem up " \
+    "runs, the launcher's health watch: restarts, failed checks, a service it gave up on."
 EXIT_CODES = ((EXIT_OK, "listed (\"no service is alive\" included)"), (EXIT_USAGE, "bad usage or bad configuration"),
               (EXIT_NO_ROUTER, "no router answered"))
 
@@ -29,5 +32,6 @@ def run(args: argparse.Namespace) -> int:
         return EXIT_NO_ROUTER
     with bus:
         alive = bus.alive_services()
-    print("\n".join(alive) if alive else "no service is alive")
+        watched = query_status(bus)
+    print("\n".join(ps_lines(alive, watched)))
     return EXIT_OK

@@ -9,6 +9,7 @@ import sys
 import threading
 
 from services.cli import EXIT_FAILED, EXIT_OK, EXIT_USAGE
+from services.health_watch import WatchConfig, WatchConfigError
 from services.launcher import ROUTER_PORT, ComposeError, Launcher
 from services.runtime.service import on_signals
 
@@ -30,8 +31,9 @@ def _interrupt(*_: object) -> None:
 def run(args: argparse.Namespace) -> int:
     try:
         launcher = Launcher(args.file, port=args.port or ROUTER_PORT, only=args.only or (),
-                            publish_host=os.environ.get("AUTOCHEM_ROUTER_PUBLISH", "127.0.0.1"))
-    except ComposeError as exc:
+                            publish_host=os.environ.get("AUTOCHEM_ROUTER_PUBLISH", "127.0.0.1"),
+                            watch=WatchConfig.from_env(os.environ))
+    except (ComposeError, WatchConfigError) as exc:
         print(f"autochem up: {exc}", file=sys.stderr)
         return EXIT_USAGE
     stop = threading.Event()

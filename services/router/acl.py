@@ -41,6 +41,8 @@ CALLERS_BY_SERVICE: dict[str, frozenset[str]] = {
     "perception": frozenset({"executive", "skills"}),
     "llm": frozenset({"executive"}),
     "executive": frozenset({OPERATOR}),
+    # the launcher's health watch, which ps shows
+    "launcher": frozenset({OPERATOR}),
     # the demo service: it moves nothing, and the README's first commands talk to it
     "heartbeat": EVERYONE,
     "recorder": frozenset(),

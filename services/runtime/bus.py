@@ -24,9 +24,11 @@ from typing import Any, Generic, TypeVar
 import zenoh
 
 from schemas.base import Error, Message
-from schemas.keys import Route, alive_key, error_route
+from schemas.keys import Route, alive_key, audit_route, error_route
+from services.runtime.audit import audit_record
 from services.runtime.codec import Codec, DecodeFailure, decode_error, encode, encoding_for
 from services.runtime.config import BusConfig, zenoh_config
+from services.runtime.limits import BusLimits, DropLog, Guard
 from services.runtime.log import request_context
 
 M = TypeVar("M", bound=Message)
@@ -63,6 +65,11 @@ def new_request_id() -> str:
     return uuid.uuid4().hex[:12]
 
 
+def _caller(info: zenoh.SourceInfo | None) -> str:
+    """The Zenoh session id a query or sample declares as its source, "" when it declares none."""
+    return str(info.source_id.zid) if info is not None else ""
+
+
 def _rid(attachment: zenoh.ZBytes | None) -> str:
     if attachment is None:
         return ""
@@ -87,12 +94,15 @@ class Publisher(Generic[M]):
         # in flight (the binding aborts the process): every use goes through this lock.
         self._lock = threading.Lock()
         self._closed = False
+        self._source = self._pub.id
+        self._sn = 0
 
     def _send(self, payload: bytes, **kw: Any) -> None:
         with self._lock:
             if self._closed:
                 raise BusClosed(f"{self.key}: the publisher is closed")
-            self._pub.put(payload, **kw)
+            self._sn = (self._sn + 1) & 0xFFFFFFFF
+            self._pub.put(payload, source_info=zenoh.SourceInfo(self._source, self._sn), **kw)
 
     def put(self, msg: M, *, request_id: str = "") -> None:
         if self.route.binary:
@@ -145,7 +155,8 @@ class _Worker:
 class Bus:
     """A service's typed view of a Zenoh session. Use as a context manager; ``close`` always runs."""
 
-    def __init__(self, session: zenoh.Session, cfg: BusConfig, *, owns_session: bool, rpc_workers: int = 4) -> None:
+    def __init__(self, session: zenoh.Session, cfg: BusConfig, *, owns_session: bool, rpc_workers: int = 4,
+                 limits: BusLimits | None = None) -> None:
         self.session = session
         self.cfg = cfg
         self.service = cfg.service
@@ -159,9 +170,14 @@ class Bus:
         self._rpc_queue: queue.SimpleQueue[Any] | None = None
         self._n_rpc_workers = rpc_workers
         self._token: Any = None
+        self.limits = limits if limits is not None else BusLimits()
+        self.guard = Guard(self.limits, log)
+        self._dedicated: list[zenoh.KeyExpr] = []
+        self._dedicated_q: queue.SimpleQueue[Any] | None = None
+        self._call_sn = 0
 
     @classmethod
-    def open(cls, cfg: BusConfig) -> Bus:
+    def open(cls, cfg: BusConfig, *, limits: BusLimits | None = None) -> Bus:
         """Open a session, retrying until the router answers or ``cfg.connect_timeout_s`` passes.
 
         Raises BusUnavailable naming the endpoint.
@@ -174,7 +190,7 @@ class Bus:
                 session = zenoh.open(zenoh_config(cfg))
                 if attempts > 1:
                     log.info("connected to %s after %d attempts", cfg.endpoint, attempts)
-                return cls(session, cfg, owns_session=True)
+                return cls(session, cfg, owns_session=True, limits=limits)
             except zenoh.ZError as exc:
                 now = time.monotonic()
                 if now >= deadline:
@@ -189,12 +205,17 @@ class Bus:
                 delay = min(delay * 2, 0.5)
 
     @classmethod
-    def on_session(cls, session: zenoh.Session, cfg: BusConfig) -> Bus:
+    def on_session(cls, session: zenoh.Session, cfg: BusConfig, *, limits: BusLimits | None = None) -> Bus:
         """A bus that shares an existing session (in-process tests); closing it leaves the session open."""
-        return cls(session, cfg, owns_session=False)
+        return cls(session, cfg, owns_session=False, limits=limits)
 
     def key(self, route: Route) -> str:
         return route.key(self.cfg.root)
+
+    @property
+    def drops(self) -> DropLog:
+        """The payloads this bus dropped, per (route, reason), over its limits."""
+        return self.guard.drops
 
     def __enter__(self) -> Bus:
         return self
@@ -243,8 +264,13 @@ class Bus:
         key = key or self.key(route)
         codec: Codec[Any] = Codec(route.type, key)
 
-        def deliver(item: tuple[str, bytes, str | None, bytes | None]) -> None:
-            k, payload, enc, att = item
+        def deliver(item: tuple[str, bytes, str | None, bytes | None, str]) -> None:
+            k, payload, enc, att, caller = item
+            ok, error = self.guard.payload(route, k, len(payload) + len(att or b""), caller)
+            if error is not None:
+                self.report_error(error)
+            if not ok:
+                return
             try:
                 if route.binary:
                     header = codec.decode(att or b"", None)
@@ -260,17 +286,19 @@ class Bus:
 
         def on_sample(s: zenoh.Sample) -> None:
             att = s.attachment.to_bytes() if s.attachment is not None else None
-            worker.q.put((str(s.key_expr), s.payload.to_bytes(), str(s.encoding), att))
+            worker.q.put((str(s.key_expr), s.payload.to_bytes(), str(s.encoding), att, _caller(s.source_info)))
 
         self._decls.append(self.session.declare_subscriber(key, on_sample))
 
     # -- rpc: serve ----------------------------------------------------------------------------
 
-    def serve(self, route: Route, handler: Callable[[Any], Message]) -> None:
+    def serve(self, route: Route, handler: Callable[[Any], Message], *, dedicated: bool = False) -> None:
         """Answer ``route`` with ``handler(request) -> reply``; raise ServiceError to reply an Error.
 
         All of a service's rpcs share one queryable on ``<root>/<svc>/rpc/**``, so a method nobody
-        serves still gets a typed ``unknown_method`` Error instead of silence.
+        serves still gets a typed ``unknown_method`` Error instead of silence. ``dedicated``: answer
+        this route on a thread of its own that never waits behind the handler pool (the built-in
+        ping, so that a busy service still answers its healthcheck); its calls are not audited.
         """
         if route.kind != "rpc" or route.reply is None:
             raise ValueError(f"{route.rel} is not an rpc route")
@@ -278,6 +306,8 @@ class Bus:
             raise ValueError(f"{self.service} may not serve {route.rel}: it belongs to {route.service}")
         with self._lock:
             self._handlers[self.key(route)] = (route, Codec(route.type, self.key(route)), handler)
+            if dedicated:
+                self._dedicated.append(zenoh.KeyExpr(self.key(route)))
             if self._rpc_queue is None:
                 self._start_rpc()
 
@@ -286,55 +316,92 @@ class Bus:
         self._rpc_queue = q
         for i in range(self._n_rpc_workers):  # all rpc workers drain one queue
             self._workers.append(_Worker(f"{self.service}:rpc{i}", self._answer, q))
+        dq: queue.SimpleQueue[Any] = queue.SimpleQueue()
+        self._dedicated_q = dq
+        self._workers.append(_Worker(f"{self.service}:rpc-dedicated", lambda query: self._answer(query, audit=False), dq))
         self._decls.append(
-            self.session.declare_queryable(f"{self.cfg.root}/{self.service}/rpc/**", q.put)
+            self.session.declare_queryable(f"{self.cfg.root}/{self.service}/rpc/**", self._on_query)
         )
 
-    def _answer(self, query: zenoh.Query) -> None:
+    def _on_query(self, query: zenoh.Query) -> None:
+        """The Zenoh callback: only picks the queue (a dedicated route's, or the pool's)."""
+        ke = query.key_expr
+        dedicated = any(ke.includes(d) for d in self._dedicated)
+        (self._dedicated_q if dedicated else self._rpc_queue).put(query)  # type: ignore[union-attr]
+
+    def _answer(self, query: zenoh.Query, audit: bool = True) -> None:
         with query:
             key = str(query.key_expr)
             rid = _rid(query.attachment)
+            caller = _caller(query.source_info)
+            payload = query.payload.to_bytes() if query.payload is not None else b""
             with request_context(rid):
                 entry = self._handlers.get(key) or self._match_wildcard(query.key_expr)
+                t0 = time.monotonic()
                 if entry is None:
                     served = ", ".join(sorted(k.rsplit("/", 1)[-1] for k in self._handlers))
-                    self._reply_err(query, Error(code="unknown_method", service=self.service, request_id=rid,
-                                                 message=f"{key}: {self.service} serves no such rpc; "
-                                                 f"it serves: {served}"))
-                    return
-                route, codec, handler = entry
-                payload = query.payload.to_bytes() if query.payload is not None else b""
-                enc = str(query.encoding) if query.encoding is not None else None
-                try:
-                    request = codec.decode(payload, enc)
-                    reply = handler(request)
-                except DecodeFailure as f:
-                    log.warning("rejected a bad request: %s", f.error.message)
-                    self._reply_err(query, _with(f.error, service=self.service, request_id=rid))
-                    return
-                except ServiceError as e:
-                    self._reply_err(query, _with(e.error, service=self.service, request_id=rid))
-                    return
-                except Exception as exc:  # a bug in a handler: reply, log, keep serving
-                    log.exception("rpc %s failed", route.rel)
-                    self._reply_err(query, Error(code="internal", service=self.service, request_id=rid,
-                                                 message=f"{route.rel}: {type(exc).__name__}: {exc}"))
-                    return
-                if type(reply) is not route.reply:
-                    self._reply_err(query, Error(code="internal", service=self.service, request_id=rid,
-                                                 message=f"{route.rel}: handler returned {type(reply).__name__}, "
-                                                 f"expected {route.reply.__name__ if route.reply else '?'}"))
-                    return
-                query.reply(self.key(route), encode(reply), encoding=encoding_for(route.reply),
-                            attachment=rid.encode() if rid else None)
+                    outcome, reply_bytes = self._reply_err(query, Error(
+                        code="unknown_method", service=self.service, request_id=rid,
+                        message=f"{key}: {self.service} serves no such rpc; it serves: {served}"))
+                    rel = key.removeprefix(self.cfg.root + "/")
+                else:
+                    outcome, reply_bytes = self._outcome(query, entry, payload, rid, caller)
+                    rel = entry[0].rel
+                if audit:
+                    self._audit(rel, caller, rid, payload, outcome, reply_bytes, time.monotonic() - t0)
+
+    def _outcome(self, query: zenoh.Query, entry: tuple[Route, Codec[Any], Callable[[Any], Message]],
+                 payload: bytes, rid: str, caller: str) -> tuple[str, bytes]:
+        """Check the limits, run the handler, send the reply. Returns (``ok`` or the error code, reply bytes)."""
+        route, codec, handler = entry
+        refused = self.guard.request(route, len(payload), caller)
+        if refused is not None:
+            return self._reply_err(query, _with(refused, service=self.service, request_id=rid))
+        enc = str(query.encoding) if query.encoding is not None else None
+        try:
+            request = codec.decode(payload, enc)
+            reply = handler(request)
+        except DecodeFailure as f:
+            log.warning("rejected a bad request: %s", f.error.message)
+            return self._reply_err(query, _with(f.error, service=self.service, request_id=rid))
+        except ServiceError as e:
+            return self._reply_err(query, _with(e.error, service=self.service, request_id=rid))
+        except Exception as exc:  # a bug in a handler: reply, log, keep serving
+            log.exception("rpc %s failed", route.rel)
+            return self._reply_err(query, Error(code="internal", service=self.service, request_id=rid,
+                                                message=f"{route.rel}: {type(exc).__name__}: {exc}"))
+        if type(reply) is not route.reply:
+            return self._reply_err(query, Error(code="internal", service=self.service, request_id=rid,
+                                                message=f"{route.rel}: handler returned {type(reply).__name__}, "
+                                                f"expected {route.reply.__name__ if route.reply else '?'}"))
+        data = encode(reply)
+        refused = self.guard.reply(route, len(data))
+        if refused is not None:
+            log.warning("%s", refused.message)
+            return self._reply_err(query, _with(refused, service=self.service, request_id=rid))
+        query.reply(self.key(route), data, encoding=encoding_for(route.reply),
+                    attachment=rid.encode() if rid else None)
+        return "ok", data
+
+    def _audit(self, rel: str, caller: str, rid: str, request: bytes, outcome: str, reply: bytes,
+               duration_s: float) -> None:
+        """Publish the RpcAudit copy of one call on this service's ``event/audit`` key."""
+        try:
+            self.publish(audit_route(self.service), audit_record(rel, caller, rid, request, outcome, reply,
+                                                                 duration_s), request_id=rid)
+        except (zenoh.ZError, BusClosed):
+            log.exception("could not publish the audit record of %s", rel)
 
     def _match_wildcard(self, ke: zenoh.KeyExpr) -> tuple[Route, Codec[Any], Callable[[Any], Message]] | None:
         """A wildcard query (``lab/*/rpc/ping``) is answered by the one served route it includes."""
         matches = [v for k, v in self._handlers.items() if ke.includes(zenoh.KeyExpr(k))]
         return matches[0] if len(matches) == 1 else None
 
-    def _reply_err(self, query: zenoh.Query, error: Error) -> None:
-        query.reply_err(encode(error), encoding=encoding_for(Error))
+    def _reply_err(self, query: zenoh.Query, error: Error) -> tuple[str, bytes]:
+        """Reply ``error``; returns (its code, its bytes) for the audit record."""
+        data = encode(error)
+        query.reply_err(data, encoding=encoding_for(Error))
+        return error.code, data
 
     # -- rpc: call -----------------------------------------------------------------------------
 
@@ -351,8 +418,12 @@ class Bus:
             raise TypeError(f"{route.rel} takes {route.type.__name__}, not {type(request).__name__}")
         key = self.key(route)
         rid = request_id or new_request_id()
+        with self._lock:
+            self._call_sn = (self._call_sn + 1) & 0xFFFFFFFF
+            sn = self._call_sn
         replies = self.session.get(key, payload=encode(request), encoding=encoding_for(route.type),
-                                   attachment=rid.encode(), timeout=timeout_s)
+                                   attachment=rid.encode(), timeout=timeout_s,
+                                   source_info=zenoh.SourceInfo(self.session.id, sn))
         codec: Codec[Any] = Codec(route.reply, key)
         for r in replies:
             if r.ok is not None:

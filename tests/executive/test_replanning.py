@@ -1,4 +1,6 @@
-"""Replanning that learns from a failure, with the real reasoner and planner on the kinematic dry run."""
+"""Rearrangement decided by what the planner can do, with the real reasoner and planner on the
+kinematic dry run: a neighbour moved because the feasibility test names it, and one moved because a
+failed plan reached into it."""
 
 from __future__ import annotations
 
@@ -9,10 +11,13 @@ import pytest
 import torch
 
 from models import load_layout
+from schemas.base import Error
 from schemas.llm import GenerateReply, InventoryItem, ReasonReply, ReasonRequest, ValidateReply
-from schemas.perception import ObjectState
+from schemas.perception import ObjectState, WorldState
+from schemas.planner import FeasibilityReply, Goal
 from services.executive.dryrun import DryRunLab, InProcessLanguage, InProcessPlanner
 from services.executive.notebook import Notebook
+from services.executive.ports import Joints, PortError
 from services.executive.workflow import Workflow
 from services.planner.optimizer import OptimizerCfg
 from services.planner.scenes import START_CONFIGS, labware_object, world_state
@@ -34,7 +39,7 @@ class FailureOnlyLanguage:
 
     def reason(self, request: ReasonRequest) -> ReasonReply:
         reply = self.inner.reason(request)
-        keep = tuple(r for r in reply.rearrangements if r.cause == "plan_failure")
+        keep = tuple(r for r in reply.rearrangements if r.cause != "geometry")
         self.withheld += [r.object_id for r in reply.rearrangements if r.cause == "geometry"]
         return msgspec.structs.replace(reply, rearrange=bool(keep), rearrangements=keep)
 
@@ -45,20 +50,55 @@ def standing(oid: str, cell: str) -> ObjectState:
     return labware_object(oid, x, y, lay.yaw_facing_cameras(x, y), False)
 
 
-@pytest.mark.timeout(900)  # about a minute alone; three plans of up to four attempts each under load
-def test_a_transfer_that_needs_a_neighbour_moved_first_is_solved_by_moving_it() -> None:
-    torch.set_num_threads(1)
-    # beaker_A in G10, hemmed in by three bottles; flask_B waits on the scale
+@dataclass
+class PlanOnlyPlanner(InProcessPlanner):
+    """The real planner without its feasibility test (as a planner that cannot run it): only a failed
+    plan can show what is in the way."""
+
+    def feasibility(self, world: WorldState, goal: Goal, tool: str, q_start: Joints, seed: int) -> FeasibilityReply:
+        raise PortError(Error(code="unavailable", service="planner", message="feasibility is not asked here"))
+
+
+def hemmed_in() -> tuple[DryRunLab, Notebook]:
+    """beaker_A in G10, hemmed in by three bottles; flask_B waits on the scale."""
     objects = (standing("beaker_A", "G10"), standing("flask_B", "G5"), standing("bottle_A", "G6"),
                standing("bottle_B", "G9"), standing("bottle_C", "G11"))
     inventory = tuple(InventoryItem(id=o.id, kind=o.kind, volume_ml=50.0 if o.id == "beaker_A" else 0.0,
                                     reagent="water" if o.id == "beaker_A" else None) for o in objects)
-    lab = DryRunLab(world_state(objects, "two_finger"), START_CONFIGS["park"], tool="two_finger")
-    # steps, not the clock, bound each attempt, so a busy machine changes the time and not the outcome
-    planner = InProcessPlanner(particles=64, time_budget_s=300.0, cfg=replace(OptimizerCfg(), max_steps=60))
+    return DryRunLab(world_state(objects, "two_finger"), START_CONFIGS["park"], tool="two_finger"), Notebook(inventory)
+
+
+# steps, not the clock, bound each attempt, so a busy machine changes the time and not the outcome
+BOUNDED = {"particles": 64, "time_budget_s": 300.0, "cfg": replace(OptimizerCfg(), max_steps=60)}
+
+
+@pytest.mark.timeout(900)
+def test_a_grasp_that_needs_a_neighbour_moved_first_is_solved_by_moving_it_before_any_plan() -> None:
+    torch.set_num_threads(1)
+    lab, notebook = hemmed_in()
+    planner = InProcessPlanner(**BOUNDED)  # type: ignore[arg-type]
+    language = FailureOnlyLanguage()
+    wf = Workflow("feasible", language=language, perception=lab, planner=planner, skills=lab, lab=notebook,
+                  progress=lambda p: None)
+    report = wf.run("transfer 5 mL from beaker_A to flask_B")
+    assert report.status == "succeeded", report.error
+    first = report.steps[0].rearrangements[0]
+    assert first.cause == "feasibility" and first.object_id in ("bottle_A", "bottle_B", "bottle_C")
+    assert "no clear keyframes for Transfer" in first.reason
+    assert lab.cell_of(first.object_id) == first.target_cell
+    # the neighbour was moved before the Transfer was planned at all
+    goals = [c["goal"] for c in planner.call_log() if c["goal"] != "ParkGoal"]
+    assert goals[0] == "MoveGoal" and "TransferGoal" in goals[1:]
+
+
+@pytest.mark.timeout(900)  # about a minute alone; three plans of up to four attempts each under load
+def test_a_transfer_whose_plan_fails_into_a_neighbour_is_solved_by_moving_it() -> None:
+    torch.set_num_threads(1)
+    lab, notebook = hemmed_in()
+    planner = PlanOnlyPlanner(**BOUNDED)  # type: ignore[arg-type]
     language = FailureOnlyLanguage()
     wf = Workflow("replan", language=language, perception=lab, planner=planner, skills=lab,
-                  lab=Notebook(inventory), progress=lambda p: None)
+                  lab=notebook, progress=lambda p: None)
     report = wf.run("transfer 5 mL from beaker_A to flask_B")
     assert report.status == "succeeded", report.error
     (moved,) = report.steps[0].rearrangements
