@@ -142,7 +142,6 @@ def test_readme_snapshot_line_renders_both_cameras(tmp_path: pathlib.Path) -> No
 def test_readme_viewer_line_serves_the_foxglove_websocket_protocol(tmp_path: pathlib.Path) -> None:
     (line,) = readme_lines("python -m services.viewer")
     port, ws_port = free_port(), free_port()
-    env = dict(os.environ, AUTOCHEM_ZENOH_ENDPOINT=f"tcp/127.0.0.1:{port}", PYTHONUNBUFFERED="1")
 
     async def hello() -> list[str]:
         async with websockets.connect(f"ws://127.0.0.1:{ws_port}", subprotocols=["foxglove.sdk.v1"]) as ws:
@@ -151,6 +150,9 @@ def test_readme_viewer_line_serves_the_foxglove_websocket_protocol(tmp_path: pat
 
     with Launcher(COMPOSE, port=port, only=["heartbeat"], echo=False, data_dir=tmp_path) as up:
         up.wait_all_healthy()
+        # the viewer joins the system as the read-only viewer identity, over mutual TLS
+        env = dict(os.environ, AUTOCHEM_ZENOH_ENDPOINT=f"tls/127.0.0.1:{port}", AUTOCHEM_CERTS_DIR=str(up.certs_dir()),
+                   AUTOCHEM_IDENTITY="viewer", PYTHONUNBUFFERED="1")
         p = subprocess.Popen(python_argv(line, ws_port), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                              env=env)
         out = Output(p)

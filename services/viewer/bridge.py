@@ -109,4 +109,4 @@ def main(argv: list[str] | None = None) -> int:
         env["AUTOCHEM_ZENOH_ENDPOINT"] = args.endpoint
     if args.root:
         env["AUTOCHEM_BUS_ROOT"] = args.root
-    return run_service("viewer", make_setup(args), env)
+    return run_service("viewer", make_setup(args), env, argv=())  # its own parser has read the arguments

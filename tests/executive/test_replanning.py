@@ -12,15 +12,16 @@ import torch
 
 from models import load_layout
 from schemas.base import Error
+from schemas.executive import RunProgress
 from schemas.llm import GenerateReply, InventoryItem, ReasonReply, ReasonRequest, ValidateReply
 from schemas.perception import ObjectState, WorldState
-from schemas.planner import FeasibilityReply, Goal
+from schemas.planner import FeasibilityReply, Goal, TransferGoal
 from services.executive.dryrun import DryRunLab, InProcessLanguage, InProcessPlanner
 from services.executive.notebook import Notebook
 from services.executive.ports import Joints, PortError
 from services.executive.workflow import Workflow
 from services.planner.optimizer import OptimizerCfg
-from services.planner.scenes import START_CONFIGS, labware_object, world_state
+from services.planner.scenes import START_CONFIGS, labware_object, random_scene, world_state
 
 
 @dataclass
@@ -74,21 +75,31 @@ BOUNDED = {"particles": 64, "time_budget_s": 300.0, "cfg": replace(OptimizerCfg(
 
 @pytest.mark.timeout(900)
 def test_a_grasp_that_needs_a_neighbour_moved_first_is_solved_by_moving_it_before_any_plan() -> None:
+    # Table 4's Transfer seed 21: no side grasp of beaker_A clears flask_D in G11 (bench/grasp_grid.py
+    # finds none on a 2400-point grid), so the planner alone cannot do it; the executive can
     torch.set_num_threads(1)
-    lab, notebook = hemmed_in()
+    world, goal, _ = random_scene("transfer", 21)
+    assert isinstance(goal, TransferGoal)
+    inventory = tuple(InventoryItem(id=o.id, kind=o.kind, volume_ml=50.0 if o.id == goal.from_vessel else 0.0,
+                                    reagent="water" if o.id == goal.from_vessel else None) for o in world.objects)
+    lab = DryRunLab(world, START_CONFIGS["park"], tool=world.mounted_tool)
     planner = InProcessPlanner(**BOUNDED)  # type: ignore[arg-type]
-    language = FailureOnlyLanguage()
-    wf = Workflow("feasible", language=language, perception=lab, planner=planner, skills=lab, lab=notebook,
-                  progress=lambda p: None)
-    report = wf.run("transfer 5 mL from beaker_A to flask_B")
+    events: list[RunProgress] = []
+    wf = Workflow("feasible", language=InProcessLanguage(), perception=lab, planner=planner, skills=lab,
+                  lab=Notebook(inventory), progress=events.append)
+    report = wf.run(f"transfer 5 mL from {goal.from_vessel} to {goal.to_vessel}")
     assert report.status == "succeeded", report.error
-    first = report.steps[0].rearrangements[0]
-    assert first.cause == "feasibility" and first.object_id in ("bottle_A", "bottle_B", "bottle_C")
-    assert "no clear keyframes for Transfer" in first.reason
-    assert lab.cell_of(first.object_id) == first.target_cell
-    # the neighbour was moved before the Transfer was planned at all
-    goals = [c["goal"] for c in planner.call_log() if c["goal"] != "ParkGoal"]
-    assert goals[0] == "MoveGoal" and "TransferGoal" in goals[1:]
+    cleared = [r for r in report.steps[0].rearrangements if r.cause == "feasibility"]
+    assert [r.object_id for r in cleared] == ["flask_D"]
+    assert cleared[0].reason == "the planner finds no clear keyframes for Transfer with flask_D in G11"
+    assert lab.cell_of("flask_D") == cleared[0].target_cell
+    said = [e.detail for e in events if e.phase == "feasibility"]
+    assert any(d.startswith("pick of beaker_A: none of") and "with flask_D where it stands" in d for d in said)
+    # flask_D was moved before the Transfer was planned at all, and the Transfer then planned at once
+    goals = [(c["goal"], c["code"]) for c in planner.call_log() if c["goal"] != "ParkGoal"]
+    transfers = [g for g in goals if g[0] == "TransferGoal"]
+    assert transfers == [("TransferGoal", "")]
+    assert goals.index(("TransferGoal", "")) > 0 and goals[goals.index(("TransferGoal", "")) - 1] == ("MoveGoal", "")
 
 
 @pytest.mark.timeout(900)  # about a minute alone; three plans of up to four attempts each under load

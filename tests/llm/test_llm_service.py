@@ -113,11 +113,16 @@ def test_a_backend_outside_the_allow_list_is_refused_with_the_allowed_ones(clien
 
 
 def test_an_instruction_over_the_limit_is_refused_at_once(client: Bus) -> None:
-    # 1 MB: the parser would spend minutes on it; the refusal comes well inside the call's 10 s
+    # 230 KB, under the bus's request limit: the parser would spend a quarter of a minute on it; the
+    # service refuses it unread, naming the field
+    with pytest.raises(RpcError) as e:
+        client.call(GENERATE, GenerateRequest(text="stir beaker_A for 2 s, " * 10_000, inventory=INV), timeout_s=10)
+    assert (e.value.error.code, e.value.error.field) == ("too_large", "text")
+    assert "230000 bytes" in e.value.error.message and "4096" in e.value.error.message
+    # 1 MB: the bus runtime refuses the request before it is decoded at all
     with pytest.raises(RpcError) as e:
         client.call(GENERATE, GenerateRequest(text="stir beaker_A for 2 s, " * 46_000, inventory=INV), timeout_s=10)
-    assert (e.value.error.code, e.value.error.field) == ("too_large", "text")
-    assert "1058000 bytes" in e.value.error.message and "4096" in e.value.error.message
+    assert e.value.error.code == "too_large"
     # bytes, not characters: 2,048 two-byte characters fit, one more does not
     kind, body = raw_get(client, client.key(GENERATE), json.dumps({"text": "é" * 2049, "inventory": []}).encode())
     assert kind == "err" and body["code"] == "too_large"
