@@ -27,7 +27,8 @@ from dataclasses import dataclass
 from types import ModuleType
 
 from services.cli import EXIT_FAILED, EXIT_NO_ROUTER, EXIT_OK, EXIT_USAGE
-from services.launcher import COMPOSE, ROUTER_PORT
+from services.compose import COMPOSE
+from services.launcher import ROUTER_PORT
 from services.runtime.usage import epilog
 
 PROG = "autochem"

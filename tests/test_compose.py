@@ -17,7 +17,8 @@ import yaml
 
 from schemas.base import EchoRequest, Ping
 from schemas.keys import HEARTBEAT_ECHO, ping_route
-from services.launcher import COMPOSE, ComposeError, Launcher, LocalRewrite, interpolate, load_compose, start_order
+from services.compose import COMPOSE, ComposeError, LocalRewrite, interpolate, load_compose, start_order
+from services.launcher import Launcher
 from services.runtime.bus import Bus
 from tests.conftest import free_port
 
