@@ -36,6 +36,12 @@ G = 9.81
 SETTLE_S = 0.3
 
 
+def check_seed(seed: int | None) -> None:
+    """Refuse a seed that numpy's generator cannot take (a negative one) before anything is reset."""
+    if seed is not None and seed < 0:
+        raise SimError("invalid_request", f"reset: seed {seed} is negative; a seed is a whole number >= 0")
+
+
 class Lab(MotionMixin, EffectorsMixin, DevicesMixin, ReadersMixin):
     """The simulated lab. Not thread-safe: the service shell owns one and calls it from one thread."""
 

@@ -49,7 +49,7 @@ from schemas.sim import (
 from services.sim import cameras
 from services.sim.base import SimError
 from services.sim.config import SimConfig
-from services.sim.lab import Lab
+from services.sim.lab import Lab, check_seed
 from services.sim.placement import ScenePlan
 from services.sim.scene import TIMESTEP_S
 
@@ -309,6 +309,7 @@ class SimLoop:
     # -- commands: run on the sim thread through ``call`` --------------------------------------
 
     def do_reset(self, seed: int | None) -> ResetReply:
+        check_seed(seed)  # before the running goals end: a refused reset changes nothing
         self.end_goals("reset")
         reply = self.lab.reset(seed)
         self._restart_streams()

@@ -199,6 +199,10 @@ def test_bad_requests_get_typed_errors_and_it_keeps_serving(client: Bus) -> None
         client.call(DISPENSE, DispenseRequest(vessel="beaker_A", reagent="water", volume_ml=5.0))
     assert off_scale.value.error.code == "infeasible" and off_scale.value.error.object_id == "beaker_A"
     assert "beaker_A is not on the scale (nothing stands on the scale)" in off_scale.value.error.message
+    # numpy's generator takes no negative seed: refused as such (the route fuzz found an internal error)
+    with pytest.raises(RpcError) as negative:
+        client.call(RESET, ResetRequest(seed=-1583), timeout_s=60)
+    assert negative.value.error.code == "invalid_request" and "seed -1583 is negative" in negative.value.error.message
     # A command typed into zenoh-cli (no encoding) works as well as a typed one.
     kind, rep = raw_get(client, "lab/sim/rpc/poses", b'{"objects": ["flask_B"]}')
     assert kind == "ok" and rep["objects"][0]["object_id"] == "flask_B"
