@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import jsonschema
 import msgspec
@@ -125,7 +125,7 @@ class RouteSchema:
         return bool(self.validator.is_valid(doc))
 
     def valid_docs(self) -> st.SearchStrategy[dict[str, Any]]:
-        return from_schema(draft7(self.schema))
+        return cast(st.SearchStrategy[dict[str, Any]], from_schema(draft7(self.schema)))
 
     def payloads(self, cap: Any = None) -> st.SearchStrategy[Payload]:
         """Valid payloads (about a third) and malformed ones; ``cap(doc) -> doc`` bounds what a valid
@@ -169,7 +169,8 @@ class RouteSchema:
         the edge of what JSON, int64 or float64 hold."""
         strings = [p for p in paths if isinstance(_get(doc, p), str)]
         numbers = [p for p in paths if isinstance(_get(doc, p), int | float) and not isinstance(_get(doc, p), bool)]
-        if strings and data.draw(st.booleans(), label="string"):
+        as_string: bool = data.draw(st.booleans(), label="string")
+        if strings and as_string:
             path = data.draw(st.sampled_from(strings), label="field")
             room = self.limit - len(_dumps(doc)) - 64
             size = data.draw(st.sampled_from((room, room // 2, 65_537)), label="size")
