@@ -36,6 +36,7 @@ from services.runtime.bus import Bus
 from services.runtime.config import BusConfig
 from services.runtime.local import Router, spawn_service, start_router, stop_process, wait_alive
 from tests.viz.foxglove_schemas import published_schema, validate
+from tests.viz.test_screenshot import CHROMIUM_MISSING, chromium
 from tests.waits import wait_until
 
 REPO = pathlib.Path(__file__).resolve().parents[2]
@@ -174,3 +175,21 @@ def test_the_render_script_draws_the_recorded_scene(recording: tuple[pathlib.Pat
     bad = subprocess.run([sys.executable, str(REPO / "scripts" / "render_view.py"), str(empty), "--out", str(png)],
                          capture_output=True, text=True, timeout=60)
     assert bad.returncode == 1 and "was the viz service running?" in bad.stderr
+
+
+@pytest.mark.skipif(chromium() is None, reason=CHROMIUM_MISSING)
+def test_headless_chromium_draws_the_recorded_scene(recording: tuple[pathlib.Path, perception.WorldState],
+                                                    tmp_path: pathlib.Path) -> None:
+    out, world = recording
+    png = tmp_path / "browser.png"
+    r = subprocess.run([sys.executable, str(REPO / "scripts" / "screenshot_view.py"), str(out), "--out", str(png)],
+                       capture_output=True, text=True, timeout=240)
+    assert r.returncode == 0, r.stderr
+    # the page walks the recorded transform tree itself: the same entities as the matplotlib picture,
+    # each placed, and a label for each cell, piece of equipment and object it shows
+    drew = f"drew {7 + 1 + 12 + 2 + len(world.objects)} entities (0 without a frame)"
+    assert drew in r.stderr, r.stderr
+    labels = int(r.stderr.split(" labels;")[0].rsplit(" ", 1)[1])
+    assert 12 + 2 <= labels <= 12 + 2 + len(world.objects) + 1, r.stderr
+    img = cv2.imread(str(png))
+    assert img is not None and img.shape[:2] == (560, 1400) and img.std() > 20
