@@ -13,7 +13,8 @@ folder on a free loopback port and has headless Chromium screenshot it with soft
 (SwiftShader). The page, not this script, walks the transform tree and draws each entity, as a
 Foxglove 3D panel does; it logs what it drew, which this script prints. Chromium is not a Python
 package: ``apt-get install chromium`` (Debian), or name a binary with ``--chromium``.
-Exit codes: 0 written, 1 the file lacks the channels, 2 bad usage, 3 no Chromium, or it drew nothing.
+Exit codes: 0 written, 1 the file cannot be read or lacks the channels, 2 bad usage, 3 no Chromium, or it
+drew nothing.
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ import threading
 from collections.abc import Iterator
 from typing import Any
 
+from mcap.exceptions import McapError
 from render_view import ROOT_FRAME, SCENES, read
 
 PAGE_DIR = pathlib.Path(__file__).resolve().parent / "view_page"
@@ -122,7 +124,11 @@ def serve(folder: pathlib.Path) -> Iterator[str]:
 def screenshot(path: str, out: pathlib.Path, at_s: float | None, camera: str, *, browser: str | None,
                size: tuple[int, int], page_dir: pathlib.Path | None, timeout_s: float) -> int:
     camera_topic = f"lab/viz/state/{camera}"
-    tfs, entities, image, t_used = read(path, at_s, camera_topic)
+    try:
+        tfs, entities, image, t_used = read(path, at_s, camera_topic)
+    except (OSError, McapError, ValueError, KeyError, TypeError) as exc:  # unreadable, or a message not Foxglove's shape
+        print(f"{path}: cannot read it: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return 1
     if not tfs or not any(entities.values()):
         print(f"{path}: no foxglove.FrameTransforms or SceneUpdate on lab/viz/state/tf, {', '.join(SCENES)} "
               f"(was the viz service running?)", file=sys.stderr)
@@ -153,7 +159,8 @@ def screenshot(path: str, out: pathlib.Path, at_s: float | None, camera: str, *,
         print(f"{binary} exited {r.returncode}; screenshot {'written' if out.is_file() else 'missing'}; "
               f"the page said: {lines or 'nothing'}\n{tail}", file=sys.stderr)
         return 3
-    print(f"wrote {out}: {drew[-1].removeprefix(CONSOLE_PREFIX + ' ')}; at {t_used:.1f} s", file=sys.stderr)
+    beside = "" if image is not None else f"; no image on {camera_topic}"
+    print(f"wrote {out}: {drew[-1].removeprefix(CONSOLE_PREFIX + ' ')}; at {t_used:.1f} s{beside}", file=sys.stderr)
     return 0
 
 

@@ -179,6 +179,12 @@ def test_bad_input_is_named(tiny: pathlib.Path, tmp_path: pathlib.Path) -> None:
     empty = write_recording(tmp_path / "empty.mcap", [])
     r = run_script(str(empty), "--out", str(png))
     assert r.returncode == 1 and "was the viz service running?" in r.stderr
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"not a recording" * 4)
+    r = run_script(str(junk), "--out", str(png))
+    assert r.returncode == 1 and "cannot read it: InvalidMagic" in r.stderr and "Traceback" not in r.stderr
+    r = run_script(str(tmp_path / "missing.mcap"), "--out", str(png))
+    assert r.returncode == 1 and "cannot read it: FileNotFoundError" in r.stderr
     r = run_script(str(tiny), "--out", str(png), "--chromium", str(tmp_path / "no-such-browser"))
     assert r.returncode == 3 and "no browser" in r.stderr and "apt-get install chromium" in r.stderr
     r = run_script(str(tiny), "--out", str(png), "--size", "10x10")
