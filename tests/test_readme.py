@@ -139,7 +139,10 @@ def test_readme_snapshot_line_renders_both_cameras(tmp_path: pathlib.Path) -> No
     assert calib == json.loads((README.parent / "models" / "camera_calibration.json").read_text())
 
 
-def test_readme_viewer_line_serves_the_foxglove_websocket_protocol(tmp_path: pathlib.Path) -> None:
+@pytest.mark.parametrize("form", ["readme", "autochem view"])
+def test_readme_viewer_line_serves_the_foxglove_websocket_protocol(form: str, tmp_path: pathlib.Path) -> None:
+    # the README's line with the system's endpoint and the viewer's certificate set, and
+    # ``autochem view``, which joins the system on --port by itself, as the viewer
     (line,) = readme_lines("python -m services.viewer")
     port, ws_port = free_port(), free_port()
 
@@ -151,10 +154,15 @@ def test_readme_viewer_line_serves_the_foxglove_websocket_protocol(tmp_path: pat
     with Launcher(COMPOSE, port=port, only=["heartbeat"], echo=False, data_dir=tmp_path) as up:
         up.wait_all_healthy()
         # the viewer joins the system as the read-only viewer identity, over mutual TLS
-        env = dict(os.environ, AUTOCHEM_ZENOH_ENDPOINT=f"tls/127.0.0.1:{port}", AUTOCHEM_CERTS_DIR=str(up.certs_dir()),
-                   AUTOCHEM_IDENTITY="viewer", PYTHONUNBUFFERED="1")
-        p = subprocess.Popen(python_argv(line, ws_port), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                             env=env)
+        if form == "readme":
+            env = dict(os.environ, AUTOCHEM_ZENOH_ENDPOINT=f"tls/127.0.0.1:{port}",
+                       AUTOCHEM_CERTS_DIR=str(up.certs_dir()), AUTOCHEM_IDENTITY="viewer", PYTHONUNBUFFERED="1")
+            argv = python_argv(line, ws_port)
+        else:
+            env = {k: v for k, v in os.environ.items() if not k.startswith("AUTOCHEM_")}
+            env.update(AUTOCHEM_CERTS_DIR=str(up.certs_dir()), PYTHONUNBUFFERED="1")
+            argv = python_argv(f"autochem view --port {port} --ws-port {ws_port}")
+        p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
         out = Output(p)
         try:
             assert out.wait(lambda text: f"viewer on ws://127.0.0.1:{ws_port}" in text, timeout_s=60), out.text

@@ -18,13 +18,17 @@ FORWARD = True
 
 
 def add_arguments(ap: argparse.ArgumentParser) -> None:
-    del ap  # the viewer's parser reads the options
+    # --port is autochem's (the local router's), so the WebSocket port has a name of its own here;
+    # the viewer's parser reads every other option
+    ap.add_argument("--ws-port", type=int, default=None, help="the WebSocket port to serve on (default 8765)")
 
 
 def run(args: argparse.Namespace) -> int:
     from services.viewer.bridge import main
 
     rest = list(args.rest)
+    if args.ws_port is not None:
+        rest += ["--port", str(args.ws_port)]
     if "--endpoint" not in rest and (args.port is not None or "AUTOCHEM_ZENOH_ENDPOINT" not in os.environ):
         env = dict(os.environ)
         env.pop("AUTOCHEM_ZENOH_ENDPOINT", None)
