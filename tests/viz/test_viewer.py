@@ -1,5 +1,6 @@
-"""The live view: ``python -m services.viewer`` on a free port, a WebSocket client speaking the
-Foxglove protocol (subprotocol ``foxglove.sdk.v1``), channel advertisements and messages from the bus."""
+"""The live view: ``python -m services.viewer`` (and ``autochem view``, which runs it) on a free port,
+a WebSocket client speaking the Foxglove protocol (subprotocol ``foxglove.sdk.v1``), channel
+advertisements and messages from the bus."""
 
 from __future__ import annotations
 
@@ -72,12 +73,14 @@ async def old_subprotocol(port: int) -> None:
         pass
 
 
-def test_the_viewer_serves_the_viz_channels_over_the_foxglove_websocket_protocol(router: Router) -> None:
+@pytest.mark.parametrize("command", ["python -m services.viewer", "autochem view"])
+def test_the_viewer_serves_the_viz_channels_over_the_foxglove_websocket_protocol(router: Router, command: str) -> None:
     port = free_port()
     sim = spawn_service("services.sim", router, env={"AUTOCHEM_SIM_RTF": "1", "AUTOCHEM_SIM_CAMERA_HZ": "0",
                                                      "MUJOCO_GL": "egl"})
     vz = spawn_service("services.viz", router)
-    viewer = spawn_service("services.viewer", router, "--port", str(port))
+    viewer = (spawn_service("services.viewer", router, "--port", str(port)) if command.startswith("python")
+              else spawn_service("services", router, "view", "--ws-port", str(port)))  # autochem's module
     try:
         with Bus.open(BusConfig(service="skills", endpoint=router.endpoint)) as bus:
             for name, p in (("sim", sim), ("viz", vz), ("viewer", viewer)):
