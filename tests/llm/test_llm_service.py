@@ -46,8 +46,9 @@ def client() -> Iterator[Bus]:
             wait_alive(bus, "llm", svc, timeout_s=30)
             yield bus
     finally:
-        assert stop(svc) == 0, "llm did not exit cleanly on SIGTERM"
-        stop(router.proc)
+        code = stop(svc)
+        stop(router.proc)  # before the check: a service that failed to stop must not leave the router running
+    assert code == 0, "llm did not exit cleanly on SIGTERM"
 
 
 def test_generate_a_good_instruction(client: Bus) -> None:

@@ -37,8 +37,9 @@ def served() -> Iterator[tuple[Bus, subprocess.Popen[bytes]]]:
             wait_alive(bus, "planner", svc, timeout_s=60)
             yield bus, svc
     finally:
-        assert stop(svc) == 0, "planner did not exit cleanly on SIGTERM"
-        stop(router.proc)
+        code = stop(svc)
+        stop(router.proc)  # before the check: a service that failed to stop must not leave the router running
+    assert code == 0, "planner did not exit cleanly on SIGTERM"
 
 
 def test_transfer_round_trip_keeps_the_carry_within_5_deg(served: tuple[Bus, subprocess.Popen[bytes]]) -> None:

@@ -90,8 +90,9 @@ def test_the_viewer_serves_the_viz_channels_over_the_foxglove_websocket_protocol
         with pytest.raises(websockets.InvalidStatus, match="HTTP 400"):  # the older name is refused (docs/viewing.md)
             asyncio.run(asyncio.wait_for(old_subprotocol(port), 30))
     finally:
-        for p in (viewer, vz, sim):
-            assert stop_process(p) == 0
+        # every process is stopped before any code is checked: one that failed must not leave the others running
+        codes = {name: stop_process(p) for name, p in (("viewer", viewer), ("viz", vz), ("sim", sim))}
+    assert codes == {"viewer": 0, "viz": 0, "sim": 0}, codes
     for topic, name in wanted.items():
         ch = channels[topic]
         assert (ch["schemaName"], ch["encoding"], ch.get("schemaEncoding")) == (name, "json", "jsonschema")
