@@ -10,6 +10,7 @@ from pathlib import Path
 import msgspec
 import pytest
 
+from recorder.errors import RecorderError
 from recorder.mcapio import McapSink, Scan
 from schemas.base import EchoRequest, Heartbeat, RpcAudit
 from schemas.keys import HEARTBEAT_ECHO, audit_route
@@ -103,7 +104,10 @@ def _call(bus: Bus, audits: list[RpcAudit]) -> bool:
 
 def _flushed(out: Path) -> bool:
     """Whether the recording in progress (its flushed chunks) holds the two audit records past the
-    warm-up and the forged beat."""
-    got = list(Scan(str(out)).samples())
+    warm-up and the forged beat; not yet while the recorder has not written the file's header."""
+    try:
+        got = list(Scan(str(out)).samples())
+    except RecorderError:  # the file is created before its magic bytes are written
+        return False
     audits = [r for r in got if r.key == "lab/heartbeat/event/audit" and b"warm-up" not in r.payload]
     return len(audits) >= 2 and any(r.kind == "invalid" for r in got)
