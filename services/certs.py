@@ -33,6 +33,7 @@ from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
 from schemas.keys import SERVICES
 from services.runtime.config import LOCAL_CERTS_DIR
+from services.runtime.usage import epilog
 
 DEFAULT_DIR = LOCAL_CERTS_DIR
 # the services' own identities, the command-line operator (the CLI, the zenoh tool) and a read-only viewer
@@ -182,7 +183,10 @@ def common_name(cert_pem: pathlib.Path) -> str:
 def main(argv: list[str] | None = None) -> int:
     """``python -m services.certs [--dir D] [--identity N]... [--host H]...``: 0 done, 1 cannot, 2 bad usage."""
     ap = argparse.ArgumentParser(prog="python -m services.certs",
-                                 description="create a local CA and a certificate per bus identity (mutual TLS)")
+                                 description="create a local CA and a certificate per bus identity (mutual TLS)",
+                                 epilog=epilog(exit_codes=((0, "done (or nothing was missing)"),
+                                                           (1, "a file cannot be written or read"), (2, "bad usage")),
+                                               bus=False), formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--dir", type=pathlib.Path, default=DEFAULT_DIR, help=f"the folder (default {DEFAULT_DIR})")
     ap.add_argument("--identity", action="append", default=[],
                     help="one more identity besides the built-in ones (repeatable)")

@@ -97,7 +97,7 @@ def test_options_go_before_or_after_the_command() -> None:
 
 # -- --help on every entry point ------------------------------------------------------------------
 
-SERVICES = ("sim", "planner", "perception", "skills", "executive", "llm", "router", "heartbeat")
+SERVICES = ("sim", "planner", "perception", "skills", "executive", "llm", "router", "heartbeat", "viz")
 # a router that is not there, and a long connect time-out: an entry point that opened the bus
 # would still be retrying it when the time-out of the call below ends
 NO_ROUTER = {"AUTOCHEM_ZENOH_ENDPOINT": f"tcp/127.0.0.1:{free_port()}", "AUTOCHEM_CONNECT_TIMEOUT_S": "300"}
@@ -126,6 +126,17 @@ def test_every_service_answers_help_without_starting(service: str) -> None:
     assert not missing, f"--help does not name {sorted(missing)}"
     if service != "router":
         assert "AUTOCHEM_ZENOH_ENDPOINT" in r.stdout and "AUTOCHEM_LOG_LEVEL" in r.stdout
+
+
+@pytest.mark.parametrize(("argv", "prog", "bus"), [
+    (["services.viewer"], "python -m services.viewer", True), (["services", "view"], "python -m services.viewer", True),
+    (["services.certs"], "python -m services.certs", False), (["services", "certs"], "python -m services.certs", False)])
+def test_the_viewer_and_the_certificate_tool_answer_help(argv: list[str], prog: str, bus: bool) -> None:
+    # autochem view and certs hand the rest of the line to these tools' own parsers
+    r = _run(*argv, "--help")
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.startswith(f"usage: {prog}"), r.stdout[:200]
+    assert "exit codes:" in r.stdout and ("AUTOCHEM_ZENOH_ENDPOINT" in r.stdout) == bus
 
 
 @pytest.mark.parametrize("argv", [["services"], ["services", "run"], ["services", "up"], ["services", "record"],

@@ -27,15 +27,20 @@ from schemas import viz
 from schemas.jsonschema import schema_bytes
 from schemas.keys import Route
 from services.runtime import ConfigError, ServiceContext, run_service
+from services.runtime.usage import epilog
 
 DEFAULT_PORT = 8765
+EXIT_CODES = ((0, "clean stop (SIGINT or SIGTERM)"),
+              (2, "bad usage or bad configuration, or the WebSocket port cannot be listened on"),
+              (3, "no router within AUTOCHEM_CONNECT_TIMEOUT_S"))
 _STOP = object()
 
 
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="python -m services.viewer",
                                 description="Serve the lab's Foxglove channels (viz/*) live over the Foxglove "
-                                            "WebSocket protocol, for Foxglove or Lichtblick to connect to.")
+                                            "WebSocket protocol, for Foxglove or Lichtblick to connect to.",
+                                epilog=epilog(exit_codes=EXIT_CODES), formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1, loopback only)")
     p.add_argument("--port", type=int, default=DEFAULT_PORT, help=f"port to listen on (default {DEFAULT_PORT})")
     p.add_argument("--endpoint", help="the Zenoh router (default: AUTOCHEM_ZENOH_ENDPOINT)")

@@ -212,6 +212,15 @@ def setup(ctx: ServiceContext) -> Callable[[ServiceContext], None]:
     return v.tick
 
 
+ENVIRONMENT: tuple[tuple[str, str], ...] = (
+    ("AUTOCHEM_VIZ_TF_HZ", "frame transforms per second, 10..50 (default 20)"),
+    ("AUTOCHEM_VIZ_IMAGE_FORMAT", "jpeg (default) or png for the camera images"),
+    ("AUTOCHEM_VIZ_JPEG_QUALITY", "1..100 (default 85)"),
+)
+"""The variables of the module docstring, for ``python -m services.viz --help``."""
+
+
 def main() -> int:
-    return run_service("viz", setup)
+    return run_service("viz", setup, summary="the lab as Foxglove messages on viz/* (transforms, scene, images, logs, "
+                       "plots)", variables=ENVIRONMENT)
 
