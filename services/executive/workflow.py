@@ -24,6 +24,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Literal
 
 import msgspec
 
@@ -297,12 +298,8 @@ class Workflow:
         def movable(e: Error) -> str | None:
             return movable_id(e.object_id) if len(log.replanned) < REPLAN_ROUNDS else None
 
-        cleared = self._clear_infeasible(i, op, step, nxt, world, goal, tool, log, movable_id)
-        if cleared:
-            self._tool(i, op, tool, log)
-            self._phase(i, op, "ground", f"before planning {what}")
-            world = self._ground(i, op, targets)
-            goal = goal_for(step, world) or goal
+        if self._clear_infeasible(i, op, step, nxt, world, goal, tool, log, movable_id):
+            world, goal = self._regrounded(i, op, step, tool, goal, log, f"before planning {what}")
         while True:
             try:
                 return self._plan(i, op, world, goal, tool, log, give_up=lambda e: movable(e) is not None)
@@ -317,14 +314,31 @@ class Workflow:
             log.replanned.append(blocker)
             self._phase(i, op, "reason", f"a plan of {what} reached into {blocker}: finding it a cell "
                         f"(replanning round {len(log.replanned)} of {REPLAN_ROUNDS})")
-            decision = self.language.reason(ReasonRequest(current=step, next=nxt, objects=layout_of(world),
-                                                          blocking=(blocker,)))
-            for r in decision.rearrangements:
-                self._rearrange(i, op, r, log)
-            self._tool(i, op, tool, log)
-            self._phase(i, op, "ground", f"before planning {what} again")
-            world = self._ground(i, op, targets)
-            goal = goal_for(step, world) or goal
+            self._move_out_of_the_way(i, op, step, nxt, world, (blocker,), "plan_failure", log)
+            world, goal = self._regrounded(i, op, step, tool, goal, log, f"before planning {what} again")
+
+    def _move_out_of_the_way(self, i: int, op: str, step: Step, nxt: Step | None, world: WorldState,
+                             blocking: tuple[str, ...], cause: Literal["feasibility", "plan_failure"],
+                             log: _StepLog, moved: list[str] | None = None) -> bool:
+        """Have the reasoner find each of ``blocking`` a cell (``ReasonRequest.blocking``, for ``cause``)
+        and move it there, each id appended to ``moved`` once it is (the plans of the later moves see
+        it); -> whether anything was moved."""
+        decision = self.language.reason(ReasonRequest(current=step, next=nxt, objects=layout_of(world),
+                                                      blocking=blocking, blocking_cause=cause))
+        for r in decision.rearrangements:
+            self._rearrange(i, op, r, log)
+            if moved is not None:
+                moved.append(r.object_id)
+        return bool(decision.rearrangements)
+
+    def _regrounded(self, i: int, op: str, step: Step, tool: str, goal: Goal, log: _StepLog,
+                    detail: str) -> tuple[WorldState, Goal]:
+        """After moves out of ``step``'s way: ``tool`` mounted again, the World State grounded anew,
+        and ``step``'s goal in it (``goal`` where it needs no World State)."""
+        self._tool(i, op, tool, log)
+        self._phase(i, op, "ground", detail)
+        world = self._ground(i, op, step_objects(step))
+        return world, goal_for(step, world) or goal
 
     def _clear_infeasible(self, i: int, op: str, step: Step, nxt: Step | None, world: WorldState, goal: Goal,
                           tool: str, log: _StepLog, movable_id: Callable[[str | None], str | None]) -> bool:
@@ -351,12 +365,7 @@ class Workflow:
         if not chosen:
             return False
         self._phase(i, op, "reason", f"finding {', '.join(chosen)} a cell so that {what} can be done")
-        decision = self.language.reason(ReasonRequest(current=step, next=nxt, objects=layout_of(world),
-                                                      blocking=tuple(chosen), blocking_cause="feasibility"))
-        for r in decision.rearrangements:
-            self._rearrange(i, op, r, log)
-            log.cleared.append(r.object_id)
-        return bool(decision.rearrangements)
+        return self._move_out_of_the_way(i, op, step, nxt, world, tuple(chosen), "feasibility", log, log.cleared)
 
     def _onto_scale(self, i: int, op: str, vessel: str, log: _StepLog) -> None:
         """Carry ``vessel`` onto the scale unless it stands there already."""

@@ -17,8 +17,8 @@ before planning a step and has the reasoner find each such neighbour a cell. A b
 without a clear draw with every neighbour gone is left to the plan: draws are a sample, and the
 plan's own conditioning draws up to 16 rounds more (``seeding.CONDITION_ROUNDS``).
 
-Its cost is the draws' IK and one sphere test per keyframe, once per block, and again for each
-neighbour tried where a block has no clear draw (figures in docs/benchmarks.md).
+Its cost is the draws' IK and one sphere test per keyframe, once per block and round (figures in
+docs/benchmarks.md).
 """
 
 from __future__ import annotations
@@ -33,14 +33,13 @@ from torch import Tensor
 from schemas.base import Error
 from schemas.planner import BlockFeasibility, FeasibilityReply, PlanRequest
 from services.planner.evaluator import Evaluator
-from services.planner.geometry import G_TIP
 from services.planner.ik import ik_all
 from services.planner.optimizer_cfg import OptimizerCfg
-from services.planner.planner import exact_around_held
+from services.planner.planner import exact_around_held, exact_around_start, request_scene
 from services.planner.problem import Block, Problem, select
 from services.planner.robot import RobotModel
-from services.planner.skeletons import build_problem, tools_for
-from services.planner.world import RequestError, Scene, build_world, exact_where_touching, scene_from_request
+from services.planner.skeletons import build_problem
+from services.planner.world import Scene, build_world
 
 DRAWS = 128
 ROUNDS = 16
@@ -64,19 +63,13 @@ def check(req: PlanRequest, draws: int = DRAWS, rounds: int = ROUNDS,
     configuration or a picked object already reach into are taken with their exact shapes."""
     t0 = time.perf_counter()
     cfg = cfg or OptimizerCfg()
-    if req.tool not in tools_for(req.goal):
-        return Error(code="invalid_request", field="tool", service="planner",
-                     message=f"unknown tool {req.tool!r} for {type(req.goal).__name__}; tools: "
-                     f"{', '.join(map(repr, tools_for(req.goal)))}")
-    try:
-        scene = scene_from_request(req.world, req.goal, req.tool)
-    except RequestError as e:
-        return msgspec.structs.replace(e.error, service="planner")
+    scene = request_scene(req)
+    if isinstance(scene, Error):
+        return msgspec.structs.replace(scene, service="planner")
     robot = RobotModel.shared(req.tool, cfg.device)
     dt, dev = robot.kin.dtype, robot.device
     q0 = torch.tensor(req.q_start_rad, dtype=dt, device=dev)
-    solid = robot.spheres.group != G_TIP
-    scene, _ = exact_where_touching(scene, robot.centers(robot.frames(q0))[solid], robot.radii[solid])
+    scene, _ = exact_around_start(scene, robot, q0)
     pbs = [build_problem(scene, req.goal, req.tool, draws, seed=req.seed * rounds, dtype=dt, device=dev)]
     scene, _ = exact_around_held(scene, pbs[0])
     static = build_world(scene, exclude=pbs[0].moved, dtype=dt, device=dev)

@@ -15,6 +15,7 @@ from dataclasses import dataclass, replace
 import msgspec
 import numpy as np
 import torch
+from torch import Tensor
 
 from schemas.base import Error, Pose
 from schemas.planner import (
@@ -263,8 +264,9 @@ def plan(req: PlanRequest, cfg: OptimizerCfg | None = None) -> PlanReply | Error
     return r
 
 
-def _plan(req: PlanRequest, cfg: OptimizerCfg | None) -> PlanReply | Error:
-    t0 = time.perf_counter()
+def request_scene(req: PlanRequest) -> Scene | Error:
+    """The planner's Scene of a request, or the Error for a tool its goal cannot use or a World State
+    the planner cannot take (errors in it, an object the goal names that it lacks)."""
     if req.tool not in tools_for(req.goal):
         return Error(
             code="invalid_request",
@@ -273,9 +275,23 @@ def _plan(req: PlanRequest, cfg: OptimizerCfg | None) -> PlanReply | Error:
             field="tool",
         )
     try:
-        scene: Scene = scene_from_request(req.world, req.goal, req.tool)
+        return scene_from_request(req.world, req.goal, req.tool)
     except RequestError as e:
         return e.error
+
+
+def exact_around_start(scene: Scene, robot: RobotModel, q0: Tensor) -> tuple[Scene, tuple[str, ...]]:
+    """The scene with the margin dropped from every object the start configuration q0 (6,) rad
+    already reaches into (``world.exact_where_touching``); -> (scene, their ids)."""
+    solid = robot.spheres.group != G_TIP
+    return exact_where_touching(scene, robot.centers(robot.frames(q0))[solid], robot.radii[solid])
+
+
+def _plan(req: PlanRequest, cfg: OptimizerCfg | None) -> PlanReply | Error:
+    t0 = time.perf_counter()
+    scene = request_scene(req)
+    if isinstance(scene, Error):
+        return scene
     cfg = cfg or OptimizerCfg()
     if req.particles:
         cfg = replace(cfg, particles=req.particles)
@@ -288,8 +304,7 @@ def _plan(req: PlanRequest, cfg: OptimizerCfg | None) -> PlanReply | Error:
         if bad is not None:
             return bad
     q0 = torch.tensor(req.q_start_rad, dtype=robot.kin.dtype, device=robot.device)
-    solid = robot.spheres.group != G_TIP
-    scene, near = exact_where_touching(scene, robot.centers(robot.frames(q0))[solid], robot.radii[solid])
+    scene, near = exact_around_start(scene, robot, q0)
     if near:
         log.info("the start configuration is within the collision margin of %s: planned with their exact shapes",
                  ", ".join(near))
