@@ -11,6 +11,7 @@ Environment:
     AUTOCHEM_BUS_INSECURE     ``1`` runs an open router (no TLS, no access control), for tests
                               on loopback; without it and without certificates the router refuses to start
     AUTOCHEM_BUS_ROOT         the key root the access control is written for (default ``lab``)
+    AUTOCHEM_BUS_LEASE_MS     the link lease, ms (default 1000)
 Multicast scouting and shared memory are off. Stops on SIGINT/SIGTERM.
 """
 
@@ -26,7 +27,7 @@ from collections.abc import Mapping, Sequence
 import zenoh
 
 from services.router.acl import acl_config
-from services.runtime.config import BusConfig, ConfigError, tls_from_env, zenoh_config
+from services.runtime.config import BusConfig, ConfigError, lease_from_env, tls_from_env, zenoh_config
 from services.runtime.log import setup_logging
 from services.runtime.service import on_signals
 from services.runtime.usage import service_parser
@@ -39,6 +40,7 @@ ENVIRONMENT = (
     ("AUTOCHEM_BUS_INSECURE", "1: an open router with no TLS and no access control, for tests on loopback"),
     ("AUTOCHEM_BUS_ROOT", "the key root the access control is written for (default lab)"),
     ("AUTOCHEM_LOG_LEVEL", "DEBUG, INFO (default), WARNING or ERROR"),
+    ("AUTOCHEM_BUS_LEASE_MS", "the link lease, ms (default 1000): a hung process is dropped within it"),
 )
 EXIT_CODES = (
     (0, "clean stop (SIGINT or SIGTERM)"),
@@ -60,7 +62,7 @@ def router_config(env: Mapping[str, str]) -> tuple[BusConfig, list[str]]:
         if bad:
             raise ConfigError(f"AUTOCHEM_ROUTER_CONNECT: {bad[0]!r} is not a tls/ endpoint (every link is mutual TLS)")
     cfg = BusConfig(service="router", endpoint=listen, mode="router", root=env.get("AUTOCHEM_BUS_ROOT", "lab").strip("/"),
-                    tls=tls, log_level=env.get("AUTOCHEM_LOG_LEVEL", "INFO").upper())
+                    tls=tls, log_level=env.get("AUTOCHEM_LOG_LEVEL", "INFO").upper(), lease_ms=lease_from_env(env))
     return cfg, connect
 
 

@@ -25,6 +25,7 @@ import zenoh
 
 from schemas.base import Error, Message
 from schemas.keys import Route, alive_key, audit_route, error_route
+from services.runtime.abort import POLL_S, current_abort
 from services.runtime.audit import audit_record
 from services.runtime.codec import Codec, DecodeFailure, decode_error, encode, encoding_for
 from services.runtime.config import BusConfig, zenoh_config
@@ -409,8 +410,9 @@ class Bus:
         """Send ``request`` and return the typed reply.
 
         Raises RpcError whose ``error.code`` is the service's own code, ``unavailable`` when no
-        service answered (not running), ``timeout`` when it did not answer in time, or
-        ``validation`` when the reply does not decode.
+        service answered (not running, or it went away before it answered: Zenoh ends the query
+        within one lease), ``timeout`` when it did not answer in time, ``validation`` when the reply
+        does not decode, or ``cancelled`` when this thread's abort event is set (``abort.abortable``).
         """
         if route.kind != "rpc" or route.reply is None:
             raise ValueError(f"{route.rel} is not an rpc route")
@@ -421,23 +423,43 @@ class Bus:
         with self._lock:
             self._call_sn = (self._call_sn + 1) & 0xFFFFFFFF
             sn = self._call_sn
-        replies = self.session.get(key, payload=encode(request), encoding=encoding_for(route.type),
-                                   attachment=rid.encode(), timeout=timeout_s,
-                                   source_info=zenoh.SourceInfo(self.session.id, sn))
-        codec: Codec[Any] = Codec(route.reply, key)
-        for r in replies:
-            if r.ok is not None:
-                try:
-                    return codec.decode(r.ok.payload.to_bytes(), str(r.ok.encoding))
-                except DecodeFailure as f:
-                    raise RpcError(f.error) from None
-            err = decode_error(r.err.payload.to_bytes() if r.err is not None else b"", key)
-            if err.code == "timeout" and not err.service:  # Zenoh's own "Timeout", not a service's Error
-                err = Error(code="timeout", request_id=rid, message=f"{key}: {route.service} did not answer "
-                            f"within {timeout_s:g} s")
-            raise RpcError(err)
-        raise RpcError(Error(code="unavailable", request_id=rid,
-                             message=f"{key}: no {route.service} service answered (is it running?)"))
+        replies: queue.SimpleQueue[Any] = queue.SimpleQueue()
+        self.session.get(key, payload=encode(request), encoding=encoding_for(route.type),
+                         attachment=rid.encode(), timeout=timeout_s,
+                         source_info=zenoh.SourceInfo(self.session.id, sn),
+                         handler=zenoh.handlers.Callback(replies.put, lambda: replies.put(_STOP)))
+        r = self._first_reply(replies, timeout_s, rid, key)
+        if r is _STOP:
+            raise RpcError(Error(code="unavailable", request_id=rid,
+                                 message=f"{key}: no {route.service} service answered (is it running?)"))
+        if r.ok is not None:
+            try:
+                return Codec(route.reply, key).decode(r.ok.payload.to_bytes(), str(r.ok.encoding))
+            except DecodeFailure as f:
+                raise RpcError(f.error) from None
+        err = decode_error(r.err.payload.to_bytes() if r.err is not None else b"", key)
+        if err.code == "timeout" and not err.service:  # Zenoh's own "Timeout", not a service's Error
+            err = Error(code="timeout", request_id=rid, message=f"{key}: {route.service} did not answer "
+                        f"within {timeout_s:g} s")
+        raise RpcError(err)
+
+    @staticmethod
+    def _first_reply(replies: queue.SimpleQueue[Any], timeout_s: float, rid: str, key: str) -> Any:
+        """The first reply, or _STOP when the query ended with none (nobody answered, or the one who
+        would have went away). Raises RpcError ``cancelled`` once this thread's abort event is set."""
+        abort = current_abort()
+        deadline = time.monotonic() + timeout_s + 5.0  # Zenoh ends the query at timeout_s; this is a backstop
+        while True:
+            if abort is not None and abort.is_set():
+                raise RpcError(Error(code="cancelled", request_id=rid, message=f"{key}: the call was abandoned"))
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise RpcError(Error(code="timeout", request_id=rid, message=f"{key}: no answer and no end of "
+                                     f"the query within {timeout_s:g} s"))
+            try:
+                return replies.get(timeout=min(POLL_S, left) if abort is not None else left)
+            except queue.Empty:
+                continue
 
     # -- liveliness and shutdown ---------------------------------------------------------------
 
@@ -445,6 +467,12 @@ class Bus:
         """Declare the ``<root>/<svc>/alive`` liveliness token (removed when the session closes)."""
         if self._token is None:
             self._token = self.session.liveliness().declare_token(alive_key(self.service, self.cfg.root))
+
+    def watch_liveliness(self, callback: Callable[[Any], None]) -> None:
+        """Call ``callback(sample)`` for every ``<root>/*/alive`` token present now (history) and for each
+        appearance (PUT) and loss (DELETE) after; on Zenoh's thread, so it must be quick."""
+        self._decls.append(self.session.liveliness().declare_subscriber(f"{self.cfg.root}/*/alive", callback,
+                                                                        history=True))
 
     def alive_services(self, timeout_s: float = 1.0) -> list[str]:
         """Names of the services whose liveliness token is present now."""

@@ -9,6 +9,8 @@ Environment (as compose sets it):
     AUTOCHEM_CERTS_DIR        the certificates folder (``python -m services.certs``): with it the
                               process joins over mutual TLS as AUTOCHEM_IDENTITY
     AUTOCHEM_IDENTITY         whose certificate to present (default: the service's own name)
+    AUTOCHEM_BUS_LEASE_MS     the link lease, ms (default 1000): a process that stops answering is
+                              known to be gone, its liveliness token dropped, within one lease
 """
 
 from __future__ import annotations
@@ -26,6 +28,11 @@ DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 LOCAL_CERTS_DIR = pathlib.Path(__file__).resolve().parents[2] / "certs"
 Mode = Literal["client", "peer", "router"]
 LOG_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR")
+DEFAULT_LEASE_MS = 1000
+"""Zenoh's link lease. Its own default is 10 s, so a hung (SIGSTOPped) process held its liveliness
+token, and every call waiting on it, for 10 s. With 1 s (keep-alives every 250 ms) the executive
+halts a run on a lost service within 2 s of the fault (bench/faults.py)."""
+KEEP_ALIVES_PER_LEASE = 4
 
 BUS_ENVIRONMENT: tuple[tuple[str, str], ...] = (
     ("AUTOCHEM_ZENOH_ENDPOINT", f"the router to connect to (default {DEFAULT_ENDPOINT})"),
@@ -35,6 +42,7 @@ BUS_ENVIRONMENT: tuple[tuple[str, str], ...] = (
     ("AUTOCHEM_CERTS_DIR", "the certificates folder: every link is mutual TLS (the launcher sets it)"),
     ("AUTOCHEM_IDENTITY", "whose certificate to present (default: the service's own name)"),
     ("AUTOCHEM_LOG_LEVEL", "DEBUG, INFO (default), WARNING or ERROR"),
+    ("AUTOCHEM_BUS_LEASE_MS", f"the link lease, ms (default {DEFAULT_LEASE_MS}): a hung process is dropped within it"),
 )
 """The variables every bus process reads (the module docstring), for its ``--help``."""
 
@@ -98,6 +106,17 @@ def local_system_env(env: Mapping[str, str], port: int = 7447) -> dict[str, str]
     return out
 
 
+def lease_from_env(env: Mapping[str, str]) -> int:
+    """AUTOCHEM_BUS_LEASE_MS, or the default. Raises ConfigError naming the variable."""
+    raw = env.get("AUTOCHEM_BUS_LEASE_MS", "").strip()
+    if not raw:
+        return DEFAULT_LEASE_MS
+    try:
+        return int(raw)
+    except ValueError:
+        raise ConfigError(f"AUTOCHEM_BUS_LEASE_MS={raw!r} is not a whole number of ms") from None
+
+
 def tls_from_env(default_identity: str, env: Mapping[str, str]) -> TlsIdentity | None:
     """The identity from AUTOCHEM_CERTS_DIR and AUTOCHEM_IDENTITY; None when no folder is set.
     Raises ConfigError when a file of the identity is missing."""
@@ -118,7 +137,8 @@ class BusConfig:
     mode: client behind a router (the default: every service), peer for in-process tests, router
     for the router itself; root: the key root, ``lab`` as in ``schemas.keys``; connect_timeout_s:
     how long to keep retrying the router at start-up, in s (services may start before the router);
-    log_level: the level of the service's log (a ``logging`` level name, INFO by default).
+    log_level: the level of the service's log (a ``logging`` level name, INFO by default);
+    lease_ms: the link lease (a peer that sends nothing for this long is dropped).
     """
 
     service: str
@@ -128,6 +148,7 @@ class BusConfig:
     connect_timeout_s: float = 30.0
     log_level: str = "INFO"
     tls: TlsIdentity | None = None
+    lease_ms: int = DEFAULT_LEASE_MS
 
     def __post_init__(self) -> None:
         if self.mode not in ("client", "peer", "router"):
@@ -141,6 +162,8 @@ class BusConfig:
         if self.tls is not None and not self.endpoint.startswith("tls/"):
             raise ConfigError(f"AUTOCHEM_CERTS_DIR is set, so AUTOCHEM_ZENOH_ENDPOINT must be tls/host:port, "
                               f"not {self.endpoint!r}")
+        if not 100 <= self.lease_ms <= 60_000:
+            raise ConfigError(f"AUTOCHEM_BUS_LEASE_MS must be 100..60000 ms, not {self.lease_ms}")
         if self.log_level not in LOG_LEVELS:
             raise ConfigError(f"AUTOCHEM_LOG_LEVEL must be {', '.join(LOG_LEVELS[:-1])} or {LOG_LEVELS[-1]}, "
                               f"not {self.log_level!r}")
@@ -156,6 +179,7 @@ class BusConfig:
                 f"AUTOCHEM_CONNECT_TIMEOUT_S={env['AUTOCHEM_CONNECT_TIMEOUT_S']!r} is not a number"
             ) from None
         mode = env.get("AUTOCHEM_ZENOH_MODE", "client")
+        lease = lease_from_env(env)
         return cls(
             service=service,
             endpoint=env.get("AUTOCHEM_ZENOH_ENDPOINT", DEFAULT_ENDPOINT),
@@ -164,6 +188,7 @@ class BusConfig:
             connect_timeout_s=timeout,
             log_level=env.get("AUTOCHEM_LOG_LEVEL", "INFO").upper(),
             tls=tls_from_env(identity or service, env),
+            lease_ms=lease,
         )
 
     def with_service(self, service: str) -> BusConfig:
@@ -186,6 +211,8 @@ def zenoh_config(cfg: BusConfig) -> zenoh.Config:
     c.insert_json5("scouting/multicast/enabled", "false")
     c.insert_json5("scouting/gossip/enabled", json.dumps(cfg.mode != "peer"))
     c.insert_json5("transport/shared_memory/enabled", "false")
+    c.insert_json5("transport/link/tx/lease", str(cfg.lease_ms))
+    c.insert_json5("transport/link/tx/keep_alive", str(KEEP_ALIVES_PER_LEASE))
     if cfg.tls is not None:
         c.insert_json5("transport/link/tls", json.dumps(cfg.tls.link_config()))
     return c
