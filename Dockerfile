@@ -13,7 +13,7 @@ ARG UID=1000
 ARG GID=1000
 RUN groupadd --gid "${GID}" autochem \
  && useradd --uid "${UID}" --gid "${GID}" --create-home --shell /usr/sbin/nologin autochem \
- && mkdir -p /data && chown autochem:autochem /data
+ && mkdir -p /data /state && chown autochem:autochem /data /state
 
 WORKDIR /app
 # Dependencies first, from pyproject.toml alone, so that a change to the sources reuses this layer.
@@ -34,6 +34,6 @@ COPY --chown=autochem:autochem models ./models
 RUN pip install --no-deps . && chown autochem:autochem /app
 
 USER autochem
-VOLUME ["/data"]
+VOLUME ["/data", "/state"]
 EXPOSE 7447
 CMD ["python", "-m", "services.router"]

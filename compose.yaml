@@ -202,6 +202,11 @@ services:
     command: ["python", "-m", "services.executive"]
     environment:
       <<: *env
+      # what it committed (runs, notebook entries), kept across a restart
+      AUTOCHEM_EXECUTIVE_JOURNAL: /state/executive.jsonl
+    volumes:
+      - ./state:/state
+      - ./certs:/certs:ro
     depends_on:
       router:
         condition: service_healthy

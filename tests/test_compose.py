@@ -86,7 +86,7 @@ def test_the_image_runs_as_a_user_with_the_hosts_ids() -> None:
 def test_dockerignore_keeps_environments_outputs_and_caches_out() -> None:
     ignored = {ln.strip() for ln in (ROOT / ".dockerignore").read_text().splitlines()
                if ln.strip() and not ln.startswith("#")}
-    assert {".venv", "recordings", "out", ".git", ".pytest_cache", ".mypy_cache", "**/__pycache__"} <= ignored
+    assert {".venv", "recordings", "state", "out", ".git", ".pytest_cache", ".mypy_cache", "**/__pycache__"} <= ignored
 
 
 def test_the_gpu_profile_reserves_a_gpu_for_the_planner_only_when_asked() -> None:

@@ -14,8 +14,10 @@ from schemas.llm import GenerateReply, InventoryItem, ReasonReply, ReasonRequest
 from schemas.perception import WorldState
 from schemas.planner import FeasibilityReply, Goal, PlanReply, PlanRequest
 from services.executive.ports import Joints, PortError
+from services.runtime.abort import unabortable
 from services.runtime.action import ActionClient
 from services.runtime.bus import Bus, RpcError
+from services.runtime.watch import AliveWatch
 
 T = TypeVar("T")
 log = logging.getLogger("autochem.executive")
@@ -96,9 +98,11 @@ class BusPlanner:
 
 
 class BusSkills:
-    def __init__(self, bus: Bus) -> None:
+    """With ``watch``, a skill in progress ends as ``unavailable`` the moment the skills service goes."""
+
+    def __init__(self, bus: Bus, watch: AliveWatch | None = None) -> None:
         self.bus = bus
-        self.actions = ActionClient(bus, skills.DONE)
+        self.actions = ActionClient(bus, skills.DONE, watch)
 
     def _status(self) -> skills.SkillStatus:
         st: skills.SkillStatus = _call(lambda: self.bus.call(skills.STATUS, skills.SkillStatusRequest(), timeout_s=5))
@@ -140,6 +144,7 @@ class BusSkills:
 
     def stop(self) -> None:
         try:
-            self.bus.call(skills.STOP, skills.StopRequest(reason="run cancelled"), timeout_s=5)
+            with unabortable():  # a cancelled run's own stop must still go out
+                self.bus.call(skills.STOP, skills.StopRequest(reason="run cancelled"), timeout_s=5)
         except RpcError as exc:  # the report says "cancelled" either way; the log says why the stop failed
             log.error("could not stop the skills service: %s", exc)

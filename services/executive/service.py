@@ -5,6 +5,11 @@ progress and final report go out as events, ``cancel`` stops it, ``report`` retu
     zenoh --mode client --connect tcp/127.0.0.1:7447 get -s lab/executive/rpc/run \
         -v '{"text": "stir beaker_A for 10 s"}' --decoder json
 
+A run halts when a service it needs (``REQUIRES``) drops its liveliness token while it runs (the
+service died, hung for one lease, or the router went): the in-flight call is abandoned, the skills
+are told to stop, and the report, ``failed`` with an ``unavailable`` error naming the service,
+goes out within two seconds of the fault (bench/faults.py measures it).
+
 A report whose ``clarification`` offers readings ("did you mean: Transfer 4 mL from vial_A to vial_C?") is
 answered with one more run request carrying the chosen one: ``{"text": ..., "reading": <a candidate>}``.
 """
@@ -15,6 +20,8 @@ import threading
 import uuid
 from collections.abc import Callable
 from dataclasses import dataclass, field
+
+import msgspec
 
 from schemas.base import Error, Message
 from schemas.executive import (
@@ -34,12 +41,17 @@ from schemas.llm import Reading
 from schemas.perception import WorldState
 from schemas.planner import Goal
 from services.executive.adapters import BusLanguage, BusPerception, BusPlanner, BusSkills
+from services.executive.journal import Journal, Recovered, Reported, Started
 from services.executive.notebook import Notebook
 from services.executive.ports import Joints, Lab, Language, Perception, Planner, Skills
 from services.executive.workflow import Workflow
 from services.runtime import ServiceContext, ServiceError
+from services.runtime.abort import abortable
+from services.runtime.watch import AliveWatch
 
 MAX_REPORTS = 100
+REQUIRES: tuple[str, ...] = ("llm", "perception", "planner", "skills", "sim", "recorder")
+"""The services a run needs: the ones it calls, and the recorder, so that no motion goes unrecorded."""
 
 
 @dataclass
@@ -58,6 +70,7 @@ class Runs:
     lock: threading.Lock = field(default_factory=threading.Lock)
     running: str | None = None
     cancels: dict[str, threading.Event] = field(default_factory=dict)
+    faults: dict[str, Error] = field(default_factory=dict)
     reports: dict[str, RunReport] = field(default_factory=dict)
     texts: dict[str, str] = field(default_factory=dict)
 
@@ -66,11 +79,20 @@ class Executive:
     """Runs workflows on a thread each and publishes their events; thread-safe."""
 
     def __init__(self, ports: Ports, publish_progress: Callable[[RunProgress], None],
-                 publish_report: Callable[[RunReport], None]) -> None:
+                 publish_report: Callable[[RunReport], None], watch: AliveWatch | None = None,
+                 requires: tuple[str, ...] = REQUIRES, journal: Journal | None = None,
+                 recovered: Recovered | None = None) -> None:
         self.ports = ports
         self._progress = publish_progress
         self._report = publish_report
         self.runs = Runs()
+        self.journal = journal or Journal(None)
+        if recovered is not None:
+            self.runs.reports.update(recovered.reports)
+            self.runs.texts.update({k: r.text for k, r in recovered.reports.items()})
+        self.requires = requires
+        if watch is not None:
+            watch.on_lost(self.lost)
 
     def start(self, req: RunRequest) -> RunAccepted:
         if not req.text.strip():
@@ -83,6 +105,7 @@ class Executive:
             self.runs.running = run_id
             self.runs.cancels[run_id] = threading.Event()
             self.runs.texts[run_id] = req.text
+        self.journal.append(Started(run_id=run_id, text=req.text))
         threading.Thread(target=self._run, args=(run_id, req.text, req.reading), name=f"run:{run_id}",
                          daemon=True).start()
         return RunAccepted(run_id=run_id)
@@ -92,16 +115,39 @@ class Executive:
         wf = Workflow(run_id, language=p.language, perception=p.perception, planner=p.planner, skills=p.skills,
                       lab=p.lab, progress=self._progress, cancel=self.runs.cancels[run_id])
         try:
-            report = wf.run(text, reading)
+            with abortable(self.runs.cancels[run_id]):
+                report = wf.run(text, reading)
         except Exception as exc:  # a bug in the core must still end the run with a report
             report = RunReport(run_id=run_id, text=text, status="failed", moved=wf.moved,
                                error=Error(code="internal", message=f"{type(exc).__name__}: {exc}"))
+        with self.runs.lock:
+            fault = self.runs.faults.pop(run_id, None)
+        if fault is not None:
+            report = halted(report, fault)
+        self.journal.append(Reported(report=report))
         with self.runs.lock:
             self.runs.reports[run_id] = report
             self.runs.running = None
             while len(self.runs.reports) > MAX_REPORTS:
                 self.runs.reports.pop(next(iter(self.runs.reports)))
         self._report(report)
+
+    def lost(self, service: str) -> None:
+        """``service`` dropped its liveliness token: halt the running run if it needs it (on Zenoh's
+        thread: only events are set here, the stop goes out on its own thread)."""
+        if service not in self.requires:
+            return
+        with self.runs.lock:
+            run_id = self.runs.running
+            if run_id is None or run_id in self.runs.faults:
+                return
+            self.runs.faults[run_id] = Error(
+                code="unavailable", service=service,
+                message=f"the {service} service went away during the run (it stopped, hung or lost the router): "
+                        "the run is halted and the arm told to stop")
+            self.runs.cancels[run_id].set()
+        if service != "skills":  # without the skills the sim stops the arm itself (it watches them)
+            threading.Thread(target=self.ports.skills.stop, name="halt-stop", daemon=True).start()
 
     def cancel(self, ref: RunRef) -> CancelReply:
         with self.runs.lock:
@@ -126,19 +172,34 @@ class Executive:
         return RunReport(run_id=ref.run_id, text=text, status="running")
 
 
+def halted(report: RunReport, fault: Error) -> RunReport:
+    """``report`` of a run a fault halted: failed with ``fault``, at the step that was running."""
+    at = next((st for st in report.steps if st.status == "cancelled"), None)
+    error = msgspec.structs.replace(fault, step=at.index if at is not None else None,
+                                    message=f"step {at.index} ({at.operator}): {fault.message}" if at else fault.message)
+    steps = tuple(msgspec.structs.replace(st, status="failed", error=error) if st is at else st for st in report.steps)
+    return msgspec.structs.replace(report, status="failed", error=error, steps=steps,
+                                   failed_step=at.index if at is not None else None)
+
+
 PlanRequestBuilder = Callable[[WorldState, Goal, str, Joints, int], Message]
 
 
-def bus_ports(ctx: ServiceContext, to_plan_request: PlanRequestBuilder, notebook: Notebook) -> Ports:
+def bus_ports(ctx: ServiceContext, to_plan_request: PlanRequestBuilder, notebook: Notebook,
+              watch: AliveWatch | None = None) -> Ports:
     bus = ctx.bus
     return Ports(language=BusLanguage(bus), perception=BusPerception(bus),
-                 planner=BusPlanner(bus, to_plan_request), skills=BusSkills(bus), lab=notebook)
+                 planner=BusPlanner(bus, to_plan_request), skills=BusSkills(bus, watch), lab=notebook)
 
 
-def wire(ctx: ServiceContext, ports: Ports) -> Executive:
-    """Serve the executive's rpcs on ``ctx.bus`` with ``ports``."""
+def wire(ctx: ServiceContext, ports: Ports, watch: AliveWatch | None = None, journal: Journal | None = None,
+         recovered: Recovered | None = None) -> Executive:
+    """Serve the executive's rpcs on ``ctx.bus`` with ``ports``; with ``watch``, a run halts when a
+    service it needs goes away; with ``journal``, what it commits is kept on disk (``recovered``: what
+    the journal held at start)."""
     progress, final = ctx.bus.publisher(PROGRESS), ctx.bus.publisher(FINAL)
-    ex = Executive(ports, lambda m: progress.put(m, request_id=m.run_id), lambda r: final.put(r, request_id=r.run_id))
+    ex = Executive(ports, lambda m: progress.put(m, request_id=m.run_id), lambda r: final.put(r, request_id=r.run_id),
+                   watch, journal=journal, recovered=recovered)
     ctx.bus.serve(RUN, ex.start)
     ctx.bus.serve(CANCEL, ex.cancel)
     ctx.bus.serve(REPORT, ex.report)

@@ -212,6 +212,8 @@ class Workflow:
                     self._procedure(i, step, steps[i] if i < len(steps) else None, log)
                     self.lab.apply(step, log.pour)
                 except PortError as exc:
+                    if self.cancel.is_set():  # the call was abandoned for the cancel (or a halt)
+                        raise Cancelled from None
                     e = exc.error
                     err = Error(code=e.code, message=f"step {i} ({log.operator}): {e.message}", field=e.field,
                                 object_id=e.object_id, step=i, service=e.service, request_id=e.request_id)
@@ -221,6 +223,10 @@ class Workflow:
             return self._end("cancelled", text, xdl, logs, steps,
                              Error(code="cancelled", message="the run was cancelled; the arm is stopped"))
         except PortError as exc:  # generate / validate / inventory failed
+            if self.cancel.is_set():
+                self.skills.stop()
+                return self._end("cancelled", text, xdl, logs, steps,
+                                 Error(code="cancelled", message="the run was cancelled; the arm is stopped"))
             return self._end("failed", text, xdl, logs, steps, exc.error)
         return self._end("succeeded", text, xdl, logs, steps, None)
 

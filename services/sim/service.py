@@ -7,11 +7,13 @@ AUTOCHEM_SIM_CALIBRATION) plus the bus variables of ``services.runtime.config``.
 
 Every rpc hands its work to the sim thread and waits for the answer; a command the lab refuses
 replies a typed Error naming what is wrong (``SimError`` -> ``Error``). ``cmd/wrist_velocity`` has no
-reply, so a refused one is reported on ``sim/event/error``.
+reply, so a refused one is reported on ``sim/event/error``. When the skills service, the only one that
+commands the lab, drops its liveliness token, the arm, the pump and the hotplate stop.
 """
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable
 from typing import Any, TypeVar, cast, get_args
 
@@ -55,6 +57,7 @@ from services.runtime import ServiceContext, ServiceError, run_service
 from services.runtime.bus import Bus, new_request_id
 from services.runtime.log import current_request_id
 from services.runtime.service import on_signals
+from services.runtime.watch import AliveWatch
 from services.sim.base import SimError
 from services.sim.config import ENVIRONMENT, SimConfig
 from services.sim.lab import Lab
@@ -163,6 +166,32 @@ class SimService:
             bus.report_error(to_error(exc))
 
 
+COMMANDER = "skills"
+"""The one service that moves the arm and runs the devices (the access control lets no other)."""
+
+
+def _commander_lost(ctx: ServiceContext, loop: SimLoop, name: str) -> None:
+    """The skills went away (died, hung for a lease, or the router went): stop the arm, the pump and
+    the hotplate, so that nothing goes on moving or heating with nobody in command. On a thread of its
+    own: this is called on Zenoh's."""
+    if name != COMMANDER:
+        return
+
+    def stop() -> None:
+        reason = f"the {COMMANDER} service went away"
+
+        def everything(lab: Lab) -> None:
+            loop.do_stop(reason)
+            loop.do_dispense_stop(reason)
+            lab.set_hotplate(None, 0.0)
+        try:
+            loop.call(everything, CALL_TIMEOUT_S)
+            ctx.log.warning("%s: the arm, the pump and the hotplate are stopped", reason)
+        except SimError as exc:
+            ctx.log.error("%s, and stopping failed: %s", reason, exc.message)
+    threading.Thread(target=stop, name="commander-lost", daemon=True).start()
+
+
 def setup(ctx: ServiceContext, started: list[SimLoop] | None = None) -> Callable[[ServiceContext], None]:
     """Parse the config, build the lab on its thread, serve its routes. Raises ConfigError."""
     cfg = SimConfig.from_env(ctx.env)
@@ -182,6 +211,7 @@ def setup(ctx: ServiceContext, started: list[SimLoop] | None = None) -> Callable
     if ctx.stop.is_set():  # a signal that came before the handler above
         loop.join(10.0)
     SimService(loop).serve(ctx.bus)
+    AliveWatch(ctx.bus).on_lost(lambda name: _commander_lost(ctx, loop, name))
     ctx.log.info("sim ready: rtf=%s seed=%s camera_hz=%g calibration=%s",
                  "max" if cfg.rtf is None else f"{cfg.rtf:g}", cfg.seed, cfg.camera_hz, cfg.calibration)
 

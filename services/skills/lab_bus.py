@@ -20,6 +20,7 @@ from schemas.planner import Goal, PlanReply, PlanRequest
 from schemas.sim import HotplateRaw, JointTrajectory, ToolState, TrajectoryResult
 from services.runtime.action import ActionClient
 from services.runtime.bus import Bus, RpcError
+from services.runtime.watch import AliveWatch
 from services.skills.ports import PUMP_OVERASK, Joints, SkillError, fail
 
 STREAM_TIMEOUT_S = 10.0  # wall time to wait for a stream's first message (or for sim time to pass)
@@ -61,7 +62,7 @@ class _Latest:
 class LabBus:
     """Implements ``Clock``, ``Arm``, ``Devices``, ``Sensors`` and ``Motion`` over one bus."""
 
-    def __init__(self, bus: Bus, cfg: LabBusConfig = LabBusConfig()) -> None:
+    def __init__(self, bus: Bus, cfg: LabBusConfig = LabBusConfig(), watch: AliveWatch | None = None) -> None:
         self.bus, self.cfg = bus, cfg
         self.stopped = threading.Event()  # set by a stop: every wait in a running skill ends at once
         self._clock, self._joints, self._tool = _Latest(), _Latest(), _Latest()
@@ -70,7 +71,7 @@ class LabBus:
                            (sim.HOTPLATE_RAW, self._hotplate), (perception.SCALE, self._scale),
                            (perception.TEMPERATURE, self._temp)):
             bus.subscribe(route, box.put)
-        self._trajectories = ActionClient(bus, sim.TRAJECTORY_DONE)
+        self._trajectories = ActionClient(bus, sim.TRAJECTORY_DONE, watch)  # ends at once if the sim goes
         self._path = bus.publisher(sim.PATH_VELOCITY)
 
     def _call(self, route: Route, req: Message, timeout_s: float | None = None) -> Any:

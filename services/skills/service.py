@@ -3,11 +3,13 @@
     python -m services.skills
 
 ``stop`` halts the arm, the pump and the hotplate at once and ends the running goal as
-``cancelled``. ``status`` reports the mounted tool, the joints and the running goal.
+``cancelled``; so does the loss of the executive or the sim while a goal runs (their liveliness
+tokens, watched). ``status`` reports the mounted tool, the joints and the running goal.
 """
 
 from __future__ import annotations
 
+import threading
 import time
 from collections.abc import Callable
 from typing import Any
@@ -16,6 +18,7 @@ from schemas import skills as sk
 from schemas.base import Error
 from services.runtime import ServiceContext, ServiceError
 from services.runtime.action import ActionRunner
+from services.runtime.watch import AliveWatch
 from services.skills import devices
 from services.skills.execution import execute_plan
 from services.skills.lab_bus import LabBus
@@ -79,15 +82,33 @@ class Skills:
         return self._start("clean", run)
 
     def stop(self, req: sk.StopRequest) -> sk.StopReply:
+        """Stop the arm, the pump and the hotplate, each tried even when one before it fails."""
         running = self.runner.running
         self.lab.stopped.set()
+        first: SkillError | None = None
         for off in (self.lab.stop, self.lab.stop_dispense, lambda: self.lab.hotplate(None, 0.0)):
             try:
                 off()
             except SkillError as exc:
-                self.ctx.log.error("stop: %s", exc)
-                raise ServiceError(exc.error) from None
+                self.ctx.log.error("stop (%s): %s", req.reason, exc)
+                first = first or exc
+        if first is not None:
+            raise ServiceError(first.error)
         return sk.StopReply(stopped_goal=running)
+
+    def lost(self, service: str) -> None:
+        """The service that commands the skills (the executive) or the lab (the sim) went away while a
+        skill ran: stop everything now, on a thread of its own (this runs on Zenoh's)."""
+        if service in ("executive", "sim") and self.runner.running is not None:
+            reason = f"the {service} service went away"
+            self.ctx.log.warning("%s during goal %s: stopping", reason, self.runner.running)
+            threading.Thread(target=self._stop_quietly, args=(reason,), name="lost-stop", daemon=True).start()
+
+    def _stop_quietly(self, reason: str) -> None:
+        try:
+            self.stop(sk.StopRequest(reason=reason))
+        except ServiceError:  # already logged; with the sim gone there is nothing left to stop
+            pass
 
     def status(self, _: sk.SkillStatusRequest) -> sk.SkillStatus:
         try:
@@ -98,8 +119,10 @@ class Skills:
 
 
 def setup(ctx: ServiceContext) -> None:
-    lab = LabBus(ctx.bus)
+    watch = AliveWatch(ctx.bus)
+    lab = LabBus(ctx.bus, watch=watch)
     s = Skills(ctx, lab)
+    watch.on_lost(s.lost)
     bus = ctx.bus
     bus.serve(sk.CHANGE_TOOL, s.change_tool)
     bus.serve(sk.EXECUTE, s.execute)

@@ -2,15 +2,21 @@
 
 from __future__ import annotations
 
+import pathlib
 import threading
 
 import pytest
 
+from schemas.base import Error
 from schemas.executive import RunProgress, RunRef, RunReport, RunRequest
+from services.executive.journal import Journal, Started
+from services.executive.ports import PortError
 from services.executive.service import Executive, Ports
+from services.runtime.abort import current_abort
 from services.runtime.bus import ServiceError
 from tests.executive.fakes import FakeLab, FakeLanguage, FakePerception, FakePlanner, FakeSkills
 from tests.executive.test_workflow import CELLS, INVENTORY, SENTENCE
+from tests.waits import wait_until
 
 
 def executive(skills: FakeSkills) -> tuple[Executive, list[RunProgress], list[RunReport], threading.Event]:
@@ -55,3 +61,47 @@ def test_bad_requests_are_named() -> None:
         ex.report(RunRef(run_id="nope"))
     with pytest.raises(ServiceError, match="no run 'nope'"):
         ex.cancel(RunRef(run_id="nope"))
+
+
+def aborted_execute() -> None:
+    """What an in-flight bus call does once the run's abort event is set: end ``cancelled``."""
+    abort = current_abort()
+    assert abort is not None, "the run's calls are not abortable"
+    assert abort.wait(10), "the halt never set the run's abort event"
+    raise PortError(Error(code="cancelled", message="the call was abandoned"))
+
+
+def test_a_run_halts_naming_the_service_that_went_away_and_stops_the_arm() -> None:
+    started = threading.Event()
+    skills = FakeSkills(on_execute=lambda: (started.set(), aborted_execute()))
+    ex, events, reports, ended = executive(skills)
+    acc = ex.start(RunRequest(text="move the bottle to G4, ..."))
+    assert started.wait(5)
+    ex.lost("viz")  # not one the run needs: nothing happens
+    assert not ended.wait(0.2)
+    ex.lost("planner")
+    assert ended.wait(5)
+    rep = reports[0]
+    assert rep.run_id == acc.run_id and rep.status == "failed"
+    assert rep.error is not None and rep.error.code == "unavailable" and rep.error.service == "planner"
+    assert "planner service went away" in rep.error.message and rep.error.step == rep.failed_step == 1
+    assert rep.steps[0].status == "failed" and all(s.status == "not_started" for s in rep.steps[1:])
+    wait_until(lambda: skills.calls.count("stop") >= 1, timeout_s=5, what="the halt's stop")
+    assert events[-1].phase == "finish"
+    assert ex.start(RunRequest(text="again")).run_id != acc.run_id  # the executive takes the next run
+
+
+def test_a_run_is_journaled_and_a_restarted_executive_reports_it(tmp_path: pathlib.Path) -> None:
+    journal = Journal(tmp_path / "executive.jsonl")
+    events: list[RunProgress] = []
+    ended = threading.Event()
+    ports = Ports(language=FakeLanguage(SENTENCE), perception=FakePerception(dict(CELLS)), planner=FakePlanner(),
+                  skills=FakeSkills(), lab=FakeLab(INVENTORY))
+    ex = Executive(ports, events.append, lambda r: ended.set(), journal=journal)
+    done = ex.start(RunRequest(text="move the bottle to G4, ..."))
+    assert ended.wait(5)
+    journal.append(Started(run_id="cut-short", text="stir beaker_A for 10 s"))  # then the process was killed
+    again = Executive(ports, events.append, lambda r: None, journal=journal, recovered=journal.recover())
+    assert again.report(RunRef(run_id=done.run_id)).status == "succeeded"
+    cut = again.report(RunRef(run_id="cut-short"))
+    assert cut.status == "failed" and cut.error is not None and "executive stopped during this run" in cut.error.message

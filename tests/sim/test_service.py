@@ -166,6 +166,21 @@ def test_stop_ends_a_running_trajectory(client: Bus) -> None:
     assert 0 < rep.position_rad[0] - q0[0] < 1.0
 
 
+def test_the_arm_stops_when_the_skills_service_goes_away(router: Router, client: Bus) -> None:
+    client.call(RESET, ResetRequest(), timeout_s=60)
+    dones = Collect(client, TRAJECTORY_DONE)
+    wait_heard(client, JOINTS)
+    q0 = client.call(STOP, StopArm()).position_rad
+    far = (q0[0] + 1.0, *q0[1:])
+    with Bus.open(BusConfig(service="skills", endpoint=router.endpoint)) as commander:
+        commander.declare_alive()
+        commander.call(TRAJECTORY, JointTrajectory(t_s=(0.0, 30.0), q_rad=(tuple(q0), far)), request_id="orphan")
+    # the commander's session is closed: its token is gone, and with it whoever was moving the arm
+    done = dones.wait(lambda m: m.goal_id == "orphan")
+    assert not done.completed and done.detail == "stopped: the skills service went away"
+    assert done.duration_s < 30.0
+
+
 def test_capture_sends_frames_with_header_and_pixels(client: Bus) -> None:
     frames = {1: Collect(client, CAM1), 2: Collect(client, CAM2)}
     wait_heard(client, JOINTS)  # the sim knows both subscriptions (cameras off: frames only on request)
