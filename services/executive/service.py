@@ -81,7 +81,7 @@ class Executive:
     def __init__(self, ports: Ports, publish_progress: Callable[[RunProgress], None],
                  publish_report: Callable[[RunReport], None], watch: AliveWatch | None = None,
                  requires: tuple[str, ...] = REQUIRES, journal: Journal | None = None,
-                 recovered: Recovered | None = None) -> None:
+                 recovered: Recovered | None = None, connected: Callable[[], bool] = lambda: True) -> None:
         self.ports = ports
         self._progress = publish_progress
         self._report = publish_report
@@ -91,6 +91,7 @@ class Executive:
             self.runs.reports.update(recovered.reports)
             self.runs.texts.update({k: r.text for k, r in recovered.reports.items()})
         self.requires = requires
+        self.connected = connected
         if watch is not None:
             watch.on_lost(self.lost)
 
@@ -123,6 +124,9 @@ class Executive:
         with self.runs.lock:
             fault = self.runs.faults.pop(run_id, None)
         if fault is not None:
+            if not self.connected():  # every token went at once: it is this executive that lost the bus
+                fault = Error(code="unavailable", service="router", message="this executive lost its connection to "
+                              "the bus (the router went, or the executive was cut off): the run is halted")
             report = halted(report, fault)
         self.journal.append(Reported(report=report))
         with self.runs.lock:
@@ -199,7 +203,7 @@ def wire(ctx: ServiceContext, ports: Ports, watch: AliveWatch | None = None, jou
     the journal held at start)."""
     progress, final = ctx.bus.publisher(PROGRESS), ctx.bus.publisher(FINAL)
     ex = Executive(ports, lambda m: progress.put(m, request_id=m.run_id), lambda r: final.put(r, request_id=r.run_id),
-                   watch, journal=journal, recovered=recovered)
+                   watch, journal=journal, recovered=recovered, connected=ctx.bus.connected)
     ctx.bus.serve(RUN, ex.start)
     ctx.bus.serve(CANCEL, ex.cancel)
     ctx.bus.serve(REPORT, ex.report)

@@ -474,6 +474,15 @@ class Bus:
         self._decls.append(self.session.liveliness().declare_subscriber(f"{self.cfg.root}/*/alive", callback,
                                                                         history=True))
 
+    def connected(self) -> bool:
+        """Whether this process reaches a router now (always True for an in-process peer, which needs none)."""
+        if self.cfg.mode != "client":
+            return True
+        try:
+            return any(True for _ in self.session.info.routers_zid())
+        except zenoh.ZError:
+            return False
+
     def alive_services(self, timeout_s: float = 1.0) -> list[str]:
         """Names of the services whose liveliness token is present now."""
         names = []

@@ -105,3 +105,21 @@ def test_a_run_is_journaled_and_a_restarted_executive_reports_it(tmp_path: pathl
     assert again.report(RunRef(run_id=done.run_id)).status == "succeeded"
     cut = again.report(RunRef(run_id="cut-short"))
     assert cut.status == "failed" and cut.error is not None and "executive stopped during this run" in cut.error.message
+
+
+def test_a_run_halted_by_losing_the_bus_names_the_router() -> None:
+    started = threading.Event()
+    skills = FakeSkills(on_execute=lambda: (started.set(), aborted_execute()))
+    reports: list[RunReport] = []
+    ended = threading.Event()
+    ports = Ports(language=FakeLanguage(SENTENCE), perception=FakePerception(dict(CELLS)), planner=FakePlanner(),
+                  skills=skills, lab=FakeLab(INVENTORY))
+    ex = Executive(ports, lambda e: None, lambda r: (reports.append(r), ended.set()), connected=lambda: False)
+    ex.start(RunRequest(text="move the bottle to G4, ..."))
+    assert started.wait(5)
+    for svc in ("llm", "planner", "skills"):  # every token goes at once when the link to the router does
+        ex.lost(svc)
+    assert ended.wait(5)
+    err = reports[0].error
+    assert err is not None and err.code == "unavailable" and err.service == "router"
+    assert "lost its connection to the bus" in err.message
