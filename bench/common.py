@@ -62,6 +62,7 @@ def write_partial(out: pathlib.Path, summary: dict[str, Any], config: dict[str, 
 
     doc = {"summary": summary, "config": config, "written_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
            "trials": [asdict(t) for t in trials]}
+    out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_suffix(out.suffix + ".tmp")
     tmp.write_text(json.dumps(doc, indent=1, default=lambda x: None) + "\n")
     os.replace(tmp, out)
