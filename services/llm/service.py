@@ -18,6 +18,8 @@ Environment (besides the bus variables of services.runtime.config):
     AUTOCHEM_LLM_OPENAI_TIMEOUT_S  per HTTP request (default 60)
     AUTOCHEM_LLM_HF_MODEL       ``hf-lora`` backend: local model folder or GGUF file
     AUTOCHEM_LLM_HF_ADAPTER     ``hf-lora``/``smollm2-lora``: LoRA adapter folder (optional)
+    AUTOCHEM_LLM_TAGGER_MODEL   ``tagger``/``tagger+parser``: the trained tagger's folder (default
+                                ~/.cache/autochem/tagger; made by ``python -m training.tagger``)
 
 Replies: ``generate`` answers a GenerateReply whose ``error``/``issues`` say why an instruction was
 refused (impossible, ambiguous, absent objects), with a ``clarification`` (the question and the likeliest
@@ -143,6 +145,7 @@ class LlmConfig:
                 openai_timeout_s=timeout,
                 hf_model=env.get("AUTOCHEM_LLM_HF_MODEL", ""),
                 hf_adapter=env.get("AUTOCHEM_LLM_HF_ADAPTER", ""),
+                tagger_model=env.get("AUTOCHEM_LLM_TAGGER_MODEL", ""),
             ),
         )
 
