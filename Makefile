@@ -6,7 +6,7 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.autochem-installed
 
-.PHONY: setup demo up certs test test-all lint bench-bus clean
+.PHONY: setup demo up certs tagger test test-all lint bench-bus clean
 
 setup: $(STAMP)
 
@@ -23,6 +23,10 @@ up: setup
 # the bus's local CA and one certificate per identity, in ./certs (the launcher also creates them)
 certs: setup
 	$(PY) -m services.certs
+
+# the tagger backend's weights, into ~/.cache/autochem/tagger (one CPU thread, 12-18 minutes; docs/language.md)
+tagger: setup
+	nice -n 15 $(PY) -m training.tagger
 
 lint: setup
 	$(PY) -m ruff check schemas services recorder models bench training tests scripts

@@ -79,9 +79,12 @@ PREFIXES = ("", "", "", "please ", "Please ", "could you ", "Can you ", "I'd lik
             "Task: ", "For the assay, ", "When you get a chance, ")
 SIGNOFFS = ("", "", "", ".", " thanks!", ". Thanks.", ", cheers", ". Thank you very much.", " ta", " - J.", "!",
             ". Let me know when done.", " pls", " asap", " :)")
-SEPS = (", then ", " then ", " and then ", "; ", ". ", ", and ", " and ", ", after that ", ". Next, ", ", afterwards ",
+SEPS = (", once that is done, ", "; when finished, ", ". Once done, ", ", and once that is done, ", ", then ", " then ", " and then ", "; ", ". ", ", and ", " and ", ", after that ", ". Next, ", ", afterwards ",
         " -> ", " → ", " + ", "; next ", ". Then ", ", next ", ", followed by ", ". After that, ", ", subsequently, ",
         " & then ", ", and finally ", ". Finally, ")
+PURPOSES = (" to make room", ", to dissolve the solid", " so that it can be reused", " for the workup",
+            " so the reaction can proceed", " (to mix it well)", " to get rid of the residue", ", for later",
+            " in order to homogenise", " as discussed")
 FILLERS = ("carefully", "gently", "quickly", "slowly", "(if possible)", "(for the assay)", "right away", "now",
            "just", "(the usual)", "as before", "dropwise", "again", "(see notes)")
 
@@ -146,6 +149,8 @@ class _Realiser:
 
     def num(self, x: float) -> str:
         r = self.rng.random()
+        if x >= 100 and x % 100 == 0 and r < 0.2:
+            return {1000: "one thousand"}.get(int(x), f"{_WORD_NUM[int(x) // 100]} hundred")
         if x == int(x) and int(x) in _WORD_NUM and r < 0.15:
             return _WORD_NUM[int(x)]
         if x != int(x) and r < 0.2 and int(x) in _WORD_NUM:
@@ -206,7 +211,8 @@ class _Realiser:
         corner = {1: "the front left corner", 4: "the front right corner", 9: "the back left corner",
                   12: "the back right corner"}.get(n)
         if corner and rng.random() < 0.3:
-            return corner, "PLACE"
+            return corner.replace("back", rng.choice(("back", "far", "rear"))).replace(
+                "front", rng.choice(("front", "near"))), "PLACE"
         num = _WORD_NUM[n] if rng.random() < 0.15 else str(n)
         return rng.choice((p, p, f"grid {p}", f"cell {num}", f"grid cell {num}", f"position {num}", f"position #{n}",
                            f"slot {num}", f"spot {num}", f"g{n}", f"location {p}")), "PLACE"
@@ -223,6 +229,12 @@ class _Realiser:
             return [(f"the {_noisy(kind, rng, self.typo)}", role)]
         k = _noisy(kind, rng, self.typo)
         k = k.capitalize() if rng.random() < 0.25 else k
+        if rng.random() < 0.06:
+            other = f"{k} {rng.choice([x for x in LETTERS if x != letter])}"
+            return [(f"{k} {letter}", role), (rng.choice((f" (not {other})", f" rather than {other}",
+                                                          f" (and not {other})")), None)]
+        if role == "SRC" and rng.random() < 0.1:
+            return [(rng.choice(("the liquid in ", "the contents of ", "the solution in ")) + f"{k}_{letter}", role)]
         form = rng.choice((f"{k}_{letter}", f"{k}_{letter}", f"{k} {letter}", f"{k}-{letter}", f"the {k} {letter}",
                            f"{k} {letter.lower()}" if rng.random() < 0.2 else f"{k}_{letter}", f"{k} #{letter}",
                            f"vessel {k}_{letter}"))
@@ -241,22 +253,31 @@ class _Realiser:
         rng = self.rng
         sp: Callable[[str], Piece] = lambda t: (t, None)  # noqa: E731
         passive = form == 2
+        if form == 0 and rng.random() < 0.04:
+            return self.record(s)
+        vform, form = (2, 0) if form == 3 else (form, form)
         be = sp(rng.choice((" is ", " should be ", " must be ", " needs to be ", " gets ", " to be ", " was ")))
         fill: list[Piece] = [sp(" " + rng.choice(FILLERS) + " ")] if rng.random() < 0.12 else [sp(" ")]
         out: list[Piece]
         match s:
             case Add(vessel=v, reagent=g, volume_ml=x):
                 prep = sp(rng.choice((" to ", " into ", " in ", " to ")))
-                if passive:
+                if passive and rng.random() < 0.4:
+                    out = [*self.obj(v), be, self.verb("Add", 2), sp(rng.choice((" with ", " with "))), self.vol(x),
+                           sp(" of "), self.reagent(g)]
+                elif passive:
                     out = [self.vol(x), sp(" of "), self.reagent(g), be, self.verb("Add", 2), prep, *self.obj(v)]
+                elif form == 0 and rng.random() < 0.06:
+                    out = [sp(rng.choice(("I ", "we ", "I'd "))), (rng.choice(("want", "need", "like")), "ADD"), sp(" "),
+                           self.vol(x), sp(" of "), self.reagent(g), prep, *self.obj(v)]
                 elif rng.random() < 0.2:
-                    out = [self.verb("Add", form), sp(" "), *self.obj(v), sp(" with "), self.vol(x), sp(" of "),
+                    out = [self.verb("Add", vform), sp(" "), *self.obj(v), sp(" with "), self.vol(x), sp(" of "),
                            self.reagent(g)]
                 elif rng.random() < 0.15:
-                    out = [self.verb("Add", form), sp(" "), self.reagent(g), sp(" ("), self.vol(x), sp(") "), prep,
+                    out = [self.verb("Add", vform), sp(" "), self.reagent(g), sp(" ("), self.vol(x), sp(") "), prep,
                            *self.obj(v)]
                 else:
-                    out = [self.verb("Add", form), *fill, self.vol(x), sp(rng.choice((" of ", " of ", " "))),
+                    out = [self.verb("Add", vform), *fill, self.vol(x), sp(rng.choice((" of ", " of ", " "))),
                            self.reagent(g), prep, *self.obj(v)]
             case Transfer(from_vessel=a, to_vessel=b, volume_ml=x):
                 src = [sp(rng.choice((" from ", " out of ", " from "))), *self.obj(a, "SRC")]
@@ -264,11 +285,11 @@ class _Realiser:
                 if passive:
                     out = [self.vol(x), be, self.verb("Transfer", 2), *src, *dst]
                 elif rng.random() < 0.25:
-                    out = [self.verb("Transfer", form), *fill, self.vol(x), *dst, *src]
+                    out = [self.verb("Transfer", vform), *fill, self.vol(x), *dst, *src]
                 else:
-                    out = [self.verb("Transfer", form), *fill, self.vol(x), *src, *dst]
+                    out = [self.verb("Transfer", vform), *fill, self.vol(x), *src, *dst]
             case Stir(vessel=v, time_s=t, stir_speed_rpm=rpm):
-                tm = [sp(rng.choice((" for ", " for ", " ", " during "))), self.time(t)]
+                tm = [sp(rng.choice((" for ", " for ", " ", " during ", " for a period of ", ", time: "))), self.time(t)]
                 spd = [] if rpm == 250.0 else [sp(rng.choice((" at ", " at ", " @ ", " "))), self.speed(rpm)]
                 tail = tm + spd if rng.random() < 0.5 else spd + tm
                 if passive:
@@ -276,29 +297,72 @@ class _Realiser:
                 elif rng.random() < 0.1 and form == 0:
                     out = [sp("give "), *self.obj(v), sp(" a "), ("stir", "STIR"), *tail]
                 else:
-                    out = [self.verb("Stir", form), sp(" "), *self.obj(v), *tail]
+                    out = [self.verb("Stir", vform), sp(" "), *self.obj(v), *tail]
             case HeatChill(vessel=v, temp_c=c, time_s=t):
-                tp = [sp(rng.choice((" to ", " at ", " at ", " to "))), self.temp(c)]
-                tm = [sp(rng.choice((" for ", " for ", " "))), self.time(t)]
+                tp = [sp(rng.choice((" to ", " at ", " at ", " to ", " at a temperature of ", " to +"))), self.temp(c)]
+                tm = [sp(rng.choice((" for ", " for ", " ", " for a period of ", ", duration ", " ("))), self.time(t)]
+                if tm[0][0] == " (":
+                    tm.append(sp(")"))
                 tail = tp + tm if rng.random() < 0.7 else tm + tp
                 if passive:
                     out = [*self.obj(v), be, self.verb("HeatChill", 2), *tail]
                 else:
-                    out = [self.verb("HeatChill", form), sp(" "), *self.obj(v), *tail]
+                    out = [self.verb("HeatChill", vform), sp(" "), *self.obj(v), *tail]
             case CleanVessel(vessel=v, solvent=sol):
                 tail = [] if sol is None else [sp(rng.choice((" with ", " using ", " with some "))), self.reagent(sol)]
                 if passive:
                     out = [*self.obj(v), be, self.verb("CleanVessel", 2), *tail]
+                elif form == 0 and rng.random() < 0.1:
+                    out = [sp("give "), *self.obj(v), sp(rng.choice((" a ", " a good ", " a quick "))),
+                           (rng.choice(("wash", "clean", "wipe", "clean-out", "wash-out")), "CLEAN"), *tail]
                 else:
-                    out = [self.verb("CleanVessel", form), *fill, *self.obj(v), *tail]
+                    out = [self.verb("CleanVessel", vform), *fill, *self.obj(v), *tail]
             case Move(object=o, place=p):
                 prep = sp(rng.choice((" to ", " onto ", " on ", " over to ", " into ", " at ", " to ")))
                 if passive:
                     out = [*self.obj(o), be, self.verb("Move", 2), prep, self.place(p)]
+                elif form == 0 and rng.random() < 0.08:
+                    out = [*self.obj(o), sp(" "), (rng.choice(("goes", "belongs", "should go", "ends up", "needs to go")),
+                                                   "MOVE"), sp(rng.choice((" to ", " in ", " on ", " at "))), self.place(p)]
                 elif rng.random() < 0.15:
-                    out = [self.verb("Move", form), prep, self.place(p), sp(" "), *self.obj(o)]
+                    out = [self.verb("Move", vform), prep, self.place(p), sp(" "), *self.obj(o)]
                 else:
-                    out = [self.verb("Move", form), sp(" "), *self.obj(o), prep, self.place(p)]
+                    out = [self.verb("Move", vform), sp(" "), *self.obj(o), prep, self.place(p)]
+        self.focus = s.to_vessel if isinstance(s, Transfer) else s.object if isinstance(s, Move) else s.vessel
+        return out
+
+    def record(self, s: Step) -> list[Piece]:
+        """A key-value record: "Stir | vessel: beaker_A, time: 20 s, speed: 300 rpm"."""
+        rng = self.rng
+        sep = rng.choice((", ", "; ", " | "))
+        op = {"Add": "ADD", "Transfer": "TRANSFER", "Stir": "STIR", "HeatChill": "HEAT", "CleanVessel": "CLEAN",
+              "Move": "MOVE"}[type(s).__name__]
+        word = rng.choice({"Add": ("Add", "Addition"), "Transfer": ("Transfer", "Liquid transfer"),
+                           "Stir": ("Stir", "Stirring", "Mix"), "HeatChill": ("Heat", "Temperature hold", "Cool"),
+                           "CleanVessel": ("Clean", "Cleaning", "Wash"), "Move": ("Move", "Relocation", "Place")}
+                          [type(s).__name__])
+        out: list[Piece] = [(word, op), (rng.choice((": ", " | ", " - ")), None)]
+        fields: list[list[Piece]] = []
+        match s:
+            case Add(vessel=v, reagent=g, volume_ml=x):
+                fields = [[("vessel: ", None), *self.obj(v)], [("reagent: ", None), self.reagent(g)],
+                          [("volume: ", None), self.vol(x)]]
+            case Transfer(from_vessel=a, to_vessel=b, volume_ml=x):
+                fields = [[("from: ", None), *self.obj(a, "SRC")], [("to: ", None), *self.obj(b, ref_ok=False)],
+                          [("volume: ", None), self.vol(x)]]
+            case Stir(vessel=v, time_s=t, stir_speed_rpm=rpm):
+                fields = [[("vessel: ", None), *self.obj(v)], [("time: ", None), self.time(t)]]
+                fields += [] if rpm == 250.0 else [[("speed: ", None), self.speed(rpm)]]
+            case HeatChill(vessel=v, temp_c=c, time_s=t):
+                fields = [[("vessel: ", None), *self.obj(v)], [("temperature: ", None), self.temp(c)],
+                          [("time: ", None), self.time(t)]]
+            case CleanVessel(vessel=v, solvent=sol):
+                fields = [[("vessel: ", None), *self.obj(v)]] + ([] if sol is None else [[("solvent: ", None),
+                                                                                          self.reagent(sol)]])
+            case Move(object=o, place=p):
+                fields = [[(rng.choice(("what: ", "object: ")), None), *self.obj(o)], [("to: ", None), self.place(p)]]
+        for i, f in enumerate(fields):
+            out += ([(sep, None)] if i else []) + f
         self.focus = s.to_vessel if isinstance(s, Transfer) else s.object if isinstance(s, Move) else s.vessel
         return out
 
@@ -357,30 +421,50 @@ def _sentence(steps: list[Step], rng: random.Random, inv: tuple[InventoryItem, .
     rz = _Realiser(rng, inv)
     sp = lambda t: (t, None)  # noqa: E731
     said = list(steps)
-    if len(steps) == 2 and rng.random() < 0.25:  # reordered
+    if len(steps) == 2 and rng.random() < 0.25:  # reordered, or order words that keep the written order
+        a, b = steps
         r = rng.random()
-        if r < 0.35:
-            b = rz.clause(steps[1], 1)
-            rz.focus = None
-            return [("Before", "LATER"), sp(" "), *b, (",", "SEP"), sp(" "), *rz.clause(steps[0])], said
-        a, b2 = steps
-        first = rz.clause(b2)
-        rz.focus = None
-        tail = rz.clause(a, 1) if r < 0.7 else rz.clause(a)
-        word = rng.choice(("after", "once you are done")) if r < 0.7 else rng.choice(("but first", "but before that"))
-        return [*first, sp(" " if r < 0.7 else ", "), (word, "EARLIER"), sp(" "), *tail], said
+        if r < 0.25:  # "before <B>, <A>": the first clause happens later
+            bc = rz.clause(b, 1)
+            body = [(rng.choice(("Before", "before", "Prior to")), "LATER"), sp(" "), *bc, (",", "SEP"), sp(" "),
+                    *rz.clause(a)]
+        elif r < 0.45:  # "<B> after <A>"
+            bc = rz.clause(b)
+            body = [*bc, sp(" "), (rng.choice(("after", "after", "once you are done")), "EARLIER"), sp(" "),
+                    *rz.clause(a, 1)]
+        elif r < 0.65:  # "<B>, but first <A>"
+            bc = rz.clause(b)
+            word = rng.choice((", but first", ". Before that,", "; beforehand,", ", but before that", ". First, though,",
+                               "; prior to that,"))
+            body = [*bc, (word, "EARLIER"), sp(" "), *rz.clause(a)]
+        elif r < 0.85:  # "once you have <A>, <B>": in the written order
+            word, form = rng.choice((("Once you have", 3), ("After you have", 3), ("When you have", 3), ("After", 1),
+                                     ("Upon", 1)))
+            ac = rz.clause(a, form)
+            body = [(word, "SEP"), sp(" "), *ac, (",", "SEP"), sp(" "), *rz.clause(b)]
+        else:  # "<A> before <B>": in the written order
+            ac = rz.clause(a)
+            body = [*ac, sp(" "), ("before", "SEP"), sp(" "), *rz.clause(b, 1)]
+        return [sp(rng.choice(PREFIXES)), *body, sp(rng.choice(SIGNOFFS))], said
     bullets = rng.random() < 0.12 and len(steps) > 1
     out: list[Piece] = []
     if bullets:
         out.append(sp(rng.choice(("Protocol:", "Steps:", "To do", "Prep for run 3:", "Plan"))))
     else:
         out.append(sp(rng.choice(PREFIXES)))
+    joined = False
     for i, s in enumerate(steps):
         prev = steps[i - 1] if i else None
         if bullets:
             out += [sp("\n"), (rng.choice(("-", "*", "•", f"{i + 1}.", f"{i + 1})")), "SEP"), sp(" ")]
-        elif i:
+        elif i and i + 1 < len(steps) and rng.random() < 0.08:  # ". Once you have <A>, <B>"
+            out += [(rng.choice((". Once you have", "; once you have", ". After you have", ", and when you have")), "SEP"),
+                    sp(" "), *rz.clause(s, 3), (",", "SEP"), sp(" ")]
+            joined = True
+            continue
+        elif i and not joined:
             out.append((rng.choice(SEPS), "SEP"))
+        joined = False
         if prev is not None and type(prev) is type(s) and not isinstance(s, Transfer) and rng.random() < 0.5:
             if isinstance(s, Add) and isinstance(prev, Add) and s.reagent == prev.reagent:
                 out += [rz.vol(s.volume_ml), sp(rng.choice((" to ", " into "))), *rz.obj(s.vessel, ref_ok=False)]
@@ -395,6 +479,8 @@ def _sentence(steps: list[Step], rng: random.Random, inv: tuple[InventoryItem, .
                 rz.focus = target
                 continue
         out += rz.clause(s, 2 if rng.random() < 0.15 else 0)
+        if rng.random() < 0.07:
+            out.append(sp(rng.choice(PURPOSES)))
         if rng.random() < 0.08:
             out += [sp(rng.choice((", but ", ". ", "; "))), *rz.negated(rng.choice(steps))]
     if rng.random() < 0.08:

@@ -21,6 +21,8 @@ Backends are chosen by name from ``BACKENDS``, one registry dict of factories th
   clause separator, reference), deterministic code builds the steps from the marked spans and refuses below
   a confidence threshold (services/llm/tagger.py, tagging.py, grounding.py; weights from training/tagger.py);
 - ``tagger+parser``: ``tagger`` first, ``minilm`` where the tagger refuses the wording;
+- ``minilm+tagger``: ``minilm`` checked by ``tagger``: refused where the tagger is sure of another protocol,
+  the tagger's answer where the parser refuses the wording;
 - ``minilm+smollm2``: ``minilm`` first, ``smollm2-lora`` where the parser does not understand the wording,
   its answer kept only when grounded in the text (services/llm/fallback.py).
 
@@ -109,6 +111,12 @@ def _tagger_parser(s: BackendSettings) -> Backend:
     return HybridBackend(_tagger(s), _minilm(s), name="tagger+parser")
 
 
+def _minilm_tagger(s: BackendSettings) -> Backend:
+    from services.llm.tagger import CheckedBackend, tagger_backend
+
+    return CheckedBackend(_minilm(s), tagger_backend(s.tagger_model), name="minilm+tagger")
+
+
 def _openai(s: BackendSettings) -> Backend:
     from services.llm.openai_backend import OpenAIBackend
 
@@ -145,6 +153,7 @@ BACKENDS: dict[str, Callable[[BackendSettings], Backend]] = {
     "minilm": _minilm,
     "tagger": _tagger,
     "tagger+parser": _tagger_parser,
+    "minilm+tagger": _minilm_tagger,
     "openai": _openai,
     "hf-lora": _hf_lora,
     "smollm2-lora": _smollm2_lora,

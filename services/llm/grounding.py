@@ -55,10 +55,12 @@ def _word_number(tokens: list[str]) -> tuple[float, int] | None:
     """A spelled-out number at the start of ``tokens`` and how many tokens it takes: "twelve point five",
     "two and a half", "half a", "a" (before a unit: "a minute")."""
     i, total, seen = 0, 0.0, False
-    while i < len(tokens) and (tokens[i] in _SMALL or tokens[i] in ("hundred", "and")):
+    while i < len(tokens) and (tokens[i] in _SMALL or tokens[i] in ("hundred", "thousand", "and")):
         t = tokens[i]
         if t == "hundred":
             total = max(total, 1) * 100
+        elif t == "thousand":
+            total = max(total, 1) * 1000
         elif t == "and":
             if not seen or i + 1 >= len(tokens) or tokens[i + 1] not in _SMALL:
                 break

@@ -10,6 +10,10 @@ Backend ``tagger+parser``: the tagger first; where it refuses the wording (``Not
 included) the ``minilm`` parser answers. A refusal about the world (an object not in the inventory, an
 ambiguous one) stands.
 
+Backend ``minilm+tagger``: the ``minilm`` parser, checked by the tagger (``CheckedBackend``): a protocol
+the tagger is sure differs from the parser's is refused, and where the parser refuses the wording the
+tagger's sure answer is taken.
+
     backend = tagger_backend()            # the model in ~/.cache/autochem/tagger
     backend.generate("add 5 mL of water to beaker_A", inventory)
 
@@ -24,7 +28,8 @@ import threading
 from collections.abc import Callable, Sequence
 
 from schemas.llm import InventoryItem, Step, ValidationIssue
-from services.llm.backend import Backend, BackendUnavailable, NotUnderstood
+from services.llm.backend import Backend, BackendUnavailable, GenerationError, NotUnderstood
+from services.llm.describe import describe
 from services.llm.tagging import LABELS, assemble, words
 
 Predictor = Callable[[list[str]], tuple[list[str], list[float]]]
@@ -76,12 +81,43 @@ class HybridBackend:
 
     def generate(self, text: str, inventory: Sequence[InventoryItem],
                  feedback: Sequence[ValidationIssue] = ()) -> list[Step]:
-        self.last_source = self.first.name
+        self.last_source = self.first.name  # the benchmark counts the answers that came from ``second``
         try:
             return self.first.generate(text, inventory, feedback)
         except NotUnderstood:
             self.last_source = self.second.name
             return self.second.generate(text, inventory, feedback)
+
+
+class CheckedBackend:
+    """``parser`` first, its answer checked against the tagger's: where the tagger is sure of a different
+    protocol the instruction is refused (one of the two misreads it, and a wrong protocol is worse than a
+    refusal); where the parser refuses the wording, the tagger's sure answer stands. ``last_source``: which
+    of the two answered the last call."""
+
+    def __init__(self, parser: Backend, tagger: TaggerBackend, name: str) -> None:
+        self.parser, self.tagger, self.name = parser, tagger, name
+        self.second = tagger  # the benchmark counts the answers that came from the tagger
+        self.last_source = ""
+
+    def generate(self, text: str, inventory: Sequence[InventoryItem],
+                 feedback: Sequence[ValidationIssue] = ()) -> list[Step]:
+        self.last_source = self.parser.name
+        try:
+            mine = self.tagger.generate(text, inventory, feedback)
+        except GenerationError:
+            mine = None
+        try:
+            theirs = self.parser.generate(text, inventory, feedback)
+        except NotUnderstood:
+            if mine is None:
+                raise
+            self.last_source = self.tagger.name
+            return mine
+        if mine is not None and mine != theirs:
+            raise NotUnderstood(f"the parser and the tagger read the instruction differently ({describe(theirs)!r} "
+                                f"against {describe(mine)!r})")
+        return theirs
 
 
 def model_predictor(model_dir: str = "") -> Predictor:

@@ -5,8 +5,10 @@ label of ``LABELS``, a BIO tag over a span type of ``SPAN_TYPES``. ``assemble`` 
 steps with no model and no guess:
 
 - an operator span (``ADD`` ... ``MOVE``) opens a step; ``REPEAT`` ("repeat for", "do the same with") and a
-  clause with slots but no operator (gapping: "... and 3 mL to flask_B") repeat the previous step with the
-  clause's own slots in place of the previous ones;
+  clause with an object and other slots but no operator (gapping: "... and 3 mL to flask_B") repeat the
+  previous step with the clause's own slots in place of the previous ones; a clause whose slots are those
+  of exactly one operator is that operator's step (``by_slots``: "box_A belongs in G2" is a Move, "whisk it
+  at 300 RPM for 9 s" a Stir whatever the operator word was read as), never a bare object;
 - ``SEP`` spans (connectives, clause punctuation) cut the sentence into clauses; a slot belongs to the
   operator of its clause (the nearest one where a clause has several);
 - ``EARLIER`` ("after", "once", "but first") and ``LATER`` ("before") open a clause that happens before /
@@ -94,7 +96,8 @@ class Span:
 
 
 def spans(ws: Sequence[Word], labels: Sequence[str], text: str | None = None) -> list[Span]:
-    """The BIO labels read as spans (an ``I-`` after a different type opens a span of its own type)."""
+    """The BIO labels read as spans (an ``I-`` after a different type opens a span of its own type; a ``B-``
+    right after a span of its own type continues it: "cool/B-HEAT down/B-HEAT" is one operator)."""
     if len(ws) != len(labels):
         raise ValueError(f"{len(ws)} words but {len(labels)} labels")
     src = text if text is not None else " ".join(w.text for w in ws)
@@ -110,7 +113,7 @@ def spans(ws: Sequence[Word], labels: Sequence[str], text: str | None = None) ->
         if lab not in LABELS:
             raise ValueError(f"unknown label {lab!r}; labels: {', '.join(LABELS)}")
         kind = lab[2:] if lab != "O" else ""
-        if cur is not None and (lab == "O" or lab.startswith("B-") or kind != cur[0]):
+        if cur is not None and (lab == "O" or kind != cur[0]):
             out.append(Span(cur[0], cur[1], i, src[ws[cur[1]].start:ws[i - 1].end]))
             cur = None
         if lab != "O" and cur is None:
@@ -196,6 +199,22 @@ def _slot_value(s: Span, op: Operator, focus: str | None, inventory: Sequence[In
     return reagent(s.text)
 
 
+def by_slots(kinds: set[str]) -> Operator | None:
+    """The one operator that needs every slot kind it lacks none of and takes all of ``kinds``: a clause's
+    slots decide its operator where the operator word does not fit them ("whisk it at 300 RPM for 9 s" is a
+    Stir whatever "whisk" was read as). None for a bare object: "paint beaker_A" is no cleaning."""
+    if kinds == {"TGT"}:
+        return None
+    fits = [op for op, table in FIELDS.items()
+            if kinds <= set(table) and {k for k in table if (op, k) not in OPTIONAL} <= kinds]
+    return fits[0] if len(fits) == 1 else None
+
+
+def _fits(op: Operator, kinds: list[str]) -> bool:
+    table = FIELDS[op]
+    return set(kinds) <= set(table) and {k for k in table if (op, k) not in OPTIONAL} <= set(kinds)
+
+
 def _step(op: Operator, slots: Sequence[Span], base: dict[str, object] | None, focus: str | None,
           inventory: Sequence[InventoryItem], clause_text: str, repeat: bool) -> Step:
     table = FIELDS[op]
@@ -231,11 +250,15 @@ def assemble(ws: Sequence[Word], labels: Sequence[str], inventory: Sequence[Inve
     for c in clauses:
         ctext = " ".join(s.text for s in sorted([*c.ops, *c.slots], key=lambda s: s.start))
         first = len(steps)
-        if not c.ops:  # gapping: the previous operation again, with this clause's slots
-            if not steps:
+        kinds = {s.kind for s in c.slots}
+        if not c.ops:  # gapping (the previous operation again, with this clause's slots), else the slots' operator
+            if steps and kinds <= set(FIELDS[_op_of(steps[-1])]) and kinds & {"TGT", "SRC"}:
+                steps.append(_step(_op_of(steps[-1]), c.slots, _fields_of(steps[-1]), _focus(steps[-1]), inventory,
+                                   ctext, True))
+            elif (op := by_slots(kinds)) is not None:
+                steps.append(_step(op, c.slots, None, _focus(steps[-1]) if steps else None, inventory, ctext, False))
+            else:
                 raise NotUnderstood(f"no operation for {ctext!r}")
-            steps.append(_step(_op_of(steps[-1]), c.slots, _fields_of(steps[-1]), _focus(steps[-1]), inventory,
-                               ctext, True))
             per_clause.append(steps[first:])
             continue
         groups: dict[int, list[Span]] = {i: [] for i in range(len(c.ops))}
@@ -250,7 +273,11 @@ def assemble(ws: Sequence[Word], labels: Sequence[str], inventory: Sequence[Inve
                 steps.append(_step(_op_of(steps[-1]), groups[i], _fields_of(steps[-1]), focus, inventory, ctext,
                                    True))
             else:
-                steps.append(_step(OPERATOR_SPANS[o.kind], groups[i], None, focus, inventory, ctext, False))
+                op = OPERATOR_SPANS[o.kind]
+                got = [s.kind for s in groups[i]]
+                if not _fits(op, got) and len(got) == len(set(got)) and (other := by_slots(set(got))) is not None:
+                    op = other
+                steps.append(_step(op, groups[i], None, focus, inventory, ctext, False))
         per_clause.append(steps[first:])
     if not steps:
         raise NotUnderstood(f"no operation found in {src!r}")

@@ -73,6 +73,20 @@ def test_order_words_put_the_steps_in_the_order_they_happen() -> None:
                "flask_B/B-TGT to the/B-PLACE stirrer/I-PLACE") == [move, stir]
 
 
+def test_the_slots_decide_the_operator_where_the_operator_word_does_not_fit_them() -> None:
+    assert run("heat/B-HEAT beaker_A/B-TGT to 40/B-TEMP C/I-TEMP for 1/B-TIME s/I-TIME ,/B-SEP whisk/B-HEAT it/B-TGT "
+               "at 300/B-SPEED RPM/I-SPEED for 9/B-TIME s/I-TIME") == [
+        HeatChill(vessel="beaker_A", temp_c=40.0, time_s=1.0), Stir(vessel="beaker_A", time_s=9.0, stir_speed_rpm=300.0)]
+    # no operator word at all: a complete set of one operator's slots
+    assert run("box_A/B-TGT belongs/O in cell/B-PLACE two/I-PLACE") == [Move(object="box_A", place="G2")]
+    # but a bare object is no cleaning, and a clause the previous operator takes is a gapped one
+    assert run("heat/B-HEAT beaker_A/B-TGT to 40/B-TEMP C/I-TEMP for 1/B-TIME s/I-TIME and/B-SEP flask_B/B-TGT "
+               "for 20/B-TIME s/I-TIME") == [HeatChill(vessel="beaker_A", temp_c=40.0, time_s=1.0),
+                                             HeatChill(vessel="flask_B", temp_c=40.0, time_s=20.0)]
+    assert run("cool/B-HEAT down/B-HEAT flask_B/B-TGT to 4/B-TEMP C/I-TEMP for 1/B-TIME s/I-TIME") == [
+        HeatChill(vessel="flask_B", temp_c=4.0, time_s=1.0)]
+
+
 def test_a_missing_value_is_refused_with_its_field() -> None:
     with pytest.raises(MissingValue) as e:
         run("stir/B-STIR beaker_A/B-TGT")
@@ -81,8 +95,9 @@ def test_a_missing_value_is_refused_with_its_field() -> None:
 
 @pytest.mark.parametrize("pairs, match", [
     ("stir/B-STIR beaker_A/B-TGT for 5/B-TIME s/I-TIME and 8/B-TIME s/I-TIME", "two time slots"),
-    ("stir/B-STIR beaker_A/B-TGT at 40/B-TEMP C/I-TEMP for 5/B-TIME s/I-TIME", "no place in a Stir step"),
-    ("beaker_A/B-TGT for 5/B-TIME s/I-TIME", "no operation"),
+    ("stir/B-STIR beaker_A/B-TGT at 40/B-TEMP C/I-TEMP to G4/B-PLACE", "no place in a Stir step"),
+    ("paint/O beaker_A/B-TGT", "no operation"),
+    ("beaker_A/B-TGT for 5/B-TIME s/I-TIME at G4/B-PLACE", "no operation"),
     ("repeat/B-REPEAT for flask_B/B-TGT", "nothing before it"),
     ("stir/B-STIR beaker_A/B-TGT for 5/B-TIME parsecs/I-TIME", "no unit of time"),
     ("move/B-MOVE it/B-TGT to G4/B-PLACE", "refers to nothing"),
@@ -211,3 +226,34 @@ def test_the_trained_tagger_reads_plain_instructions(trained: TaggerBackend) -> 
         Add(vessel="beaker_A", reagent="water", volume_ml=5.0), Stir(vessel="beaker_A", time_s=10.0)]
     assert trained.generate("please move box_A to G7", INV) == [Move(object="box_A", place="G7")]
     assert isinstance(pathlib.Path(DEFAULT_MODEL_DIR), pathlib.Path)
+
+
+def test_a_clause_without_an_object_is_not_a_gapped_repetition() -> None:
+    with pytest.raises(NotUnderstood, match="no operation"):
+        run("move/B-MOVE box_A/B-TGT to row/B-PLACE 1/I-PLACE ,/B-SEP column/B-PLACE 2/I-PLACE")
+
+
+class _Refuses:
+    name = "parser"
+
+    def generate(self, text, inventory, feedback=()):
+        raise NotUnderstood("no verb")
+
+
+def test_the_checked_backend_refuses_where_the_tagger_is_sure_of_another_protocol() -> None:
+    from services.llm.tagger import CheckedBackend
+
+    text, labels = tagged("clean/B-CLEAN beaker_A/B-TGT")
+    agree = CheckedBackend(_Parser(), TaggerBackend(fixed(labels, 0.99)), name="minilm+tagger")
+    assert agree.generate(text, INV) == [CleanVessel(vessel="beaker_A")] and agree.last_source == "parser"
+    text, labels = tagged("move/B-MOVE box_A/B-TGT to G4/B-PLACE")
+    other = CheckedBackend(_Parser(), TaggerBackend(fixed(labels, 0.99)), name="minilm+tagger")
+    with pytest.raises(NotUnderstood, match="read the instruction differently"):
+        other.generate(text, INV)
+    # an unsure tagger does not veto, and a parser refusal is answered by a sure tagger only
+    assert CheckedBackend(_Parser(), TaggerBackend(fixed(labels, 0.5)), name="m").generate(text, INV) == [
+        CleanVessel(vessel="beaker_A")]
+    filled = CheckedBackend(_Refuses(), TaggerBackend(fixed(labels, 0.99)), name="m")
+    assert filled.generate(text, INV) == [Move(object="box_A", place="G4")] and filled.last_source == "tagger"
+    with pytest.raises(NotUnderstood, match="no verb"):
+        CheckedBackend(_Refuses(), TaggerBackend(fixed(labels, 0.5)), name="m").generate(text, INV)
