@@ -37,7 +37,9 @@ Predictor = Callable[[list[str]], tuple[list[str], list[float]]]
 
 DEFAULT_MODEL_DIR = pathlib.Path.home() / ".cache" / "autochem" / "tagger"
 MIN_CONFIDENCE = 0.9
-"""The least probability every word's label must have for the tagger to answer (set on the dev splits)."""
+"""The least probability every word's label must have for the tagger to answer. Set on the dev splits (seeds 0-1,
+50 commands a split): the lowest of 0.5, 0.7, 0.8, 0.9, 0.95 at which the tagger alone returned no wrong
+protocol (0.8: 2 wrong in 900, 0.9: none); the blind split was not used."""
 MAX_PIECES = 512
 """The encoder's longest input in word pieces; a longer instruction is refused, never cut."""
 
