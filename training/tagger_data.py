@@ -79,7 +79,8 @@ PREFIXES = ("", "", "", "please ", "Please ", "could you ", "Can you ", "I'd lik
             "Task: ", "For the assay, ", "When you get a chance, ")
 SIGNOFFS = ("", "", "", ".", " thanks!", ". Thanks.", ", cheers", ". Thank you very much.", " ta", " - J.", "!",
             ". Let me know when done.", " pls", " asap", " :)")
-SEPS = (", once that is done, ", "; when finished, ", ". Once done, ", ", and once that is done, ", ", then ", " then ", " and then ", "; ", ". ", ", and ", " and ", ", after that ", ". Next, ", ", afterwards ",
+SEPS = (", once that is done, ", "; when finished, ", ". Once done, ", ", and once that is done, ", ", then ", " then ",
+        " and then ", "; ", ". ", ", and ", " and ", ", after that ", ". Next, ", ", afterwards ",
         " -> ", " → ", " + ", "; next ", ". Then ", ", next ", ", followed by ", ". After that, ", ", subsequently, ",
         " & then ", ", and finally ", ". Finally, ")
 PURPOSES = (" to make room", ", to dissolve the solid", " so that it can be reused", " for the workup",

@@ -74,8 +74,8 @@ def test_generator_renders_validates_and_reports_infeasible() -> None:
 
 
 def test_registry_lists_backends_on_unknown_name() -> None:
-    with pytest.raises(ValueError, match=r"unknown backend 'gpt'; backends: hf-lora, minilm, minilm\+smollm2, openai, "
-                                         "parser, smollm2-lora"):
+    with pytest.raises(ValueError, match=r"unknown backend 'gpt'; backends: hf-lora, minilm, minilm\+smollm2, "
+                                         r"minilm\+tagger, openai, parser, smollm2-lora, tagger, tagger\+parser"):
         make_backend("gpt")
     with pytest.raises(ValueError, match="unknown backend"):
         GeneratorConfig(backend="gpt")

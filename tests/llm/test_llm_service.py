@@ -181,8 +181,10 @@ def test_config_from_env() -> None:
     cfg = LlmConfig.from_env({"AUTOCHEM_LLM_BACKEND": "openai", "AUTOCHEM_LLM_OPENAI_URL": "http://127.0.0.1:1/v1",
                               "AUTOCHEM_LLM_MAX_ROUNDS": "5"})
     assert (cfg.backend, cfg.max_rounds, cfg.settings.openai_url) == ("openai", 5, "http://127.0.0.1:1/v1")
+    assert LlmConfig.from_env({"AUTOCHEM_LLM_TAGGER_MODEL": "/m"}).settings.tagger_model == "/m"
     with pytest.raises(ConfigError, match="AUTOCHEM_LLM_BACKEND='gpt' is not a backend; choices: hf-lora, minilm, "
-                                          r"minilm\+smollm2, openai, parser, smollm2-lora"):
+                                          r"minilm\+smollm2, minilm\+tagger, openai, parser, smollm2-lora, tagger, "
+                                          r"tagger\+parser"):
         LlmConfig.from_env({"AUTOCHEM_LLM_BACKEND": "gpt"})
     with pytest.raises(ConfigError, match="AUTOCHEM_LLM_MAX_ROUNDS='x' is not an integer"):
         LlmConfig.from_env({"AUTOCHEM_LLM_MAX_ROUNDS": "x"})
