@@ -4,8 +4,6 @@ training generator, and (with trained weights only) the model itself."""
 
 from __future__ import annotations
 
-import pathlib
-
 import pytest
 
 from schemas.llm import Add, CleanVessel, HeatChill, InventoryItem, Move, Stir, Transfer
@@ -225,7 +223,8 @@ def test_the_trained_tagger_reads_plain_instructions(trained: TaggerBackend) -> 
     assert trained.generate("Add 5 mL of water to beaker_A, then stir it for 10 s", INV) == [
         Add(vessel="beaker_A", reagent="water", volume_ml=5.0), Stir(vessel="beaker_A", time_s=10.0)]
     assert trained.generate("please move box_A to G7", INV) == [Move(object="box_A", place="G7")]
-    assert isinstance(pathlib.Path(DEFAULT_MODEL_DIR), pathlib.Path)
+    with pytest.raises(NotUnderstood):
+        trained.generate("paint beaker_A", INV)
 
 
 def test_a_clause_without_an_object_is_not_a_gapped_repetition() -> None:
