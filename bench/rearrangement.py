@@ -6,13 +6,25 @@ kinematic dry-run lab (``services/executive/dryrun.py``): the real validator, Ac
 planner; execution takes each plan as done (objects where the plan put them, the arm at its last
 point). Nothing is simulated, so "completion" means every step, rearrangements included, was planned.
 
-Sequences (flask_B stands on the scale, where a pour is weighed):
+Sequences:
   Transfer -> Stir: transfer 10 mL beaker_A -> flask_B, then stir flask_B (carried onto the stirrer);
   Stir -> Transfer: stir flask_A (carried onto the stirrer), then transfer 10 mL beaker_A -> flask_B.
-Scenes (bench/scenes_workflow.py): the step's vessels in seeded random cells, then seeded obstacles,
-first one in a cell that step 1 needs clear and one in a cell that step 2 needs clear (by the
-reasoner's own blocking criterion), then random cells, up to ``--obstacles``, leaving 3 cells free; a scene where the
-reasoner finds no free cell for a flagged obstacle is drawn again (same seed stream).
+A Transfer pours on the scale: the executive carries flask_B there first when it stands elsewhere.
+Scenes (``--scenes``, bench/scenes_workflow.py for the congestion):
+  blocked (the default): obstacles the workflow cannot proceed without moving, as the paper's Table 7
+    scenes are. flask_B, beaker_A (and flask_A) in seeded random cells, flask_B never on the scale;
+    an obstacle standing on the scale, where the Transfer must weigh flask_B; in Transfer -> Stir
+    also one on the stirrer, where the Stir must put flask_B down (Stir -> Transfer is the paper's
+    control: its first step is not blocked so). Each is a beaker, flask, bottle or box (flask_B
+    fits on the scale beside a tube). No plan can put a vessel down where one of those stands
+    (tests/executive/test_benches.py checks it with the planner's feasibility test), so without
+    rearrangement the Transfer (and the Stir of Transfer -> Stir) cannot be done. Then the
+    congestion of the congested scenes, up to ``--obstacles`` more;
+  congested: no obstacle on the equipment, flask_B on the scale; obstacles first in a cell that
+    step 1 needs clear and one in a cell that step 2 needs clear (by the reasoner's own blocking
+    criterion), then random cells. The planner plans around almost all of them, rearranged or not.
+Both: up to ``--obstacles`` obstacles in grid cells, leaving 3 cells free; a scene where the reasoner
+finds no free cell for a flagged obstacle is drawn again (same seed stream).
 Conditions, applied to the reasoner's reply at every step (its main and auxiliary tools are kept, so
 tool selection is the same in all three):
   none: no rearrangement, even when the reasoner asks for one;
@@ -29,6 +41,7 @@ per-step planning time summed over the trial (every attempt, failures included; 
 
     python bench/rearrangement.py --seeds 0-4 --out out/bench_rearrangement.json
     python bench/rearrangement.py --seeds 0-0 --particles 64 --budget-s 20 --out /tmp/r.json
+    python bench/rearrangement.py --scenes congested --seeds 0-4 --out out/bench_rearrangement_congested.json
 """
 
 from __future__ import annotations
@@ -40,13 +53,15 @@ import random
 import statistics
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import msgspec
 import torch
 
 from bench.common import markdown_table, parse_seeds, read_trials, write_partial
-from bench.scenes_workflow import blocking_cells, congest, free_cells, inventory_of, put
+from bench.scenes_workflow import OBSTACLE_POOL, blocking_cells, congest, free_cells, inventory_of, put
+from models import load_layout
 from schemas.llm import (
     GenerateReply,
     InventoryItem,
@@ -58,7 +73,7 @@ from schemas.llm import (
     ValidateReply,
     XdlProtocol,
 )
-from schemas.perception import WorldState
+from schemas.perception import ObjectState, WorldState
 from services.executive.dryrun import DryRunLab, InProcessLanguage, InProcessPlanner
 from services.executive.notebook import Notebook
 from services.executive.workflow import Workflow, layout_of
@@ -81,19 +96,53 @@ PAPER = {  # Table 7 (30 trials each): step 1 success %, sequence completion %
 CONTENTS = {"beaker_A": (50.0, "water"), "flask_B": (20.0, "water"), "flask_A": (30.0, "water")}
 MIN_FREE = 3
 REDRAWS = 50
+ON_EQUIPMENT: dict[str, tuple[str, ...]] = {"Transfer -> Stir": ("scale", "stirrer"), "Stir -> Transfer": ("scale",)}
+"""The equipment a blocked scene of each sequence sets an obstacle on (module docstring)."""
+NARROW = ("tube_",)
+"""Obstacles too narrow to block a station: flask_B fits on the scale's top beside a 28 mm tube (the
+feasibility test finds clear places), never beside a beaker, flask, bottle or box."""
 
 
-def scene(sequence: str, seed: int, n_obstacles: int) -> tuple[WorldState, tuple[InventoryItem, ...]]:
-    """The seeded congested World State of a sequence (module docstring) and its notebook."""
+def _vessels(sequence: str) -> tuple[str, ...]:
+    return ("beaker_A", "flask_A") if sequence.startswith("Stir") else ("beaker_A",)
+
+
+def _congested(rng: random.Random, sequence: str, n_obstacles: int) -> list[ObjectState]:
+    objs = [put(rng, "flask_B", "G5", True)]
+    for oid in _vessels(sequence):
+        objs.append(put(rng, oid, rng.choice(free_cells(objs)), True, among=objs))
+    return congest(rng, objs, SEQUENCES[sequence], n_obstacles, MIN_FREE)
+
+
+def _blocked(rng: random.Random, sequence: str, n_obstacles: int) -> list[ObjectState]:
+    objs: list[ObjectState] = []
+    for oid in ("flask_B", *_vessels(sequence)):  # free_cells holds no equipment cell: never on the scale
+        objs.append(put(rng, oid, rng.choice(free_cells(objs)), True, among=objs))
+    pool = list(OBSTACLE_POOL)
+    rng.shuffle(pool)
+    equipment = load_layout().equipment
+    for station in ON_EQUIPMENT[sequence]:
+        oid = next(p for p in reversed(pool) if not p.startswith(NARROW))
+        pool.remove(oid)
+        objs.append(put(rng, oid, equipment[station].cell, among=objs))
+    return congest(rng, objs, SEQUENCES[sequence], n_obstacles, MIN_FREE)
+
+
+SCENES: dict[str, Callable[[random.Random, str, int], list[ObjectState]]] = {"blocked": _blocked,
+                                                                              "congested": _congested}
+"""``--scenes`` -> the generator of a sequence's objects (module docstring)."""
+
+
+def scene(sequence: str, seed: int, n_obstacles: int, kind: str = "blocked") -> tuple[WorldState, tuple[InventoryItem, ...]]:
+    """The seeded World State of a sequence (module docstring) for scenes of ``kind`` (SCENES) and its
+    notebook. Raises KeyError listing the kinds for an unknown one."""
+    if kind not in SCENES:
+        raise KeyError(f"unknown scene kind {kind!r}; kinds: {', '.join(SCENES)}")
     rng = random.Random(f"rearrangement:{sequence}:{seed}")
     steps = SEQUENCES[sequence]
     for _ in range(REDRAWS):
         try:  # a scene with an object that fits nowhere, or no free cell for a flagged obstacle, is drawn again
-            objs = [put(rng, "flask_B", "G5", True)]
-            for oid in ("beaker_A", "flask_A") if sequence.startswith("Stir") else ("beaker_A",):
-                objs.append(put(rng, oid, rng.choice(free_cells(objs)), True, among=objs))
-            objs = congest(rng, objs, steps, n_obstacles, MIN_FREE)
-            world = world_state(tuple(objs), None)
+            world = world_state(tuple(SCENES[kind](rng, sequence, n_obstacles)), None)
             Reasoner().reason(ReasonRequest(current=steps[0], next=steps[1], objects=layout_of(world)))
         except (ReasonError, ValueError):
             continue
@@ -159,8 +208,8 @@ class Trial:
 
 
 def run_trial(sequence: str, condition: str, seed: int, particles: int, budget_s: float, n_obstacles: int,
-              start: str = "park") -> Trial:
-    world, inventory = scene(sequence, seed, n_obstacles)
+              start: str = "park", scenes: str = "blocked") -> Trial:
+    world, inventory = scene(sequence, seed, n_obstacles, scenes)
     lab = DryRunLab(world, START_CONFIGS[start], tool=None)
     planner = InProcessPlanner(particles=particles, time_budget_s=budget_s)
     lang = ConditionLanguage(InProcessLanguage(), SEQUENCES[sequence], condition,
@@ -230,6 +279,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--start", choices=tuple(START_CONFIGS), default="park",
                     help="where the arm starts: park (where the sim resets and the executive leaves it after every "
                     "step, the default) or home (the other shoulder branch)")
+    ap.add_argument("--scenes", choices=tuple(SCENES), default="blocked",
+                    help="blocked: obstacles on the scale (and the stirrer) that the workflow cannot proceed without "
+                    "moving (the default); congested: obstacles where the reasoner's footprint test wants room, which "
+                    "the planner mostly plans around")
     ap.add_argument("--out", required=True)
     ap.add_argument("--merge", nargs="+", metavar="JSON",
                     help="run nothing: summarise the trials of these earlier runs (say, one per core) into --out")
@@ -245,7 +298,8 @@ def main(argv: list[str] | None = None) -> int:
     out = pathlib.Path(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     config = {"seeds": a.seeds, "particles": a.particles, "budget_s": a.budget_s, "obstacles": a.obstacles,
-              "threads": a.threads, "start": a.start, "execution": "kinematic dry run (services/executive/dryrun.py)"}
+              "threads": a.threads, "start": a.start, "scenes": a.scenes,
+              "execution": "kinematic dry run (services/executive/dryrun.py)"}
     trials: list[Trial] = []
     if a.merge:
         trials, config = read_trials(a.merge, Trial)
@@ -253,7 +307,7 @@ def main(argv: list[str] | None = None) -> int:
     for seed in parse_seeds(a.seeds) if not a.merge else ():
         for seq in seqs:
             for cond in conds:
-                tr = run_trial(seq, cond, seed, a.particles, a.budget_s, a.obstacles, a.start)
+                tr = run_trial(seq, cond, seed, a.particles, a.budget_s, a.obstacles, a.start, a.scenes)
                 trials.append(tr)
                 write(out, trials, config)
                 print(f"{seq:17s} {cond:8s} seed {seed:3d} {tr.status:9s} step1={tr.step1_ok!s:5s} "

@@ -158,13 +158,16 @@ class PlanReply(Message, frozen=True, kw_only=True):
 class BlockFeasibility(Message, frozen=True, kw_only=True):
     """One operator block of a goal's skeleton (``pick``, ``place``, ``drop``, ...) and the object it
     handles: ``clear`` of ``drawn`` parameter draws have keyframes with an IK branch clear of the
-    static world; where none has, ``freed_by`` names the neighbours whose absence gives clear ones."""
+    static world; where none has, ``freed_by`` names the neighbours whose absence gives clear ones,
+    and ``fixed_by`` what never moves (the stirrer, the scale, a tool hanging in the rack) whose
+    absence would: named only when no neighbour frees the block, after every round of draws."""
 
     operator: str
     object_id: str
     clear: int
     drawn: int
     freed_by: tuple[str, ...] = ()
+    fixed_by: tuple[str, ...] = ()
 
 
 class FeasibilityReply(Message, frozen=True, kw_only=True):

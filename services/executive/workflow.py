@@ -4,7 +4,10 @@ instruction, and after the failed step on an unrecoverable failure.
 
 Per procedure P_i with successor P_{i+1}:
   1. ground the World State (the reasoner needs the obstacle layout);
-  2. (T_m, b_r, T_a, G*) = reason(P_i, P_{i+1}, layout);
+  2. (T_m, b_r, T_a, G*) = reason(P_i, P_{i+1}, layout); then, before anything of P_i moves, the
+     planner's feasibility test of P_i's first plan: a block of it that no draw can do because of
+     fixed equipment (the stirrer, the scale, a tool in the rack) and no movable neighbour refuses
+     P_i (``infeasible``, naming the equipment), as no rearrangement can help;
   3. if b_r: change to T_a; for each obstacle: ground, plan Pick-MoveHolding-Place to G*, execute;
   4. change to T_m; ground again; plan P_i (up to PLAN_ATTEMPTS tries); execute through skills.
      Before a plan, the planner's feasibility test names the neighbours without which some block of
@@ -15,7 +18,9 @@ Per procedure P_i with successor P_{i+1}:
      procedure); one that fails against fixed equipment is final;
   5. the device part of P_i (pour on the scale is inside execute; stir, heat, add, clean after).
 A Transfer pours closed-loop on the scale, so a receiving vessel that stands elsewhere is first
-carried onto the scale (with the tool a Move of it takes), after any rearrangement.
+carried onto the scale (with the tool a Move of it takes), after any rearrangement; an object standing
+on the scale is moved off first (the feasibility test names it), to a cell the reasoner finds for
+the Transfer and the procedure after it.
 """
 
 from __future__ import annotations
@@ -44,12 +49,13 @@ from schemas.llm import (
     ReasonRequest,
     Step,
     Stir,
+    ToolChoice,
     Transfer,
 )
 from schemas.perception import ObjectState, WorldState
-from schemas.planner import Goal, MoveGoal, ParkGoal, PlanReply, StirGoal, TransferGoal
+from schemas.planner import FeasibilityReply, Goal, MoveGoal, ParkGoal, PlanReply, StirGoal, TransferGoal
 from schemas.skills import PourSpec
-from services.executive.ports import Lab, Language, Perception, Planner, PortError, Skills
+from services.executive.ports import Joints, Lab, Language, Perception, Planner, PortError, Skills
 
 PLAN_ATTEMPTS = 3
 REPLAN_ROUNDS = 2
@@ -109,6 +115,27 @@ def _onto(vessel: str, station: str, world: WorldState) -> Goal | None:
     return None if on == cell else MoveGoal(object_id=vessel, cell=cell)
 
 
+def fixed_name(body: str) -> str:
+    """A fixed body of the planner's world in words: equipment by its id, a tool hanging in the rack
+    (``three_finger@rack``) as that."""
+    tool, at, where = body.partition("@")
+    return f"the {tool} tool hanging in the {where}" if at else body
+
+
+def refuse_fixed(feas: FeasibilityReply, what: str) -> None:
+    """Raise PortError (``infeasible``, naming the equipment in ``object_id`` and the message) when a
+    block of ``feas`` has no clear draw, no movable neighbour that would free it, and fixed bodies
+    (``fixed_by``) that would: no rearrangement can make ``what`` possible."""
+    for b in feas.blocks:
+        if b.clear or b.freed_by or not b.fixed_by:
+            continue
+        names = ", ".join(fixed_name(f) for f in b.fixed_by)
+        raise PortError(Error(code="infeasible", object_id=b.fixed_by[0], service="planner",
+                              message=f"{what} is refused: the {b.operator} of {b.object_id} has no clear keyframes in "
+                              f"{b.drawn} draws with {names} where {'they stand' if len(b.fixed_by) > 1 else 'it stands'}, "
+                              "and fixed equipment is never moved"))
+
+
 def layout_of(world: WorldState) -> tuple[PlacedObject, ...]:
     """The obstacle layout the reasoner reads: every object that stands in a grid cell."""
     return tuple(
@@ -158,6 +185,8 @@ class Workflow:
         self._unseen_moved: set[str] = set()
         self._placed: dict[str, Pose] = {}  # where the last plan that moved each object put it
         self._summary = ""  # the protocol of this run in plain words, once there is one
+        self._executed = 0  # plans executed so far: a feasibility reply holds until the next one
+        self._checked: tuple[int, Goal, str, Joints, FeasibilityReply] | None = None
 
     def _phase(self, step: int, operator: str, phase: str, detail: str = "") -> None:
         if self.cancel.is_set():
@@ -233,11 +262,12 @@ class Workflow:
         self._phase(i, op, "reason")
         decision = self.language.reason(ReasonRequest(current=step, next=nxt, objects=layout_of(world)))
         log.decision = decision
+        self._refuse_if_fixed(i, op, step, world, decision.main_tool)
         if decision.rearrange and decision.rearrangements:
             for r in decision.rearrangements:
                 self._rearrange(i, op, r, log)
         if isinstance(step, Transfer):
-            self._onto_scale(i, op, step.to_vessel, log)
+            self._onto_scale(i, op, step, nxt, log)
         if decision.main_tool is not None:
             self._tool(i, op, decision.main_tool, log)
         self._phase(i, op, "ground", "before planning")
@@ -280,15 +310,20 @@ class Workflow:
         log.rearrangements.append(r)
 
     def _plan_learning(self, i: int, op: str, step: Step, nxt: Step | None, world: WorldState, goal: Goal,
-                       tool: str, log: _StepLog) -> PlanReply:
+                       tool: str, log: _StepLog, context: tuple[Step, Step | None] | None = None) -> PlanReply:
         """The plan of ``step`` (a procedure, or the Move of a rearrangement), learning from its failures:
         when an attempt fails reaching into an object that neither ``step`` nor its procedure handles,
         the reasoner finds that object a cell (``ReasonRequest.blocking``), it is moved there, and
         ``step`` is planned again. A procedure moves at most REPLAN_ROUNDS objects so, its
         rearrangements' plans included. A failure against fixed equipment is final, and its message
-        says that equipment is never moved."""
+        says that equipment is never moved; so is one whose blocker the reasoner leaves where it
+        stands (planning the same scene again would meet it again). The reasoner finds the cells as
+        for ``context`` (current and next procedure), ``(step, nxt)`` unless given: the carry of a
+        receiving vessel onto the scale is reasoned about as its Transfer, so that what it moves
+        keeps clear of the pour and of the procedure after it."""
         what = type(step).__name__
         targets = step_objects(step)
+        current, after = context or (step, nxt)
 
         def movable_id(oid: str | None) -> str | None:
             ok = (oid is not None and oid in {o.id for o in world.objects} and oid not in targets
@@ -298,23 +333,26 @@ class Workflow:
         def movable(e: Error) -> str | None:
             return movable_id(e.object_id) if len(log.replanned) < REPLAN_ROUNDS else None
 
-        if self._clear_infeasible(i, op, step, nxt, world, goal, tool, log, movable_id):
+        if self._clear_infeasible(i, op, current, after, world, goal, tool, log, movable_id):
             world, goal = self._regrounded(i, op, step, tool, goal, log, f"before planning {what}")
         while True:
             try:
                 return self._plan(i, op, world, goal, tool, log, give_up=lambda e: movable(e) is not None)
             except PortError as exc:
-                blocker = movable(exc.error)
+                failure = exc.error
+                blocker = movable(failure)
                 if blocker is None:
-                    if exc.error.object_id in {e.id for e in world.equipment}:
+                    if failure.object_id in {e.id for e in world.equipment}:
                         raise PortError(msgspec.structs.replace(
-                            exc.error, message=f"{exc.error.message}; {exc.error.object_id} is fixed equipment, "
+                            failure, message=f"{failure.message}; {failure.object_id} is fixed equipment, "
                             "which is never moved")) from None
                     raise
             log.replanned.append(blocker)
             self._phase(i, op, "reason", f"a plan of {what} reached into {blocker}: finding it a cell "
                         f"(replanning round {len(log.replanned)} of {REPLAN_ROUNDS})")
-            self._move_out_of_the_way(i, op, step, nxt, world, (blocker,), "plan_failure", log)
+            if not self._move_out_of_the_way(i, op, current, after, world, (blocker,), "plan_failure", log):
+                raise PortError(msgspec.structs.replace(
+                    failure, message=f"{failure.message}; the reasoner moved nothing, so {blocker} stays in the way"))
             world, goal = self._regrounded(i, op, step, tool, goal, log, f"before planning {what} again")
 
     def _move_out_of_the_way(self, i: int, op: str, step: Step, nxt: Step | None, world: WorldState,
@@ -348,11 +386,11 @@ class Workflow:
         -> whether anything was moved. A planner that cannot run the test leaves the plan to find out."""
         what = type(step).__name__
         self._phase(i, op, "feasibility", f"{what} with {tool}")
-        try:
-            feas = self.planner.feasibility(world, goal, tool, self.skills.joints(), self.seed)
-        except PortError as exc:
-            self._phase(i, op, "feasibility", f"not checked: {exc.error.message}")
+        feas = self._feasibility(world, goal, tool)
+        if isinstance(feas, Error):
+            self._phase(i, op, "feasibility", f"not checked: {feas.message}")
             return False
+        refuse_fixed(feas, what)
         chosen: list[str] = []
         for b in feas.blocks:
             if b.clear or not b.freed_by or set(b.freed_by) & set(chosen):
@@ -367,8 +405,10 @@ class Workflow:
         self._phase(i, op, "reason", f"finding {', '.join(chosen)} a cell so that {what} can be done")
         return self._move_out_of_the_way(i, op, step, nxt, world, tuple(chosen), "feasibility", log, log.cleared)
 
-    def _onto_scale(self, i: int, op: str, vessel: str, log: _StepLog) -> None:
-        """Carry ``vessel`` onto the scale unless it stands there already."""
+    def _onto_scale(self, i: int, op: str, step: Transfer, nxt: Step | None, log: _StepLog) -> None:
+        """Carry the receiving vessel of ``step`` onto the scale unless it stands there already; what
+        stands on the scale is moved off first, as any blocker of a plan is (``_plan_learning``)."""
+        vessel = step.to_vessel
         self._phase(i, op, "ground", f"is {vessel} on the scale?")
         world = self._ground(i, op, (vessel,))
         goal = _onto(vessel, "scale", world)
@@ -376,8 +416,41 @@ class Workflow:
             return
         self._tool(i, op, CARRY_TOOL, log)
         self._phase(i, op, "rearrange", f"{vessel} -> scale (the pour is weighed there)")
-        plan = self._plan(i, op, world, goal, CARRY_TOOL, log)
+        plan = self._plan_learning(i, op, Move(object=vessel, place="scale"), None, world, goal, CARRY_TOOL, log,
+                                   context=(step, nxt))
         self._execute(i, op, plan, None)
+
+    def _refuse_if_fixed(self, i: int, op: str, step: Step, world: WorldState, tool: ToolChoice | None) -> None:
+        """Before anything of ``step`` moves: ask the planner's feasibility test of its first plan (the
+        carry of a Transfer's receiving vessel onto the scale when it stands elsewhere, else the
+        procedure's own goal) and refuse the step (``refuse_fixed``) when some block of it is
+        impossible because of what never moves. A planner that cannot run the test leaves it to the
+        test before the plan."""
+        carry = _onto(step.to_vessel, "scale", world) if isinstance(step, Transfer) else None
+        goal, tool_name = (carry, CARRY_TOOL) if carry is not None else (goal_for(step, world), tool)
+        if goal is None or tool_name is None:
+            return
+        self._phase(i, op, "feasibility", f"{type(goal).__name__} with {tool_name}: is fixed equipment in the way?")
+        feas = self._feasibility(world, goal, tool_name)
+        if isinstance(feas, Error):
+            self._phase(i, op, "feasibility", f"not checked: {feas.message}")
+            return
+        refuse_fixed(feas, type(step).__name__)
+
+    def _feasibility(self, world: WorldState, goal: Goal, tool: str) -> FeasibilityReply | Error:
+        """The planner's feasibility test of ``goal`` with ``tool``; the last reply again when it was of
+        the same goal, tool and arm configuration and no plan has been executed since (the scene is the
+        same); the
+        planner's Error when it cannot run the test."""
+        q = self.skills.joints()
+        if self._checked is not None and self._checked[:4] == (self._executed, goal, tool, q):
+            return self._checked[4]
+        try:
+            feas = self.planner.feasibility(world, goal, tool, q, self.seed)
+        except PortError as exc:
+            return exc.error
+        self._checked = (self._executed, goal, tool, q, feas)
+        return feas
 
     def _pour_spec(self, step: Transfer) -> PourSpec:
         """The pour target from the notebook: the mass of ``volume_ml`` of what the source holds."""
@@ -460,6 +533,7 @@ class Workflow:
         labels = "-".join(s.operator for s in plan.segments)
         self._phase(i, op, "execute", labels)
         self.moved = True
+        self._executed += 1
         self._unseen_moved |= {s.holding for s in plan.segments if s.holding and s.holding != STIR_BAR}
         outcome = self.skills.execute(plan, pour)
         self._placed.update({p.object_id: p.pose for p in plan.placed})

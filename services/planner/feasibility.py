@@ -7,6 +7,8 @@ within the joint limits whose arm and tool spheres clear the static world under 
 margins (the verdict of ``seeding.block_clear``, the test the optimiser conditions its particles
 on). A block none of whose draws is clear is blocked by each nearby object whose absence would
 give clear draws: draws whose every keyframe has a branch that meets that object and nothing else.
+One that no neighbour frees, after every round, names the fixed bodies that do (``fixed_by``: the
+stirrer, the scale, a tool hanging in the rack), which the executive refuses the step on.
 
 One pass does both: every IK branch of every keyframe is tested against each obstacle apart, so
 a draw that meets only one movable neighbour shows that neighbour at once.
@@ -76,6 +78,9 @@ def check(req: PlanRequest, draws: int = DRAWS, rounds: int = ROUNDS,
     ev = Evaluator(pbs[0], robot, static, q0, cfg)
     movable = {o.id for o in req.world.objects} - pbs[0].moved
     columns = torch.tensor([j for j, name in enumerate(static.names) if name in movable], dtype=torch.long)
+    # what never moves: the equipment and the tools hanging in the rack (the table, column 0, is no blocker)
+    fixed = torch.tensor([j for j, name in enumerate(static.names) if j and name not in movable
+                          and name not in pbs[0].moved], dtype=torch.long)
 
     blocks: list[BlockFeasibility] = []
     blocking: list[str] = []
@@ -95,8 +100,13 @@ def check(req: PlanRequest, draws: int = DRAWS, rounds: int = ROUNDS,
                 break
         near = _near(scene, pbs[0], blk, {static.names[j] for j in columns.tolist() if bool(freed_cols[j])})
         freed_by = tuple(near) if n == 0 else ()
+        # fixed equipment is named only after every round found no clear draw and no neighbour to blame:
+        # the executive refuses the step on it, and a clear window a few hundred draws miss is common
+        # beside the stirrer (ROUNDS)
+        fixed_by = tuple(_near(scene, pbs[0], blk, {static.names[j] for j in fixed.tolist() if bool(freed_cols[j])})
+                         ) if n == 0 and not freed_by and tried >= draws * rounds else ()
         blocks.append(BlockFeasibility(operator=blk.name, object_id=_subject(pbs[0], blk), clear=n, drawn=tried,
-                                       freed_by=freed_by))
+                                       freed_by=freed_by, fixed_by=fixed_by))
         blocking += [f for f in freed_by if f not in blocking]
     return FeasibilityReply(header=req.header, blocks=tuple(blocks), blocking=tuple(blocking),
                             seconds=round(time.perf_counter() - t0, 4))
@@ -160,5 +170,5 @@ def _near(scene: Scene, pb: Problem, blk: Block, candidates: set[str]) -> list[s
     xy = torch.stack([fn(pb.params)[:, :2, 3] for _, fn in pb.keyframes[blk.kf_start : blk.kf_end]]).mean((0, 1))
     x, y = float(xy[0]), float(xy[1])
     dist = sorted((math.hypot(o.pose.position_m[0] - x, o.pose.position_m[1] - y), o.id)
-                  for o in scene.objects if o.id in candidates)
+                  for o in (*scene.objects, *scene.equipment) if o.id in candidates)
     return [oid for d, oid in dist if d <= NEAR_M]

@@ -40,6 +40,7 @@ class FakeLanguage:
     issues: tuple[ValidationIssue, ...] = ()
     decisions: dict[str, ReasonReply] = field(default_factory=dict)
     calls: list[str] = field(default_factory=list)
+    declines: bool = False  # objects named as blocking are left where they stand
 
     def generate(self, text: str, inventory: tuple[InventoryItem, ...]) -> GenerateReply:
         self.calls.append("generate")
@@ -58,9 +59,9 @@ class FakeLanguage:
                               + (" (feasibility)" if request.blocking_cause == "feasibility" else ""))
             moves = tuple(Rearrangement(object_id=b, tool="suction", target_cell="G12", category="edge",
                                         reason=f"{op} is blocked by {b}", cause=request.blocking_cause)
-                          for b in request.blocking)
-            return ReasonReply(main_tool=default, rearrange=True, aux_tool="suction", target_cell="G12",  # type: ignore[arg-type]
-                               rearrangements=moves)
+                          for b in request.blocking if not self.declines)
+            return ReasonReply(main_tool=default, rearrange=bool(moves), aux_tool="suction" if moves else None,  # type: ignore[arg-type]
+                               target_cell="G12" if moves else None, rearrangements=moves)
         self.calls.append(f"reason {op}")
         return self.decisions.get(op, ReasonReply(main_tool=default, rearrange=False))  # type: ignore[arg-type]
 
@@ -102,6 +103,10 @@ class FakePlanner:
     # where it is, until a Move plan takes it away
     infeasible_with: list[str] = field(default_factory=list)
     feasibility_down: bool = False  # the feasibility rpc answers with an error
+    # the feasibility test finds no clear Pick of a step's object because of this fixed equipment
+    # (and no neighbour), for the goals of these kinds
+    fixed_block: str = ""
+    fixed_goals: tuple[str, ...] = ("TransferGoal",)
     goals: list[tuple[str, str]] = field(default_factory=list)
     checks: list[tuple[str, str]] = field(default_factory=list)  # the feasibility tests asked for
     worlds: list[WorldState] = field(default_factory=list)
@@ -144,6 +149,9 @@ class FakePlanner:
             raise PortError(Error(code="unavailable", service="planner", message="no planner answers feasibility"))
         subject = getattr(goal, "object_id", "") or getattr(goal, "from_vessel", "") or getattr(goal, "vessel", "")
         blocked = bool(self.infeasible_with) and type(goal).__name__ != "ParkGoal" and subject not in self.infeasible_with
+        if self.fixed_block and type(goal).__name__ in self.fixed_goals:
+            pick = BlockFeasibility(operator="pick", object_id=subject, clear=0, drawn=2048, fixed_by=(self.fixed_block,))
+            return FeasibilityReply(blocks=(pick,))
         pick = BlockFeasibility(operator="pick", object_id=subject, clear=0 if blocked else 40, drawn=128,
                                 freed_by=(self.infeasible_with[0],) if blocked else ())
         return FeasibilityReply(blocks=(pick,), blocking=pick.freed_by)

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from bench import end_to_end, rearrangement
-from bench.scenes_workflow import blocking_cells, free_cells, overlapping, put
+from bench.scenes_workflow import OBSTACLE_POOL, blocking_cells, free_cells, overlapping, put
 from models import load_layout
 from schemas.base import Error, Pose
 from schemas.llm import ReasonRequest
@@ -30,6 +30,7 @@ from schemas.planner import (
 )
 from services.executive import dryrun
 from services.executive.workflow import layout_of
+from services.planner.feasibility import check as check_feasibility
 from services.planner.scenes import START_CONFIGS, labware_object
 
 STIRRER = load_layout().equipment["stirrer"].cell
@@ -189,6 +190,46 @@ def test_no_benchmark_scene_holds_objects_inside_each_other_or_the_equipment() -
             world = end_to_end.trial_setup(wf, seed)[0]
             for o in world.objects:
                 assert not overlapping(o, [x for x in world.objects if x.id != o.id]), (wf, seed, o.id)
+
+
+def test_blocked_scenes_set_an_obstacle_where_each_sequence_must_put_a_vessel_down() -> None:
+    equipment = load_layout().equipment
+    for seq, stations in rearrangement.ON_EQUIPMENT.items():
+        for seed in range(10):
+            world, _ = rearrangement.scene(seq, seed, 4)
+            cells = {o.id: o.cell for o in world.objects}
+            on = {c: oid for oid, c in cells.items()}
+            assert cells["flask_B"] != equipment["scale"].cell  # the Transfer must carry it onto the scale
+            for st in ("scale", "stirrer"):
+                obstacle = on.get(equipment[st].cell)
+                assert (obstacle is not None) == (st in stations), (seq, seed, st)
+                assert obstacle is None or obstacle in OBSTACLE_POOL
+            old, _ = rearrangement.scene(seq, seed, 4, "congested")  # flask_B on the scale, nothing else on equipment
+            assert {o.cell: o.id for o in old.objects}.get(equipment["scale"].cell) == "flask_B"
+            assert equipment["stirrer"].cell not in {o.cell for o in old.objects}
+    with pytest.raises(KeyError, match="unknown scene kind 'crowded'; kinds: blocked, congested"):
+        rearrangement.scene("Transfer -> Stir", 0, 4, "crowded")
+
+
+def test_the_planner_finds_no_way_to_put_a_vessel_down_on_a_blocked_station() -> None:
+    # the real feasibility test: the carry onto the scale and the Stir's place onto the stirrer have
+    # no clear draw while the obstacle stands there, and it names that obstacle
+    # (seed 0 of Transfer -> Stir once set a tube on the scale, beside which flask_B fits)
+    equipment = load_layout().equipment
+    start = START_CONFIGS["park"]
+    goals = {"scale": MoveGoal(object_id="flask_B", cell=equipment["scale"].cell),
+             "stirrer": StirGoal(vessel="flask_B", stir_bar="stir_bar")}
+    for seq, stations in rearrangement.ON_EQUIPMENT.items():
+        for seed in range(2):
+            world, _ = rearrangement.scene(seq, seed, 4)
+            on = {o.cell: o.id for o in world.objects}
+            for station in stations:
+                rep = check_feasibility(PlanRequest(world=world, goal=goals[station], tool="three_finger",
+                                                    q_start_rad=start))
+                assert not isinstance(rep, Error)
+                place = next(b for b in rep.blocks if b.operator == "place")
+                assert (place.object_id, place.clear, place.freed_by) == (
+                    "flask_B", 0, (on[equipment[station].cell],)), (seq, seed, station)
 
 
 def test_a_draw_that_would_reach_into_the_scale_is_drawn_again() -> None:

@@ -15,11 +15,11 @@ from schemas.base import Error
 from schemas.executive import RunProgress
 from schemas.llm import GenerateReply, InventoryItem, ReasonReply, ReasonRequest, ValidateReply
 from schemas.perception import ObjectState, WorldState
-from schemas.planner import FeasibilityReply, Goal, TransferGoal
+from schemas.planner import FeasibilityReply, Goal, MoveGoal, TransferGoal
 from services.executive.dryrun import DryRunLab, InProcessLanguage, InProcessPlanner
 from services.executive.notebook import Notebook
 from services.executive.ports import Joints, PortError
-from services.executive.workflow import Workflow
+from services.executive.workflow import Workflow, refuse_fixed
 from services.planner.optimizer import OptimizerCfg
 from services.planner.scenes import START_CONFIGS, labware_object, random_scene, world_state
 
@@ -121,3 +121,17 @@ def test_a_transfer_whose_plan_fails_into_a_neighbour_is_solved_by_moving_it() -
     assert calls[0][0] == "TransferGoal" and calls[0][1] in ("planning_failed", "timeout")
     assert calls[1:] == [("MoveGoal", ""), ("TransferGoal", "")]
     assert "bottle_C" not in language.withheld  # the footprint test did not flag it: only the failure did
+
+
+def test_a_pick_only_a_tool_in_the_rack_closes_is_refused_naming_that_tool() -> None:
+    # the real feasibility test on beaker_A beside the hanging suction tool, through the executive's refusal
+    beaker = labware_object("beaker_A", 0.14, 0.45, 0.0, True)
+    planner = InProcessPlanner()
+    feas = planner.feasibility(world_state((beaker,), None), MoveGoal(object_id="beaker_A", cell="G1"),
+                               "three_finger", START_CONFIGS["park"], 0)
+    with pytest.raises(PortError) as e:
+        refuse_fixed(feas, "Move")
+    err = e.value.error
+    assert (err.code, err.object_id) == ("infeasible", "suction@rack")
+    assert err.message.startswith("Move is refused: the pick of beaker_A has no clear keyframes in 2048 draws with "
+                                  "the suction tool hanging in the rack where it stands")

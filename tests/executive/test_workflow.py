@@ -8,7 +8,16 @@ import pytest
 
 from schemas.executive import RunProgress
 from schemas.llm import InventoryItem, Move, ReasonReply, Stir, Transfer, ValidationIssue
-from services.executive.workflow import PLAN_ATTEMPTS, REPLAN_ROUNDS, Workflow, goal_for, station_cell
+from schemas.planner import BlockFeasibility, FeasibilityReply
+from services.executive.ports import PortError
+from services.executive.workflow import (
+    PLAN_ATTEMPTS,
+    REPLAN_ROUNDS,
+    Workflow,
+    goal_for,
+    refuse_fixed,
+    station_cell,
+)
 from tests.executive.fakes import FakeLab, FakeLanguage, FakePerception, FakePlanner, FakeSkills, rearrange
 
 CELLS = {"bottle_A": "G2", "beaker_A": "G6", "flask_B": "G7", "box_A": "G3", "flask_C": "G5"}
@@ -53,12 +62,13 @@ def test_three_step_sentence_follows_algorithm_1() -> None:
                                      ("beaker_A", "flask_B"), ()] + [("flask_B",)] * 2 + [()])
     phases = [(e.step, e.phase) for e in events]
     assert phases[:2] == [(0, "generate"), (0, "validate")] and phases[-1] == (0, "finish")
-    assert phases[2:9] == [(1, "ground"), (1, "reason"), (1, "tool_change"), (1, "ground"), (1, "feasibility"),
-                           (1, "plan"), (1, "execute")]
-    # each procedure's goal is checked for feasibility first, with the plan's tool (the carry onto
-    # the scale and the parks are not procedures)
-    assert p["planner"].checks == [("MoveGoal", "three_finger"), ("TransferGoal", "two_finger"),
-                                   ("StirGoal", "three_finger")]
+    assert phases[2:10] == [(1, "ground"), (1, "reason"), (1, "feasibility"), (1, "tool_change"), (1, "ground"),
+                            (1, "feasibility"), (1, "plan"), (1, "execute")]
+    # each procedure's first plan is checked for feasibility before anything of it moves (the carry
+    # of flask_B onto the scale for the Transfer), with the plan's tool, and every plan but the parks
+    # before it is planned: a reply is asked once while nothing has been executed since
+    assert p["planner"].checks == [("MoveGoal", "three_finger"), ("MoveGoal", "three_finger"),
+                                   ("TransferGoal", "two_finger"), ("StirGoal", "three_finger")]
     transfer = report.steps[1]
     assert transfer.pour is not None and transfer.pour.target_g == pytest.approx(10.0 * 0.789)
     spec = p["skills"].pours[0]
@@ -154,6 +164,70 @@ def test_a_planner_without_the_feasibility_test_still_plans_the_step() -> None:
     assert report.status == "succeeded", report.error
     assert ("TransferGoal", "two_finger") in p["planner"].goals
     assert any(e.phase == "feasibility" and e.detail.startswith("not checked: no planner answers") for e in events)
+
+
+def test_a_step_blocked_by_fixed_equipment_is_refused_naming_it_before_anything_moves() -> None:
+    wf, p, events = make((Transfer(from_vessel="beaker_A", to_vessel="flask_C", volume_ml=10.0),),
+                         language={"decisions": {"Transfer": BOX_A_FIRST}}, planner=FakePlanner(fixed_block="stirrer"))
+    report = wf.run("transfer 10 mL from beaker_A to flask_C")  # flask_C stands on the scale (G5)
+    assert report.status == "failed" and report.failed_step == 1 and report.error is not None
+    assert (report.error.code, report.error.object_id, report.error.step) == ("infeasible", "stirrer", 1)
+    assert report.error.message == ("step 1 (Transfer): Transfer is refused: the pick of beaker_A has no clear "
+                                    "keyframes in 2048 draws with stirrer where it stands, and fixed equipment is "
+                                    "never moved")
+    # refused on the test alone: no tool change, no rearrangement (the reasoner asked for box_A's), no plan
+    assert not report.moved and p["skills"].calls == [] and p["planner"].goals == []
+    assert p["planner"].checks == [("TransferGoal", "two_finger")]
+    assert report.steps[0].rearrangements == () and report.steps[0].status == "failed"
+
+
+def test_a_later_step_blocked_by_a_rack_tool_is_refused_after_the_steps_before_it() -> None:
+    # the Stir's first plan is refused; the Move and the Transfer before it ran
+    wf, p, _ = make(SENTENCE, planner=FakePlanner(fixed_block="three_finger@rack", fixed_goals=("StirGoal",)))
+    report = wf.run("x")
+    assert report.status == "failed" and report.failed_step == 3 and report.error is not None
+    assert (report.error.code, report.error.object_id) == ("infeasible", "three_finger@rack")
+    assert "with the three_finger tool hanging in the rack where it stands" in report.error.message
+    assert [s.status for s in report.steps] == ["succeeded", "succeeded", "failed"]
+    assert ("StirGoal", "three_finger") not in p["planner"].goals
+
+
+def test_a_block_a_neighbour_frees_is_not_refused_for_equipment() -> None:
+    # a neighbour that would free the block is moved, never blamed on the equipment beside it
+    fixed = FeasibilityReply(blocks=(BlockFeasibility(operator="pick", object_id="beaker_A", clear=0, drawn=512,
+                                                      freed_by=("bottle_A",), fixed_by=("stirrer",)),))
+    refuse_fixed(fixed, "Transfer")  # no raise
+    clear = FeasibilityReply(blocks=(BlockFeasibility(operator="pick", object_id="beaker_A", clear=3, drawn=128,
+                                                      fixed_by=("stirrer",)),))
+    refuse_fixed(clear, "Transfer")
+    with pytest.raises(PortError) as e:
+        refuse_fixed(FeasibilityReply(blocks=(BlockFeasibility(operator="place", object_id="flask_B", clear=0,
+                                                               drawn=2048, fixed_by=("scale", "stirrer")),)), "Stir")
+    assert e.value.error.object_id == "scale" and "with scale, stirrer where they stand" in e.value.error.message
+
+
+def test_what_stands_on_the_scale_is_moved_off_before_the_receiving_vessel_is_carried_there() -> None:
+    # flask_B stands in G7; the feasibility test of its carry onto the scale names box_A
+    wf, p, _ = make((Transfer(from_vessel="beaker_A", to_vessel="flask_B", volume_ml=10.0),),
+                    planner=FakePlanner(infeasible_with=["box_A"]))
+    report = wf.run("x")
+    assert report.status == "succeeded", report.error
+    # found a cell as for the Transfer (clear of its pour), then the carry, then the pour
+    assert p["language"].calls[-1] == "reason Transfer blocking box_A (feasibility)"
+    assert [g for g in p["planner"].goals if g[0] != "ParkGoal"] == [
+        ("MoveGoal", "suction"), ("MoveGoal", "three_finger"), ("TransferGoal", "two_finger")]
+    (moved,) = report.steps[0].rearrangements
+    assert (moved.object_id, moved.cause) == ("box_A", "feasibility")
+
+
+def test_a_plan_whose_blocker_the_reasoner_leaves_in_place_is_not_planned_again() -> None:
+    wf, p, _ = make((Transfer(from_vessel="beaker_A", to_vessel="flask_C", volume_ml=10.0),),
+                    language={"declines": True}, planner=FakePlanner(blocked_by=["bottle_A"]))
+    report = wf.run("x")
+    assert report.status == "failed" and report.error is not None and report.error.object_id == "bottle_A"
+    assert report.error.message.endswith("; the reasoner moved nothing, so bottle_A stays in the way")
+    assert p["planner"].goals.count(("TransferGoal", "two_finger")) == 1
+    assert "reason Transfer blocking bottle_A" in p["language"].calls
 
 
 def test_the_feasibility_test_never_moves_the_procedures_own_objects() -> None:

@@ -12,10 +12,10 @@ import torch
 from schemas.base import Error
 from schemas.planner import FeasibilityReply, MoveGoal, PlanRequest
 from services.planner.evaluator import Evaluator
-from services.planner.feasibility import BLAME_AFTER, _block_verdict, check
+from services.planner.feasibility import BLAME_AFTER, DRAWS, ROUNDS, _block_verdict, check
 from services.planner.optimizer_cfg import OptimizerCfg
 from services.planner.robot import RobotModel
-from services.planner.scenes import START_CONFIGS, random_scene
+from services.planner.scenes import START_CONFIGS, labware_object, random_scene, world_state
 from services.planner.seeding import block_clear
 from services.planner.skeletons import build_problem
 from services.planner.world import build_world, scene_from_request
@@ -38,12 +38,29 @@ def test_a_grasp_closed_by_one_neighbour_names_that_neighbour() -> None:
     pick = r.blocks[0]
     assert (pick.object_id, pick.clear, pick.freed_by) == ("beaker_A", 0, ("flask_D",))
     assert pick.drawn >= BLAME_AFTER  # drawn at least that often before a neighbour is named
+    assert pick.fixed_by == ()  # a neighbour frees it: nothing fixed is blamed
     assert r.blocking == ("flask_D",)
     # and with flask_D elsewhere (taken off the bench) the pick has clear draws
     world = msgspec.structs.replace(request("transfer", 21).world, objects=tuple(
         o for o in request("transfer", 21).world.objects if o.id != "flask_D"))
     free = checked(msgspec.structs.replace(request("transfer", 21), world=world))
     assert free.blocks[0].clear > 0 and free.blocking == ()
+
+
+def test_a_grasp_only_a_tool_in_the_rack_closes_names_that_tool_as_fixed() -> None:
+    # beaker_A in the left storage strip beside the hanging suction tool: no top grasp clears the tool
+    beaker = labware_object("beaker_A", 0.14, 0.45, 0.0, True)
+    r = checked(PlanRequest(world=world_state((beaker,), None), goal=MoveGoal(object_id="beaker_A", cell="G1"),
+                            tool="three_finger", q_start_rad=START_CONFIGS["park"]))
+    pick, place = r.blocks
+    assert (pick.operator, pick.clear, pick.freed_by, pick.fixed_by) == ("pick", 0, (), ("suction@rack",))
+    assert pick.drawn == DRAWS * ROUNDS  # every round is drawn before anything fixed is named
+    assert place.clear > 0 and place.fixed_by == () and r.blocking == ()
+    # a step away from the rack it has clear grasps, and nothing is named
+    away = labware_object("beaker_A", 0.02, 0.43, 0.0, True)
+    free = checked(PlanRequest(world=world_state((away,), None), goal=MoveGoal(object_id="beaker_A", cell="G1"),
+                               tool="three_finger", q_start_rad=START_CONFIGS["park"]))
+    assert free.blocks[0].clear > 0 and all(b.fixed_by == () for b in free.blocks)
 
 
 def test_a_scene_with_clear_grasps_blames_nobody() -> None:
