@@ -29,7 +29,8 @@ Conditions, applied to the reasoner's reply at every step (its main and auxiliar
 tool selection is the same in all three):
   none: no rearrangement, even when the reasoner asks for one;
   random: the obstacles the reasoner flags go to a seeded random free cell that clears the current
-    step (the reasoner's blocking test), ignoring the next procedure;
+    step (the reasoner's blocking test), ignoring the next procedure (a cell the executive marks
+    unavailable, one no plan of a Move reached, is not drawn);
   context: the reasoner's own destinations (zone or edge cell chosen with the next procedure).
 The arm starts at park (``--start``): where the sim resets and where the executive leaves it after
 every step. From home, on the other shoulder branch, an object of the near row that stands inside
@@ -184,7 +185,7 @@ class ConditionLanguage:
             rest = [o for o in layout if o.id != r.object_id]
             me = next(o for o in layout if o.id == r.object_id)
             taken = {o.cell for o in rest}
-            free = [c for c in free_cells(()) if c not in taken]
+            free = [c for c in free_cells(()) if c not in taken and c not in request.unavailable_cells]
             clear = [c for c in free if c not in blocking_cells(request.current, rest, r.object_id, [c])]
             cell = self.rng.choice(clear or free)
             moved.append(msgspec.structs.replace(r, target_cell=cell, reason=r.reason + " (random destination)"))

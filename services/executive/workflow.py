@@ -62,6 +62,8 @@ REPLAN_ROUNDS = 2
 """How many objects a step's failed plans may have moved out of the way before the step fails."""
 FEASIBILITY_MOVES = 2
 """How many objects the planner's feasibility test may have moved out of a procedure's way."""
+CELLS_PER_MOVE = PLAN_ATTEMPTS
+"""How many cells a rearrangement's Move is planned to, one attempt each, before the step fails."""
 STIR_BAR = "stir_bar"
 # a pour further off its target than this fails its step (the pouring goal of the issue): what is
 # in the receiving vessel is then not what the protocol says, and the next step must not build on it
@@ -265,7 +267,7 @@ class Workflow:
         self._refuse_if_fixed(i, op, step, world, decision.main_tool)
         if decision.rearrange and decision.rearrangements:
             for r in decision.rearrangements:
-                self._rearrange(i, op, r, log)
+                self._rearrange(i, op, r, log, step, nxt)
         if isinstance(step, Transfer):
             self._onto_scale(i, op, step, nxt, log)
         if decision.main_tool is not None:
@@ -297,20 +299,44 @@ class Workflow:
                 self._phase(i, op, "execute", f"clean {v}")
                 self.skills.clean(v)
 
-    def _rearrange(self, i: int, op: str, r: Rearrangement, log: _StepLog) -> None:
-        """Carry ``r.object_id`` to ``r.target_cell`` with ``r.tool``, and note it in the step's report."""
-        self._tool(i, op, r.tool, log)
-        self._phase(i, op, "ground", f"before moving {r.object_id}")
-        world = self._ground(i, op, (r.object_id,))
-        self._phase(i, op, "rearrange", f"{r.object_id} -> {r.target_cell} ({r.category}): {r.reason}")
-        move = Move(object=r.object_id, place=r.target_cell)
-        plan = self._plan_learning(i, op, move, None, world, MoveGoal(object_id=r.object_id, cell=r.target_cell),
-                                   r.tool, log)
-        self._execute(i, op, plan, None)
-        log.rearrangements.append(r)
+    def _rearrange(self, i: int, op: str, r: Rearrangement, log: _StepLog, step: Step, nxt: Step | None) -> None:
+        """Carry ``r.object_id`` to ``r.target_cell`` with ``r.tool``, and note it in the step's report.
+        A cell that no plan of the Move reaches (one attempt a cell) is marked unavailable and the
+        reasoner finds the object another, as for ``step`` and ``nxt``, up to CELLS_PER_MOVE cells:
+        a box that barely fits between its new neighbours fails every seed there, and fits elsewhere."""
+        tried: list[str] = []
+        while True:
+            self._tool(i, op, r.tool, log)
+            self._phase(i, op, "ground", f"before moving {r.object_id}")
+            world = self._ground(i, op, (r.object_id,))
+            self._phase(i, op, "rearrange", f"{r.object_id} -> {r.target_cell} ({r.category}): {r.reason}")
+            move = Move(object=r.object_id, place=r.target_cell)
+            try:
+                plan = self._plan_learning(i, op, move, None, world, MoveGoal(object_id=r.object_id, cell=r.target_cell),
+                                           r.tool, log, attempts=1)
+            except PortError as exc:
+                tried.append(r.target_cell)
+                if len(tried) >= CELLS_PER_MOVE or exc.error.object_id in {e.id for e in world.equipment}:
+                    raise
+                self._phase(i, op, "reason", f"no plan puts {r.object_id} in {', '.join(tried)}: finding it another cell")
+                try:
+                    again = self.language.reason(ReasonRequest(current=step, next=nxt, objects=layout_of(world),
+                                                               blocking=(r.object_id,), unavailable_cells=tuple(tried)))
+                except PortError:  # no other cell: the Move's own failure says what went wrong
+                    raise exc from None
+                other = next((x for x in again.rearrangements if x.object_id == r.object_id), None)
+                if other is None:
+                    raise
+                r = msgspec.structs.replace(other, cause=r.cause,
+                                            reason=f"{r.reason}; no plan put it in {', '.join(tried)}")
+                continue
+            self._execute(i, op, plan, None)
+            log.rearrangements.append(r)
+            return
 
     def _plan_learning(self, i: int, op: str, step: Step, nxt: Step | None, world: WorldState, goal: Goal,
-                       tool: str, log: _StepLog, context: tuple[Step, Step | None] | None = None) -> PlanReply:
+                       tool: str, log: _StepLog, context: tuple[Step, Step | None] | None = None,
+                       attempts: int = PLAN_ATTEMPTS) -> PlanReply:
         """The plan of ``step`` (a procedure, or the Move of a rearrangement), learning from its failures:
         when an attempt fails reaching into an object that neither ``step`` nor its procedure handles,
         the reasoner finds that object a cell (``ReasonRequest.blocking``), it is moved there, and
@@ -337,7 +363,8 @@ class Workflow:
             world, goal = self._regrounded(i, op, step, tool, goal, log, f"before planning {what}")
         while True:
             try:
-                return self._plan(i, op, world, goal, tool, log, give_up=lambda e: movable(e) is not None)
+                return self._plan(i, op, world, goal, tool, log, give_up=lambda e: movable(e) is not None,
+                                  attempts=attempts)
             except PortError as exc:
                 failure = exc.error
                 blocker = movable(failure)
@@ -364,7 +391,7 @@ class Workflow:
         decision = self.language.reason(ReasonRequest(current=step, next=nxt, objects=layout_of(world),
                                                       blocking=blocking, blocking_cause=cause))
         for r in decision.rearrangements:
-            self._rearrange(i, op, r, log)
+            self._rearrange(i, op, r, log, step, nxt)
             if moved is not None:
                 moved.append(r.object_id)
         return bool(decision.rearrangements)
@@ -503,12 +530,13 @@ class Workflow:
         log.tool_changes.append(tool)
 
     def _plan(self, i: int, op: str, world: WorldState, goal: Goal, tool: str, log: _StepLog | None,
-              phase: str = "plan", what: str = "", give_up: Callable[[Error], bool] | None = None) -> PlanReply:
-        """Up to PLAN_ATTEMPTS plans (each with a fresh seed), counted in ``log`` when given; raises
+              phase: str = "plan", what: str = "", give_up: Callable[[Error], bool] | None = None,
+              attempts: int = PLAN_ATTEMPTS) -> PlanReply:
+        """Up to ``attempts`` plans (each with a fresh seed), counted in ``log`` when given; raises
         PortError (planning_failed, with the last attempt's message and the object it reached into)
         when none comes, at once after an attempt whose error ``give_up`` accepts."""
         last: PortError | None = None
-        for attempt in range(1, PLAN_ATTEMPTS + 1):
+        for attempt in range(1, attempts + 1):
             self._phase(i, op, phase, f"{what or f'{type(goal).__name__} with {tool}'}, attempt {attempt}")
             self.seed += 1
             t0 = self._clock()

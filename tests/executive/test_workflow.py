@@ -7,10 +7,11 @@ import threading
 import pytest
 
 from schemas.executive import RunProgress
-from schemas.llm import InventoryItem, Move, ReasonReply, Stir, Transfer, ValidationIssue
+from schemas.llm import InventoryItem, Move, ReasonReply, ReasonRequest, Stir, Transfer, ValidationIssue
 from schemas.planner import BlockFeasibility, FeasibilityReply
 from services.executive.ports import PortError
 from services.executive.workflow import (
+    CELLS_PER_MOVE,
     PLAN_ATTEMPTS,
     REPLAN_ROUNDS,
     Workflow,
@@ -252,13 +253,38 @@ def test_a_rearrangement_whose_plan_fails_into_another_object_moves_that_one_fir
 
 def test_a_failed_plan_never_moves_the_procedures_own_objects_out_of_the_way() -> None:
     # the move of box_A (a rearrangement for the Transfer) reaches into beaker_A, the Transfer's source:
-    # beaker_A is not shuffled away; the failure stands
+    # beaker_A is not shuffled away; box_A is tried in other cells, and then the failure stands
     wf, p, _ = make((Transfer(from_vessel="beaker_A", to_vessel="flask_C", volume_ml=10.0),),
                     language={"decisions": {"Transfer": BOX_A_FIRST}}, planner=FakePlanner(blocked_by=["beaker_A"]))
     report = wf.run("x")
     assert report.status == "failed" and report.error is not None and report.error.object_id == "beaker_A"
-    assert not any("blocking" in c for c in p["language"].calls)
+    assert not any("blocking beaker_A" in c for c in p["language"].calls)
+    assert p["language"].calls.count("reason Transfer blocking box_A") == CELLS_PER_MOVE - 1
+    assert p["planner"].goals.count(("MoveGoal", "suction")) == CELLS_PER_MOVE  # one attempt a cell
     assert report.steps[0].rearrangements == ()
+
+
+def test_a_rearrangement_no_plan_puts_in_its_cell_goes_to_another() -> None:
+    # the plan of box_A's Move to G12 fails (not into an object): the reasoner finds it another cell,
+    # G12 marked unavailable, and the Transfer goes on
+    wf, p, _ = make((Transfer(from_vessel="beaker_A", to_vessel="flask_C", volume_ml=10.0),),
+                    language={"decisions": {"Transfer": BOX_A_FIRST}}, planner=FakePlanner(fail_first=1))
+    asked: list[tuple[str, ...]] = []
+    decide = p["language"].reason
+
+    def reason(request: ReasonRequest) -> ReasonReply:
+        if request.blocking:
+            asked.append(request.unavailable_cells)
+            return ReasonReply(main_tool="two_finger", rearrange=True, aux_tool="suction", target_cell="G9",
+                               rearrangements=(rearrange("box_A", "suction", "G9"),))
+        return decide(request)
+
+    p["language"].reason = reason
+    report = wf.run("x")
+    assert report.status == "succeeded", report.error
+    assert asked == [("G12",)]
+    (moved,) = report.steps[0].rearrangements
+    assert moved.target_cell == "G9" and moved.reason.endswith("; no plan put it in G12")
 
 
 def test_replanning_is_bounded_in_rounds() -> None:
