@@ -23,8 +23,10 @@ Scenes (``--scenes``, bench/scenes_workflow.py for the congestion):
   congested: no obstacle on the equipment, flask_B on the scale; obstacles first in a cell that
     step 1 needs clear and one in a cell that step 2 needs clear (by the reasoner's own blocking
     criterion), then random cells. The planner plans around almost all of them, rearranged or not.
-Both: up to ``--obstacles`` obstacles in grid cells, leaving 3 cells free; a scene where the reasoner
-finds no free cell for a flagged obstacle is drawn again (same seed stream).
+Both: up to ``--obstacles`` obstacles in grid cells, leaving 3 cells free (blocked: 3 more than the
+obstacles on the equipment, which must go to grid cells: 5 in Transfer -> Stir, 4 in Stir ->
+Transfer); a scene where the reasoner finds no free cell for a flagged obstacle is drawn again
+(same seed stream).
 Conditions, applied to the reasoner's reply at every step (its main and auxiliary tools are kept, so
 tool selection is the same in all three):
   none: no rearrangement, even when the reasoner asks for one;
@@ -126,7 +128,8 @@ def _blocked(rng: random.Random, sequence: str, n_obstacles: int) -> list[Object
         oid = next(p for p in reversed(pool) if not p.startswith(NARROW))
         pool.remove(oid)
         objs.append(put(rng, oid, equipment[station].cell, among=objs))
-    return congest(rng, objs, SEQUENCES[sequence], n_obstacles, MIN_FREE)
+    # a cell more free for each obstacle on the equipment: each must be moved to a grid cell
+    return congest(rng, objs, SEQUENCES[sequence], n_obstacles, MIN_FREE + len(ON_EQUIPMENT[sequence]))
 
 
 SCENES: dict[str, Callable[[random.Random, str, int], list[ObjectState]]] = {"blocked": _blocked,
