@@ -357,7 +357,12 @@ class Workflow:
             return oid if ok else None
 
         def movable(e: Error) -> str | None:
-            return movable_id(e.object_id) if len(log.replanned) < REPLAN_ROUNDS else None
+            # an object the feasibility test had moved may be moved once more: the reasoner's cell for
+            # it can be in the way of the arm's links, which its footprint discs do not see
+            oid = e.object_id
+            ok = (oid is not None and oid in {o.id for o in world.objects} and oid not in targets
+                  and oid not in log.targets and oid not in log.replanned and len(log.replanned) < REPLAN_ROUNDS)
+            return oid if ok else None
 
         if self._clear_infeasible(i, op, current, after, world, goal, tool, log, movable_id):
             world, goal = self._regrounded(i, op, step, tool, goal, log, f"before planning {what}")

@@ -14,7 +14,7 @@ import pytest
 
 from bench import end_to_end, rearrangement
 from bench.scenes_workflow import OBSTACLE_POOL, blocking_cells, free_cells, overlapping, put
-from models import load_layout
+from models import load_labware, load_layout
 from schemas.base import Error, Pose
 from schemas.llm import ReasonRequest
 from schemas.planner import (
@@ -37,7 +37,7 @@ STIRRER = load_layout().equipment["stirrer"].cell
 
 
 def stand_in(fail: type | None = None):  # type: ignore[no-untyped-def]
-    """A planner that puts every moved object at its goal cell's centre (or fails ``fail`` goals)."""
+    """A planner that stands every moved object at its goal cell's centre (or fails ``fail`` goals)."""
     def plan(req: PlanRequest, cfg: object = None) -> PlanReply | Error:
         if fail is not None and isinstance(req.goal, fail):
             return Error(code="planning_failed", service="planner", message="stand-in: no particle satisfied ik")
@@ -46,7 +46,11 @@ def stand_in(fail: type | None = None):  # type: ignore[no-untyped-def]
         goal = req.goal
         if isinstance(goal, MoveGoal | StirGoal):
             oid, cell = (goal.object_id, goal.cell) if isinstance(goal, MoveGoal) else (goal.vessel, STIRRER)
-            placed = (PlacedObject(object_id=oid, pose=Pose(position_m=(*grid.centre(cell), 0.06))),)
+            # standing on the cell's surface: the table, or the top of the equipment there
+            o = next(o for o in req.world.objects if o.id == oid)
+            top = next((e.size_m[2] for e in load_layout().equipment.values() if e.cell == cell), 0.0)
+            half = load_labware().kinds[o.kind].full_height_m / 2
+            placed = (PlacedObject(object_id=oid, pose=Pose(position_m=(*grid.centre(cell), top + half))),)
         elif isinstance(goal, TransferGoal):
             src = next(o for o in req.world.objects if o.id == goal.from_vessel)
             placed = (PlacedObject(object_id=src.id, pose=src.pose),)

@@ -3,13 +3,16 @@
 from __future__ import annotations
 
 import threading
+from dataclasses import dataclass
 
 import pytest
 
+from schemas.base import Error
 from schemas.executive import RunProgress
 from schemas.llm import InventoryItem, Move, ReasonReply, ReasonRequest, Stir, Transfer, ValidationIssue
-from schemas.planner import BlockFeasibility, FeasibilityReply
-from services.executive.ports import PortError
+from schemas.perception import WorldState
+from schemas.planner import BlockFeasibility, FeasibilityReply, Goal, MoveGoal, PlanReply, TransferGoal
+from services.executive.ports import Joints, PortError
 from services.executive.workflow import (
     CELLS_PER_MOVE,
     PLAN_ATTEMPTS,
@@ -432,3 +435,32 @@ def test_a_pour_far_off_its_target_fails_its_step_and_names_the_vessel() -> None
     assert "tolerance 0.2 g" in report.error.message
     assert report.steps[1].pour is not None and report.steps[1].pour.error_g == 9.7  # the outcome is kept
     assert report.steps[2].status == "not_started"
+
+
+@dataclass
+class InTheWayAgain(FakePlanner):
+    """The feasibility test names bottle_A; once it has been moved, the first Transfer plan reaches
+    into it where it was put."""
+
+    moves_of_bottle: int = 0
+    failed_once: bool = False
+
+    def plan(self, world: WorldState, goal: Goal, tool: str, q_start: Joints, seed: int) -> PlanReply:
+        if isinstance(goal, MoveGoal) and goal.object_id == "bottle_A":
+            self.moves_of_bottle += 1
+        elif isinstance(goal, TransferGoal) and self.moves_of_bottle == 1 and not self.failed_once:
+            self.failed_once = True
+            self.goals.append(("TransferGoal", tool))
+            raise PortError(Error(code="planning_failed", service="planner", object_id="bottle_A",
+                                  message="the forearm reaches 1.6 mm into bottle_A during Place of beaker_A"))
+        return super().plan(world, goal, tool, q_start, seed)
+
+
+def test_an_object_the_feasibility_test_had_moved_is_moved_again_when_a_plan_reaches_into_it() -> None:
+    wf, p, _ = make((Transfer(from_vessel="beaker_A", to_vessel="flask_C", volume_ml=10.0),),
+                    planner=InTheWayAgain(infeasible_with=["bottle_A"]))
+    report = wf.run("x")
+    assert report.status == "succeeded", report.error
+    assert [(r.object_id, r.cause) for r in report.steps[0].rearrangements] == [
+        ("bottle_A", "feasibility"), ("bottle_A", "plan_failure")]
+    assert p["planner"].goals.count(("TransferGoal", "two_finger")) == 2
