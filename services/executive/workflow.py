@@ -305,6 +305,7 @@ class Workflow:
         reasoner finds the object another, as for ``step`` and ``nxt``, up to CELLS_PER_MOVE cells:
         a box that barely fits between its new neighbours fails every seed there, and fits elsewhere."""
         tried: list[str] = []
+        why = r.reason
         while True:
             self._tool(i, op, r.tool, log)
             self._phase(i, op, "ground", f"before moving {r.object_id}")
@@ -327,8 +328,7 @@ class Workflow:
                 other = next((x for x in again.rearrangements if x.object_id == r.object_id), None)
                 if other is None:
                     raise
-                r = msgspec.structs.replace(other, cause=r.cause,
-                                            reason=f"{r.reason}; no plan put it in {', '.join(tried)}")
+                r = msgspec.structs.replace(other, cause=r.cause, reason=f"{why}; no plan put it in {', '.join(tried)}")
                 continue
             self._execute(i, op, plan, None)
             log.rearrangements.append(r)
