@@ -3,12 +3,25 @@
 from __future__ import annotations
 
 import threading
+from dataclasses import dataclass
 
 import pytest
 
+from schemas.base import Error
 from schemas.executive import RunProgress
-from schemas.llm import InventoryItem, Move, ReasonReply, Stir, Transfer, ValidationIssue
-from services.executive.workflow import PLAN_ATTEMPTS, REPLAN_ROUNDS, Workflow, goal_for, station_cell
+from schemas.llm import InventoryItem, Move, ReasonReply, ReasonRequest, Stir, Transfer, ValidationIssue
+from schemas.perception import WorldState
+from schemas.planner import BlockFeasibility, FeasibilityReply, Goal, MoveGoal, PlanReply, TransferGoal
+from services.executive.ports import Joints, PortError
+from services.executive.workflow import (
+    CELLS_PER_MOVE,
+    PLAN_ATTEMPTS,
+    REPLAN_ROUNDS,
+    Workflow,
+    goal_for,
+    refuse_fixed,
+    station_cell,
+)
 from tests.executive.fakes import FakeLab, FakeLanguage, FakePerception, FakePlanner, FakeSkills, rearrange
 
 CELLS = {"bottle_A": "G2", "beaker_A": "G6", "flask_B": "G7", "box_A": "G3", "flask_C": "G5"}
@@ -53,12 +66,13 @@ def test_three_step_sentence_follows_algorithm_1() -> None:
                                      ("beaker_A", "flask_B"), ()] + [("flask_B",)] * 2 + [()])
     phases = [(e.step, e.phase) for e in events]
     assert phases[:2] == [(0, "generate"), (0, "validate")] and phases[-1] == (0, "finish")
-    assert phases[2:9] == [(1, "ground"), (1, "reason"), (1, "tool_change"), (1, "ground"), (1, "feasibility"),
-                           (1, "plan"), (1, "execute")]
-    # each procedure's goal is checked for feasibility first, with the plan's tool (the carry onto
-    # the scale and the parks are not procedures)
-    assert p["planner"].checks == [("MoveGoal", "three_finger"), ("TransferGoal", "two_finger"),
-                                   ("StirGoal", "three_finger")]
+    assert phases[2:10] == [(1, "ground"), (1, "reason"), (1, "feasibility"), (1, "tool_change"), (1, "ground"),
+                            (1, "feasibility"), (1, "plan"), (1, "execute")]
+    # each procedure's first plan is checked for feasibility before anything of it moves (the carry
+    # of flask_B onto the scale for the Transfer), with the plan's tool, and every plan but the parks
+    # before it is planned: a reply is asked once while nothing has been executed since
+    assert p["planner"].checks == [("MoveGoal", "three_finger"), ("MoveGoal", "three_finger"),
+                                   ("TransferGoal", "two_finger"), ("StirGoal", "three_finger")]
     transfer = report.steps[1]
     assert transfer.pour is not None and transfer.pour.target_g == pytest.approx(10.0 * 0.789)
     spec = p["skills"].pours[0]
@@ -156,6 +170,70 @@ def test_a_planner_without_the_feasibility_test_still_plans_the_step() -> None:
     assert any(e.phase == "feasibility" and e.detail.startswith("not checked: no planner answers") for e in events)
 
 
+def test_a_step_blocked_by_fixed_equipment_is_refused_naming_it_before_anything_moves() -> None:
+    wf, p, events = make((Transfer(from_vessel="beaker_A", to_vessel="flask_C", volume_ml=10.0),),
+                         language={"decisions": {"Transfer": BOX_A_FIRST}}, planner=FakePlanner(fixed_block="stirrer"))
+    report = wf.run("transfer 10 mL from beaker_A to flask_C")  # flask_C stands on the scale (G5)
+    assert report.status == "failed" and report.failed_step == 1 and report.error is not None
+    assert (report.error.code, report.error.object_id, report.error.step) == ("infeasible", "stirrer", 1)
+    assert report.error.message == ("step 1 (Transfer): Transfer is refused: the pick of beaker_A has no clear "
+                                    "keyframes in 2048 draws with stirrer where it stands, and fixed equipment is "
+                                    "never moved")
+    # refused on the test alone: no tool change, no rearrangement (the reasoner asked for box_A's), no plan
+    assert not report.moved and p["skills"].calls == [] and p["planner"].goals == []
+    assert p["planner"].checks == [("TransferGoal", "two_finger")]
+    assert report.steps[0].rearrangements == () and report.steps[0].status == "failed"
+
+
+def test_a_later_step_blocked_by_a_rack_tool_is_refused_after_the_steps_before_it() -> None:
+    # the Stir's first plan is refused; the Move and the Transfer before it ran
+    wf, p, _ = make(SENTENCE, planner=FakePlanner(fixed_block="three_finger@rack", fixed_goals=("StirGoal",)))
+    report = wf.run("x")
+    assert report.status == "failed" and report.failed_step == 3 and report.error is not None
+    assert (report.error.code, report.error.object_id) == ("infeasible", "three_finger@rack")
+    assert "with the three_finger tool hanging in the rack where it stands" in report.error.message
+    assert [s.status for s in report.steps] == ["succeeded", "succeeded", "failed"]
+    assert ("StirGoal", "three_finger") not in p["planner"].goals
+
+
+def test_a_block_a_neighbour_frees_is_not_refused_for_equipment() -> None:
+    # a neighbour that would free the block is moved, never blamed on the equipment beside it
+    fixed = FeasibilityReply(blocks=(BlockFeasibility(operator="pick", object_id="beaker_A", clear=0, drawn=512,
+                                                      freed_by=("bottle_A",), fixed_by=("stirrer",)),))
+    refuse_fixed(fixed, "Transfer")  # no raise
+    clear = FeasibilityReply(blocks=(BlockFeasibility(operator="pick", object_id="beaker_A", clear=3, drawn=128,
+                                                      fixed_by=("stirrer",)),))
+    refuse_fixed(clear, "Transfer")
+    with pytest.raises(PortError) as e:
+        refuse_fixed(FeasibilityReply(blocks=(BlockFeasibility(operator="place", object_id="flask_B", clear=0,
+                                                               drawn=2048, fixed_by=("scale", "stirrer")),)), "Stir")
+    assert e.value.error.object_id == "scale" and "with scale, stirrer where they stand" in e.value.error.message
+
+
+def test_what_stands_on_the_scale_is_moved_off_before_the_receiving_vessel_is_carried_there() -> None:
+    # flask_B stands in G7; the feasibility test of its carry onto the scale names box_A
+    wf, p, _ = make((Transfer(from_vessel="beaker_A", to_vessel="flask_B", volume_ml=10.0),),
+                    planner=FakePlanner(infeasible_with=["box_A"]))
+    report = wf.run("x")
+    assert report.status == "succeeded", report.error
+    # found a cell as for the Transfer (clear of its pour), then the carry, then the pour
+    assert p["language"].calls[-1] == "reason Transfer blocking box_A (feasibility)"
+    assert [g for g in p["planner"].goals if g[0] != "ParkGoal"] == [
+        ("MoveGoal", "suction"), ("MoveGoal", "three_finger"), ("TransferGoal", "two_finger")]
+    (moved,) = report.steps[0].rearrangements
+    assert (moved.object_id, moved.cause) == ("box_A", "feasibility")
+
+
+def test_a_plan_whose_blocker_the_reasoner_leaves_in_place_is_not_planned_again() -> None:
+    wf, p, _ = make((Transfer(from_vessel="beaker_A", to_vessel="flask_C", volume_ml=10.0),),
+                    language={"declines": True}, planner=FakePlanner(blocked_by=["bottle_A"]))
+    report = wf.run("x")
+    assert report.status == "failed" and report.error is not None and report.error.object_id == "bottle_A"
+    assert report.error.message.endswith("; the reasoner moved nothing, so bottle_A stays in the way")
+    assert p["planner"].goals.count(("TransferGoal", "two_finger")) == 1
+    assert "reason Transfer blocking bottle_A" in p["language"].calls
+
+
 def test_the_feasibility_test_never_moves_the_procedures_own_objects() -> None:
     wf, p, _ = make((Transfer(from_vessel="beaker_A", to_vessel="flask_C", volume_ml=10.0),),
                     planner=FakePlanner(infeasible_with=["flask_C"]))
@@ -178,13 +256,38 @@ def test_a_rearrangement_whose_plan_fails_into_another_object_moves_that_one_fir
 
 def test_a_failed_plan_never_moves_the_procedures_own_objects_out_of_the_way() -> None:
     # the move of box_A (a rearrangement for the Transfer) reaches into beaker_A, the Transfer's source:
-    # beaker_A is not shuffled away; the failure stands
+    # beaker_A is not shuffled away; box_A is tried in other cells, and then the failure stands
     wf, p, _ = make((Transfer(from_vessel="beaker_A", to_vessel="flask_C", volume_ml=10.0),),
                     language={"decisions": {"Transfer": BOX_A_FIRST}}, planner=FakePlanner(blocked_by=["beaker_A"]))
     report = wf.run("x")
     assert report.status == "failed" and report.error is not None and report.error.object_id == "beaker_A"
-    assert not any("blocking" in c for c in p["language"].calls)
+    assert not any("blocking beaker_A" in c for c in p["language"].calls)
+    assert p["language"].calls.count("reason Transfer blocking box_A") == CELLS_PER_MOVE - 1
+    assert p["planner"].goals.count(("MoveGoal", "suction")) == CELLS_PER_MOVE  # one attempt a cell
     assert report.steps[0].rearrangements == ()
+
+
+def test_a_rearrangement_no_plan_puts_in_its_cell_goes_to_another() -> None:
+    # the plan of box_A's Move to G12 fails (not into an object): the reasoner finds it another cell,
+    # G12 marked unavailable, and the Transfer goes on
+    wf, p, _ = make((Transfer(from_vessel="beaker_A", to_vessel="flask_C", volume_ml=10.0),),
+                    language={"decisions": {"Transfer": BOX_A_FIRST}}, planner=FakePlanner(fail_first=1))
+    asked: list[tuple[str, ...]] = []
+    decide = p["language"].reason
+
+    def reason(request: ReasonRequest) -> ReasonReply:
+        if request.blocking:
+            asked.append(request.unavailable_cells)
+            return ReasonReply(main_tool="two_finger", rearrange=True, aux_tool="suction", target_cell="G9",
+                               rearrangements=(rearrange("box_A", "suction", "G9"),))
+        return decide(request)
+
+    p["language"].reason = reason
+    report = wf.run("x")
+    assert report.status == "succeeded", report.error
+    assert asked == [("G12",)]
+    (moved,) = report.steps[0].rearrangements
+    assert moved.target_cell == "G9" and moved.reason.endswith("; no plan put it in G12")
 
 
 def test_replanning_is_bounded_in_rounds() -> None:
@@ -332,3 +435,32 @@ def test_a_pour_far_off_its_target_fails_its_step_and_names_the_vessel() -> None
     assert "tolerance 0.2 g" in report.error.message
     assert report.steps[1].pour is not None and report.steps[1].pour.error_g == 9.7  # the outcome is kept
     assert report.steps[2].status == "not_started"
+
+
+@dataclass
+class InTheWayAgain(FakePlanner):
+    """The feasibility test names bottle_A; once it has been moved, the first Transfer plan reaches
+    into it where it was put."""
+
+    moves_of_bottle: int = 0
+    failed_once: bool = False
+
+    def plan(self, world: WorldState, goal: Goal, tool: str, q_start: Joints, seed: int) -> PlanReply:
+        if isinstance(goal, MoveGoal) and goal.object_id == "bottle_A":
+            self.moves_of_bottle += 1
+        elif isinstance(goal, TransferGoal) and self.moves_of_bottle == 1 and not self.failed_once:
+            self.failed_once = True
+            self.goals.append(("TransferGoal", tool))
+            raise PortError(Error(code="planning_failed", service="planner", object_id="bottle_A",
+                                  message="the forearm reaches 1.6 mm into bottle_A during Place of beaker_A"))
+        return super().plan(world, goal, tool, q_start, seed)
+
+
+def test_an_object_the_feasibility_test_had_moved_is_moved_again_when_a_plan_reaches_into_it() -> None:
+    wf, p, _ = make((Transfer(from_vessel="beaker_A", to_vessel="flask_C", volume_ml=10.0),),
+                    planner=InTheWayAgain(infeasible_with=["bottle_A"]))
+    report = wf.run("x")
+    assert report.status == "succeeded", report.error
+    assert [(r.object_id, r.cause) for r in report.steps[0].rearrangements] == [
+        ("bottle_A", "feasibility"), ("bottle_A", "plan_failure")]
+    assert p["planner"].goals.count(("TransferGoal", "two_finger")) == 2
