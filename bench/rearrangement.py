@@ -79,7 +79,8 @@ from schemas.llm import (
 from schemas.perception import ObjectState, WorldState
 from services.executive.dryrun import DryRunLab, InProcessLanguage, InProcessPlanner
 from services.executive.notebook import Notebook
-from services.executive.workflow import Workflow, layout_of
+from services.executive.steps import layout_of
+from services.executive.workflow import Workflow
 from services.llm.reasoner import Reasoner, ReasonError
 from services.llm.xdl import render
 from services.planner.scenes import START_CONFIGS, world_state

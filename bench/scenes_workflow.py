@@ -24,7 +24,7 @@ from schemas.llm import InventoryItem, PlacedObject, ReasonRequest, Step
 from schemas.perception import ObjectState, WorldState
 from schemas.planner import ParkGoal
 from services.executive.ports import Joints
-from services.executive.workflow import layout_of
+from services.executive.steps import layout_of
 from services.llm.reasoner import Reasoner, ReasonError
 from services.planner.geometry import INFLATE_M
 from services.planner.robot import RobotModel

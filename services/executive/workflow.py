@@ -28,12 +28,10 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from typing import Literal
 
 import msgspec
 
-from models import load_layout
 from schemas.base import Error, Pose
 from schemas.executive import PourOutcome, RunProgress, RunReport, StepReport
 from schemas.llm import (
@@ -42,10 +40,8 @@ from schemas.llm import (
     CleanVessel,
     HeatChill,
     Move,
-    PlacedObject,
     Reading,
     Rearrangement,
-    ReasonReply,
     ReasonRequest,
     Step,
     Stir,
@@ -53,9 +49,10 @@ from schemas.llm import (
     Transfer,
 )
 from schemas.perception import ObjectState, WorldState
-from schemas.planner import FeasibilityReply, Goal, MoveGoal, ParkGoal, PlanReply, StirGoal, TransferGoal
+from schemas.planner import FeasibilityReply, Goal, MoveGoal, ParkGoal, PlanReply
 from schemas.skills import PourSpec
 from services.executive.ports import Joints, Lab, Language, Perception, Planner, PortError, Skills
+from services.executive.steps import STIR_BAR, StepLog, goal_for, layout_of, onto, refuse_fixed, step_objects
 
 PLAN_ATTEMPTS = 3
 REPLAN_ROUNDS = 2
@@ -64,7 +61,6 @@ FEASIBILITY_MOVES = 2
 """How many objects the planner's feasibility test may have moved out of a procedure's way."""
 CELLS_PER_MOVE = PLAN_ATTEMPTS
 """How many cells a rearrangement's Move is planned to, one attempt each, before the step fails."""
-STIR_BAR = "stir_bar"
 # a pour further off its target than this fails its step (the pouring goal of the issue): what is
 # in the receiving vessel is then not what the protocol says, and the next step must not build on it
 POUR_TOLERANCE_G = 0.2
@@ -74,97 +70,6 @@ CARRY_TOOL = "three_finger"
 
 class Cancelled(Exception):
     pass
-
-
-def step_objects(step: Step) -> tuple[str, ...]:
-    """The objects a procedure manipulates (its targets: grounded without inflation)."""
-    match step:
-        case Transfer(from_vessel=a, to_vessel=b):
-            return (a, b)
-        case Move(object=o):
-            return (o,)
-        case Add(vessel=v) | Stir(vessel=v) | HeatChill(vessel=v) | CleanVessel(vessel=v):
-            return (v,)
-    raise TypeError(f"not a step: {step!r}")
-
-
-def station_cell(place: str) -> str:
-    """A Move's place as a grid cell: G1..G12 as is, a station as the cell it stands in."""
-    equipment = load_layout().equipment
-    return equipment[place].cell if place in equipment else place
-
-
-def goal_for(step: Step, world: WorldState) -> Goal | None:
-    """The planner goal of a procedure, or None when it needs no arm motion."""
-    match step:
-        case Transfer(from_vessel=a, to_vessel=b):
-            return TransferGoal(from_vessel=a, to_vessel=b)
-        case Move(object=o, place=p):
-            return MoveGoal(object_id=o, cell=station_cell(p))
-        case Stir(vessel=v, time_s=t, stir_speed_rpm=rpm):
-            return StirGoal(vessel=v, stir_bar=STIR_BAR, rpm=rpm, duration_s=t)
-        case HeatChill(vessel=v):
-            return _onto(v, "stirrer", world)
-        case Add(vessel=v):
-            return _onto(v, "scale", world)  # dispensing is closed-loop on the scale
-    return None
-
-
-def _onto(vessel: str, station: str, world: WorldState) -> Goal | None:
-    """Carry ``vessel`` onto ``station`` unless it already stands there."""
-    cell = station_cell(station)
-    on = {o.id: o.cell for o in world.objects}.get(vessel)
-    return None if on == cell else MoveGoal(object_id=vessel, cell=cell)
-
-
-def fixed_name(body: str) -> str:
-    """A fixed body of the planner's world in words: equipment by its id, a tool hanging in the rack
-    (``three_finger@rack``) as that."""
-    tool, at, where = body.partition("@")
-    return f"the {tool} tool hanging in the {where}" if at else body
-
-
-def refuse_fixed(feas: FeasibilityReply, what: str) -> None:
-    """Raise PortError (``infeasible``, naming the equipment in ``object_id`` and the message) when a
-    block of ``feas`` has no clear draw, no movable neighbour that would free it, and fixed bodies
-    (``fixed_by``) that would: no rearrangement can make ``what`` possible."""
-    for b in feas.blocks:
-        if b.clear or b.freed_by or not b.fixed_by:
-            continue
-        names = ", ".join(fixed_name(f) for f in b.fixed_by)
-        raise PortError(Error(code="infeasible", object_id=b.fixed_by[0], service="planner",
-                              message=f"{what} is refused: the {b.operator} of {b.object_id} has no clear keyframes in "
-                              f"{b.drawn} draws with {names} where {'they stand' if len(b.fixed_by) > 1 else 'it stands'}, "
-                              "and fixed equipment is never moved"))
-
-
-def layout_of(world: WorldState) -> tuple[PlacedObject, ...]:
-    """The obstacle layout the reasoner reads: every object that stands in a grid cell."""
-    return tuple(
-        PlacedObject(id=o.id, kind=o.kind, cell=o.cell, position_m=(o.pose.position_m[0], o.pose.position_m[1]))
-        for o in world.objects if o.cell is not None
-    )
-
-
-@dataclass
-class _StepLog:
-    index: int
-    operator: str
-    decision: ReasonReply | None = None
-    tool_changes: list[str] = field(default_factory=list)
-    rearrangements: list[Rearrangement] = field(default_factory=list)
-    planning_time_s: float = 0.0
-    plan_attempts: int = 0
-    pour: PourOutcome | None = None
-    replanned: list[str] = field(default_factory=list)  # objects moved because a plan reached into them
-    cleared: list[str] = field(default_factory=list)  # objects moved because the feasibility test named them
-    targets: tuple[str, ...] = ()  # the procedure's own objects: no failed plan moves them out of the way
-
-    def report(self, status: str, error: Error | None = None) -> StepReport:
-        return StepReport(index=self.index, operator=self.operator, status=status,  # type: ignore[arg-type]
-                          decision=self.decision, tool_changes=tuple(self.tool_changes),
-                          rearrangements=tuple(self.rearrangements), planning_time_s=round(self.planning_time_s, 4),
-                          plan_attempts=self.plan_attempts, pour=self.pour, error=error)
 
 
 class Workflow:
@@ -200,7 +105,7 @@ class Workflow:
         """Run the instruction to the end, or (``reading``) the reading of it the user chose from an
         earlier report's clarification. Never raises for a service failure: the report says it."""
         xdl = ""
-        logs: list[_StepLog] = []
+        logs: list[StepLog] = []
         steps: tuple[Step, ...] = ()
         self._summary = ""
         try:
@@ -237,7 +142,7 @@ class Workflow:
                     return self._end("failed", text, xdl, logs, steps, err)
                 self._summary = check.protocol.summary if check.protocol and check.protocol.summary else reading.text
             for i, step in enumerate(steps, start=1):
-                log = _StepLog(i, type(step).__name__)
+                log = StepLog(i, type(step).__name__)
                 logs.append(log)
                 try:
                     self._procedure(i, step, steps[i] if i < len(steps) else None, log)
@@ -261,7 +166,7 @@ class Workflow:
             return self._end("failed", text, xdl, logs, steps, exc.error)
         return self._end("succeeded", text, xdl, logs, steps, None)
 
-    def _procedure(self, i: int, step: Step, nxt: Step | None, log: _StepLog) -> None:
+    def _procedure(self, i: int, step: Step, nxt: Step | None, log: StepLog) -> None:
         op = log.operator
         targets = step_objects(step)
         log.targets = targets
@@ -305,7 +210,7 @@ class Workflow:
                 self._phase(i, op, "execute", f"clean {v}")
                 self.skills.clean(v)
 
-    def _rearrange(self, i: int, op: str, r: Rearrangement, log: _StepLog, step: Step, nxt: Step | None) -> None:
+    def _rearrange(self, i: int, op: str, r: Rearrangement, log: StepLog, step: Step, nxt: Step | None) -> None:
         """Carry ``r.object_id`` to ``r.target_cell`` with ``r.tool``, and note it in the step's report.
         A cell that no plan of the Move reaches (one attempt a cell) is marked unavailable and the
         reasoner finds the object another, as for ``step`` and ``nxt``, up to CELLS_PER_MOVE cells:
@@ -341,7 +246,7 @@ class Workflow:
             return
 
     def _plan_learning(self, i: int, op: str, step: Step, nxt: Step | None, world: WorldState, goal: Goal,
-                       tool: str, log: _StepLog, context: tuple[Step, Step | None] | None = None,
+                       tool: str, log: StepLog, context: tuple[Step, Step | None] | None = None,
                        attempts: int = PLAN_ATTEMPTS) -> PlanReply:
         """The plan of ``step`` (a procedure, or the Move of a rearrangement), learning from its failures:
         when an attempt fails reaching into an object that neither ``step`` nor its procedure handles,
@@ -395,7 +300,7 @@ class Workflow:
 
     def _move_out_of_the_way(self, i: int, op: str, step: Step, nxt: Step | None, world: WorldState,
                              blocking: tuple[str, ...], cause: Literal["feasibility", "plan_failure"],
-                             log: _StepLog, moved: list[str] | None = None) -> bool:
+                             log: StepLog, moved: list[str] | None = None) -> bool:
         """Have the reasoner find each of ``blocking`` a cell (``ReasonRequest.blocking``, for ``cause``)
         and move it there, each id appended to ``moved`` once it is (the plans of the later moves see
         it); -> whether anything was moved."""
@@ -407,7 +312,7 @@ class Workflow:
                 moved.append(r.object_id)
         return bool(decision.rearrangements)
 
-    def _regrounded(self, i: int, op: str, step: Step, tool: str, goal: Goal, log: _StepLog,
+    def _regrounded(self, i: int, op: str, step: Step, tool: str, goal: Goal, log: StepLog,
                     detail: str) -> tuple[WorldState, Goal]:
         """After moves out of ``step``'s way: ``tool`` mounted again, the World State grounded anew,
         and ``step``'s goal in it (``goal`` where it needs no World State)."""
@@ -417,7 +322,7 @@ class Workflow:
         return world, goal_for(step, world) or goal
 
     def _clear_infeasible(self, i: int, op: str, step: Step, nxt: Step | None, world: WorldState, goal: Goal,
-                          tool: str, log: _StepLog, movable_id: Callable[[str | None], str | None]) -> bool:
+                          tool: str, log: StepLog, movable_id: Callable[[str | None], str | None]) -> bool:
         """Ask the planner's feasibility test of ``goal``; for each block that has no clear keyframes
         while a neighbour stands where it is (and has some without it), have the reasoner find the
         nearest such neighbour a cell and move it there (at most FEASIBILITY_MOVES per procedure).
@@ -443,13 +348,13 @@ class Workflow:
         self._phase(i, op, "reason", f"finding {', '.join(chosen)} a cell so that {what} can be done")
         return self._move_out_of_the_way(i, op, step, nxt, world, tuple(chosen), "feasibility", log, log.cleared)
 
-    def _onto_scale(self, i: int, op: str, step: Transfer, nxt: Step | None, log: _StepLog) -> None:
+    def _onto_scale(self, i: int, op: str, step: Transfer, nxt: Step | None, log: StepLog) -> None:
         """Carry the receiving vessel of ``step`` onto the scale unless it stands there already; what
         stands on the scale is moved off first, as any blocker of a plan is (``_plan_learning``)."""
         vessel = step.to_vessel
         self._phase(i, op, "ground", f"is {vessel} on the scale?")
         world = self._ground(i, op, (vessel,))
-        goal = _onto(vessel, "scale", world)
+        goal = onto(vessel, "scale", world)
         if goal is None:
             return
         self._tool(i, op, CARRY_TOOL, log)
@@ -464,7 +369,7 @@ class Workflow:
         procedure's own goal) and refuse the step (``refuse_fixed``) when some block of it is
         impossible because of what never moves. A planner that cannot run the test leaves it to the
         test before the plan."""
-        carry = _onto(step.to_vessel, "scale", world) if isinstance(step, Transfer) else None
+        carry = onto(step.to_vessel, "scale", world) if isinstance(step, Transfer) else None
         goal, tool_name = (carry, CARRY_TOOL) if carry is not None else (goal_for(step, world), tool)
         if goal is None or tool_name is None:
             return
@@ -532,7 +437,7 @@ class Workflow:
         self._unseen_moved -= {o.id for o in world.objects if o.source != "tracked"}
         return world
 
-    def _tool(self, i: int, op: str, tool: str, log: _StepLog) -> None:
+    def _tool(self, i: int, op: str, tool: str, log: StepLog) -> None:
         if self.skills.mounted_tool() == tool:
             return
         self._phase(i, op, "tool_change", tool)
@@ -540,7 +445,7 @@ class Workflow:
         self.skills.change_tool(tool)
         log.tool_changes.append(tool)
 
-    def _plan(self, i: int, op: str, world: WorldState, goal: Goal, tool: str, log: _StepLog | None,
+    def _plan(self, i: int, op: str, world: WorldState, goal: Goal, tool: str, log: StepLog | None,
               phase: str = "plan", what: str = "", give_up: Callable[[Error], bool] | None = None,
               attempts: int = PLAN_ATTEMPTS) -> PlanReply:
         """Up to ``attempts`` plans (each with a fresh seed), counted in ``log`` when given; raises
@@ -616,7 +521,7 @@ class Workflow:
             o = msgspec.structs.replace(o, pose=self._placed[o.id])
         return msgspec.structs.replace(o, inflate_m=0.0, is_target=True) if released else o
 
-    def _end(self, status: str, text: str, xdl: str, logs: list[_StepLog], steps: tuple[Step, ...],
+    def _end(self, status: str, text: str, xdl: str, logs: list[StepLog], steps: tuple[Step, ...],
              error: Error | None, clarification: Clarification | None = None) -> RunReport:
         reports = []
         failed_step = error.step if error is not None and error.step else None

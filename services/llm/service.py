@@ -70,6 +70,7 @@ ENVIRONMENT: tuple[tuple[str, str], ...] = (
     ("AUTOCHEM_LLM_OPENAI_TIMEOUT_S", "openai backend: per HTTP request, s (default 60)"),
     ("AUTOCHEM_LLM_HF_MODEL", "hf-lora backend: local model folder or GGUF file"),
     ("AUTOCHEM_LLM_HF_ADAPTER", "hf-lora and smollm2-lora backends: LoRA adapter folder (optional)"),
+    ("AUTOCHEM_LLM_TAGGER_MODEL", "tagger backends: the trained tagger's folder (default ~/.cache/autochem/tagger)"),
     ("HF_HUB_OFFLINE", "never reach for a model hub (set to 1 by the minilm backend)"),
 )
 """The variables of the module docstring, for ``python -m services.llm --help``."""

@@ -29,7 +29,7 @@ from schemas.planner import (
     TransferGoal,
 )
 from services.executive import dryrun
-from services.executive.workflow import layout_of
+from services.executive.steps import layout_of
 from services.planner.feasibility import check as check_feasibility
 from services.planner.scenes import START_CONFIGS, labware_object
 

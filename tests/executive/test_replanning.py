@@ -19,7 +19,8 @@ from schemas.planner import FeasibilityReply, Goal, MoveGoal, TransferGoal
 from services.executive.dryrun import DryRunLab, InProcessLanguage, InProcessPlanner
 from services.executive.notebook import Notebook
 from services.executive.ports import Joints, PortError
-from services.executive.workflow import Workflow, refuse_fixed
+from services.executive.steps import refuse_fixed
+from services.executive.workflow import Workflow
 from services.planner.optimizer import OptimizerCfg
 from services.planner.scenes import START_CONFIGS, labware_object, random_scene, world_state
 

@@ -13,15 +13,8 @@ from schemas.llm import InventoryItem, Move, ReasonReply, ReasonRequest, Stir, T
 from schemas.perception import WorldState
 from schemas.planner import BlockFeasibility, FeasibilityReply, Goal, MoveGoal, PlanReply, TransferGoal
 from services.executive.ports import Joints, PortError
-from services.executive.workflow import (
-    CELLS_PER_MOVE,
-    PLAN_ATTEMPTS,
-    REPLAN_ROUNDS,
-    Workflow,
-    goal_for,
-    refuse_fixed,
-    station_cell,
-)
+from services.executive.steps import goal_for, refuse_fixed, station_cell
+from services.executive.workflow import CELLS_PER_MOVE, PLAN_ATTEMPTS, REPLAN_ROUNDS, Workflow
 from tests.executive.fakes import FakeLab, FakeLanguage, FakePerception, FakePlanner, FakeSkills, rearrange
 
 CELLS = {"bottle_A": "G2", "beaker_A": "G6", "flask_B": "G7", "box_A": "G3", "flask_C": "G5"}
