@@ -86,14 +86,10 @@ class Publisher(Generic[M]):
     def __init__(self, bus: Bus, route: Route) -> None:
         self.route = route
         self.key = bus.key(route)
-        # Lossy routes (camera frames) may be dropped, and travel at a lower priority, in a queue of their
-        # own: a subscriber that falls behind fills that queue with frames, never the one that carries the
-        # messages that must not be lost.
         cc = zenoh.CongestionControl.DROP if route.lossy else zenoh.CongestionControl.BLOCK
-        prio = zenoh.Priority.DATA_LOW if route.lossy else zenoh.Priority.DATA
         enc = "application/octet-stream" if route.binary else encoding_for(route.type)
         self._pub = bus.session.declare_publisher(
-            self.key, encoding=enc, congestion_control=cc, priority=prio, reliability=zenoh.Reliability.RELIABLE
+            self.key, encoding=enc, congestion_control=cc, reliability=zenoh.Reliability.RELIABLE
         )
         # A Zenoh publisher must not be used from two threads at once, nor undeclared while a put is
         # in flight (the binding aborts the process): every use goes through this lock.

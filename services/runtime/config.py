@@ -215,10 +215,6 @@ def zenoh_config(cfg: BusConfig) -> zenoh.Config:
     c.insert_json5("transport/shared_memory/enabled", "false")
     c.insert_json5("transport/link/tx/lease", str(cfg.lease_ms))
     c.insert_json5("transport/link/tx/keep_alive", str(KEEP_ALIVES_PER_LEASE))
-    # a message that must not be dropped waits at most a lease for room in a peer's queue, then that
-    # peer's link is closed (Zenoh waits 5 s): a stalled subscriber is cut off like a hung one, and
-    # holds up nobody who publishes to it
-    c.insert_json5("transport/link/tx/queue/congestion_control/block/wait_before_close", str(cfg.lease_ms * 1000))
     if cfg.tls is not None:
         c.insert_json5("transport/link/tls", json.dumps(cfg.tls.link_config()))
     return c
