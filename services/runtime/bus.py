@@ -86,10 +86,7 @@ class Publisher(Generic[M]):
     def __init__(self, bus: Bus, route: Route) -> None:
         self.route = route
         self.key = bus.key(route)
-        # a state message is superseded by the next one: it may be dropped for a subscriber that falls
-        # behind, so that no stalled subscriber holds up the router (events and rpcs are never dropped)
-        lossy = route.lossy or route.kind == "state"
-        cc = zenoh.CongestionControl.DROP if lossy else zenoh.CongestionControl.BLOCK
+        cc = zenoh.CongestionControl.DROP if route.lossy else zenoh.CongestionControl.BLOCK
         enc = "application/octet-stream" if route.binary else encoding_for(route.type)
         self._pub = bus.session.declare_publisher(
             self.key, encoding=enc, congestion_control=cc, reliability=zenoh.Reliability.RELIABLE

@@ -31,8 +31,9 @@ LOG_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR")
 DEFAULT_LEASE_MS = 1500
 """Zenoh's link lease. Its own default is 10 s, so a hung (SIGSTOPped) process held its liveliness
 token, and every call waiting on it, for 10 s. With 1.5 s (keep-alives every 375 ms) the executive
-halts a run on a lost service within 2 s of the fault (bench/faults.py), and a loaded machine has
-half a second more than at 1 s before a healthy process is taken for a hung one."""
+halts a run on a lost service within 2 s of the fault (bench/faults.py). 1 s is too short on
+a loaded machine: with a test suite running beside bench/faults.py, 2 of 30 trials saw a healthy
+process dropped."""
 KEEP_ALIVES_PER_LEASE = 4
 
 BUS_ENVIRONMENT: tuple[tuple[str, str], ...] = (
