@@ -11,7 +11,7 @@ Environment:
     AUTOCHEM_BUS_INSECURE     ``1`` runs an open router (no TLS, no access control), for tests
                               on loopback; without it and without certificates the router refuses to start
     AUTOCHEM_BUS_ROOT         the key root the access control is written for (default ``lab``)
-    AUTOCHEM_BUS_LEASE_MS     the link lease, ms (default 1500)
+    AUTOCHEM_BUS_LEASE_MS     the link lease, ms (default 1000)
 Multicast scouting and shared memory are off. Stops on SIGINT/SIGTERM.
 """
 
@@ -40,7 +40,7 @@ ENVIRONMENT = (
     ("AUTOCHEM_BUS_INSECURE", "1: an open router with no TLS and no access control, for tests on loopback"),
     ("AUTOCHEM_BUS_ROOT", "the key root the access control is written for (default lab)"),
     ("AUTOCHEM_LOG_LEVEL", "DEBUG, INFO (default), WARNING or ERROR"),
-    ("AUTOCHEM_BUS_LEASE_MS", "the link lease, ms (default 1500): a hung process is dropped within it"),
+    ("AUTOCHEM_BUS_LEASE_MS", "the link lease, ms (default 1000): a hung process is dropped within it"),
 )
 EXIT_CODES = (
     (0, "clean stop (SIGINT or SIGTERM)"),

@@ -9,7 +9,7 @@ Environment (as compose sets it):
     AUTOCHEM_CERTS_DIR        the certificates folder (``python -m services.certs``): with it the
                               process joins over mutual TLS as AUTOCHEM_IDENTITY
     AUTOCHEM_IDENTITY         whose certificate to present (default: the service's own name)
-    AUTOCHEM_BUS_LEASE_MS     the link lease, ms (default 1500): a process that stops answering is
+    AUTOCHEM_BUS_LEASE_MS     the link lease, ms (default 1000): a process that stops answering is
                               known to be gone, its liveliness token dropped, within one lease
 """
 
@@ -28,12 +28,10 @@ DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 LOCAL_CERTS_DIR = pathlib.Path(__file__).resolve().parents[2] / "certs"
 Mode = Literal["client", "peer", "router"]
 LOG_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR")
-DEFAULT_LEASE_MS = 1500
+DEFAULT_LEASE_MS = 1000
 """Zenoh's link lease. Its own default is 10 s, so a hung (SIGSTOPped) process held its liveliness
-token, and every call waiting on it, for 10 s. With 1.5 s (keep-alives every 375 ms) the executive
-halts a run on a lost service within 2 s of the fault (bench/faults.py). 1 s is too short on
-a loaded machine: with a test suite running beside bench/faults.py, 2 of 30 trials saw a healthy
-process dropped."""
+token, and every call waiting on it, for 10 s. With 1 s (keep-alives every 250 ms) the executive
+halts a run on a lost service within 2 s of the fault (bench/faults.py)."""
 KEEP_ALIVES_PER_LEASE = 4
 
 BUS_ENVIRONMENT: tuple[tuple[str, str], ...] = (

@@ -2,7 +2,7 @@
 
 Every service declares ``<root>/<svc>/alive``. Zenoh drops a token when its session closes, its
 process dies (the link closes) or it stops answering for one link lease (``AUTOCHEM_BUS_LEASE_MS``,
-1.5 s by default: a hung process). ``AliveWatch`` keeps the set of services whose token is present and
+1 s by default: a hung process). ``AliveWatch`` keeps the set of services whose token is present and
 calls its listeners when one goes, so that a process waiting on another learns of its loss at once
 rather than at the end of a long time-out.
 

@@ -166,7 +166,7 @@ def test_an_action_wait_ends_unavailable_when_its_server_goes(router: Router, bu
 
 def test_the_lease_is_short_by_default() -> None:
     # Zenoh's own default lease is 10 s, so a hung process held every call to it for 10 s
-    assert DEFAULT_LEASE_MS <= 1500
+    assert DEFAULT_LEASE_MS <= 1000
     assert BusConfig.from_env("x", {"AUTOCHEM_BUS_LEASE_MS": "2500"}).lease_ms == 2500
     with pytest.raises(ValueError, match="AUTOCHEM_BUS_LEASE_MS"):
         BusConfig.from_env("x", {"AUTOCHEM_BUS_LEASE_MS": "soon"})
