@@ -154,16 +154,12 @@ class Workflow:
                     err = Error(code=e.code, message=f"step {i} ({log.operator}): {e.message}", field=e.field,
                                 object_id=e.object_id, step=i, service=e.service, request_id=e.request_id)
                     return self._end("failed", text, xdl, logs, steps, err)
-        except Cancelled:
+        except (Cancelled, PortError) as exc:  # a PortError here: generate, validate or the inventory failed
+            if isinstance(exc, PortError) and not self.cancel.is_set():
+                return self._end("failed", text, xdl, logs, steps, exc.error)
             self.skills.stop()
             return self._end("cancelled", text, xdl, logs, steps,
                              Error(code="cancelled", message="the run was cancelled; the arm is stopped"))
-        except PortError as exc:  # generate / validate / inventory failed
-            if self.cancel.is_set():
-                self.skills.stop()
-                return self._end("cancelled", text, xdl, logs, steps,
-                                 Error(code="cancelled", message="the run was cancelled; the arm is stopped"))
-            return self._end("failed", text, xdl, logs, steps, exc.error)
         return self._end("succeeded", text, xdl, logs, steps, None)
 
     def _procedure(self, i: int, step: Step, nxt: Step | None, log: StepLog) -> None:
