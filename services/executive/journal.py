@@ -32,6 +32,8 @@ from schemas.llm import Step
 
 log = logging.getLogger("autochem.executive.journal")
 
+MAX_REPORTS = 100
+"""How many reports the executive keeps, in memory and in the journal."""
 ManifestStamp = tuple[int | None, int]
 """(reset seed, manifest stamp ns): which lab reset a notebook entry builds on."""
 
@@ -75,7 +77,7 @@ def interrupted(started: Started) -> RunReport:
 class Journal:
     """The file, or nothing (``path`` None: an executive that keeps its state in memory only)."""
 
-    def __init__(self, path: pathlib.Path | None, keep_reports: int = 100) -> None:
+    def __init__(self, path: pathlib.Path | None, keep_reports: int = MAX_REPORTS) -> None:
         self.path = path
         self.keep_reports = keep_reports
         self._lock = threading.Lock()

@@ -41,7 +41,7 @@ from schemas.llm import Reading
 from schemas.perception import WorldState
 from schemas.planner import Goal
 from services.executive.adapters import BusLanguage, BusPerception, BusPlanner, BusSkills
-from services.executive.journal import Journal, Recovered, Reported, Started
+from services.executive.journal import MAX_REPORTS, Journal, Recovered, Reported, Started
 from services.executive.notebook import Notebook
 from services.executive.ports import Joints, Lab, Language, Perception, Planner, Skills
 from services.executive.workflow import Workflow
@@ -49,7 +49,6 @@ from services.runtime import ServiceContext, ServiceError
 from services.runtime.abort import abortable
 from services.runtime.watch import AliveWatch
 
-MAX_REPORTS = 100
 REQUIRES: tuple[str, ...] = ("llm", "perception", "planner", "skills", "sim", "recorder")
 """The services a run needs: the ones it calls, and the recorder, so that no motion goes unrecorded."""
 
